@@ -1,0 +1,386 @@
+"""Latent Space Roadmap build: cluster latent codes, link clusters by action tuples.
+
+The clustering (average linkage) is computed once; the cut height is then chosen exactly
+over every distinct cut of that one linkage by a single incremental sweep over the merges,
+maximising the number of edges subject to at most ``cmax`` weakly connected components.
+The final graph is rebuilt from scratch at the chosen height (``cut_graph``), the same
+helper used for brute-force checks and by the published-procedure baseline.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import networkx as nx
+import numpy as np
+from scipy.cluster.hierarchy import fcluster, linkage
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+
+_FLIP = (0, 2, 1, 3)  # edge mask seen from the other end: bit0 X->Y, bit1 Y->X
+_W_DIRECTED = (0, 1, 1, 2)  # number of directed edges a mask stands for
+_W_UNDIRECTED = (0, 1, 1, 1)
+
+
+@dataclass(frozen=True)
+class RoadmapConfig:
+    """Parameters of the roadmap build (validated on construction)."""
+
+    cmax: int = 20
+    min_node_size: int = 1
+    metric: str = "cityblock"
+
+    def __post_init__(self) -> None:
+        for name in ("cmax", "min_node_size"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+                raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+        if not isinstance(self.metric, str) or not self.metric:
+            raise ValueError(f"metric must be a non-empty string, got {self.metric!r}")
+
+
+def reverse_action(actions: np.ndarray) -> np.ndarray:
+    """Swap pick and place, (p_x, p_y, r_x, r_y) -> (r_x, r_y, p_x, p_y): the way back."""
+    actions = np.asarray(actions)
+    return np.concatenate([actions[..., 2:4], actions[..., 0:2]], axis=-1)
+
+
+@dataclass
+class Roadmap:
+    """A built roadmap: kept nodes (centroid + composition) and edges with mean actions."""
+
+    directed: bool
+    cmax: int
+    threshold: float
+    centroids: np.ndarray
+    compositions: list[np.ndarray]
+    edges: np.ndarray
+    edge_actions: np.ndarray
+    edge_counts: np.ndarray
+    _graph: nx.Graph | None = field(default=None, init=False, repr=False, compare=False)
+
+    def graph(self) -> nx.Graph | nx.DiGraph:
+        """The roadmap as a networkx graph (cached); undirected edges carry their 'src'."""
+        if self._graph is None:
+            g = nx.DiGraph() if self.directed else nx.Graph()
+            g.add_nodes_from(range(len(self.centroids)))
+            rows = zip(self.edges.tolist(), self.edge_actions, self.edge_counts, strict=True)
+            for (u, v), act, cnt in rows:
+                g.add_edge(u, v, action=act, src=u, count=int(cnt))
+            self._graph = g
+        return self._graph
+
+    def n_components(self) -> int:
+        """Number of weakly connected components of the roadmap graph."""
+        g = self.graph()
+        if g.number_of_nodes() == 0:
+            return 0
+        if self.directed:
+            return nx.number_weakly_connected_components(g)
+        return nx.number_connected_components(g)
+
+    def to_arrays(self) -> dict[str, np.ndarray | int | float | bool]:
+        """Flat arrays for serialisation; compositions as CSR (comp_ptr, comp_ids)."""
+        sizes = [len(c) for c in self.compositions]
+        ptr = np.zeros(len(sizes) + 1, dtype=np.int64)
+        np.cumsum(sizes, out=ptr[1:])
+        ids = (np.concatenate(self.compositions).astype(np.int64) if self.compositions
+               else np.zeros(0, dtype=np.int64))
+        return {
+            "directed": bool(self.directed), "cmax": int(self.cmax),
+            "threshold": float(self.threshold),
+            "centroids": np.asarray(self.centroids, dtype=np.float32),
+            "comp_ptr": ptr, "comp_ids": ids,
+            "edges": np.asarray(self.edges, dtype=np.int64),
+            "edge_actions": np.asarray(self.edge_actions, dtype=np.float32),
+            "edge_counts": np.asarray(self.edge_counts, dtype=np.int64),
+        }
+
+    @classmethod
+    def from_arrays(cls, d: dict) -> Roadmap:
+        """Inverse of ``to_arrays``; raises ValueError naming the first malformed field."""
+        def get(name: str) -> np.ndarray:
+            if name not in d:
+                raise ValueError(f"roadmap field {name!r} is missing")
+            return np.asarray(d[name])
+
+        def scalar(name: str, kinds: str) -> np.generic:
+            a = get(name)
+            if a.shape != () or a.dtype.kind not in kinds:
+                raise ValueError(f"roadmap field {name!r} must be a scalar of kind {kinds!r}")
+            return a.item()
+
+        def arr(name: str, kinds: str, ndim: int, width: int | None = None) -> np.ndarray:
+            a = get(name)
+            if a.dtype.kind not in kinds or a.ndim != ndim or (width and a.shape[1] != width):
+                raise ValueError(
+                    f"roadmap field {name!r} has dtype {a.dtype} shape {a.shape}, expected "
+                    f"kind {kinds!r} with {ndim} dims" + (f" x {width}" if width else ""))
+            return a
+
+        directed = scalar("directed", "b")
+        cmax = scalar("cmax", "iu")
+        threshold = float(scalar("threshold", "fiu"))
+        if cmax < 1:
+            raise ValueError(f"roadmap field 'cmax' must be >= 1, got {cmax}")
+        centroids = arr("centroids", "f", 2).astype(np.float32)
+        ptr = arr("comp_ptr", "iu", 1).astype(np.int64)
+        ids = arr("comp_ids", "iu", 1).astype(np.int64)
+        edges = arr("edges", "iu", 2, 2).astype(np.int64)
+        actions = arr("edge_actions", "f", 2, 4).astype(np.float32)
+        counts = arr("edge_counts", "iu", 1).astype(np.int64)
+        n = len(centroids)
+        if (len(ptr) != n + 1 or ptr[0] != 0 or ptr[-1] != len(ids)
+                or np.any(np.diff(ptr) < 1)):
+            raise ValueError("roadmap field 'comp_ptr' does not match centroids/comp_ids")
+        if len(edges) and (edges.min() < 0 or edges.max() >= n
+                           or np.any(edges[:, 0] == edges[:, 1])):
+            raise ValueError("roadmap field 'edges' holds an out-of-range node or a self-loop")
+        if len(actions) != len(edges) or len(counts) != len(edges) or np.any(counts < 1):
+            raise ValueError("roadmap fields 'edge_actions'/'edge_counts' do not match 'edges'")
+        if not (np.isfinite(centroids).all() and np.isfinite(actions).all()):
+            raise ValueError("roadmap field 'centroids' or 'edge_actions' is not finite")
+        comps = [ids[ptr[i]:ptr[i + 1]].copy() for i in range(n)]
+        return cls(bool(directed), int(cmax), threshold, centroids, comps, edges, actions, counts)
+
+
+@dataclass(frozen=True)
+class CutGraph:
+    """The pruned graph at one cut, nodes numbered by their first observation row."""
+
+    labels: np.ndarray  # (n,) cluster label of each observation row, 0..K-1
+    kept: np.ndarray  # (N,) cluster label of each kept node, in node order
+    edges: np.ndarray  # (E, 2) int64 node indices
+    edge_actions: np.ndarray  # (E, 4) float64 mean action, oriented edges[:,0] -> edges[:,1]
+    edge_counts: np.ndarray  # (E,) int64
+    n_components: int
+
+
+def cut_graph(labels: np.ndarray, pairs: np.ndarray, actions: np.ndarray | None, *,
+              directed: bool, min_node_size: int) -> CutGraph:
+    """Graph of one flat clustering: no self-loops, small then isolated nodes pruned."""
+    _, labels = np.unique(np.asarray(labels), return_inverse=True)
+    labels = labels.astype(np.int64)
+    k = int(labels.max()) + 1 if len(labels) else 0
+    big = np.bincount(labels, minlength=k) >= min_node_size
+    la, lb = labels[pairs[:, 0]], labels[pairs[:, 1]]
+    keep = (la != lb) & big[la] & big[lb]
+    la, lb = la[keep], lb[keep]
+    acts = None if actions is None else np.asarray(actions, dtype=np.float64)[keep]
+    # node order: by the first observation row in each cluster, deterministic for the input
+    first = np.full(k, len(labels), dtype=np.int64)
+    np.minimum.at(first, labels, np.arange(len(labels)))
+    used = np.zeros(k, dtype=bool)
+    used[la] = True
+    used[lb] = True
+    kept = np.flatnonzero(used)
+    kept = kept[np.argsort(first[kept], kind="stable")]
+    node_of = np.full(k, -1, dtype=np.int64)
+    node_of[kept] = np.arange(len(kept))
+    su, sv = node_of[la], node_of[lb]
+    if not directed:  # re-orient along node ids so edges are stored as (low, high)
+        flip = su > sv
+        su, sv = np.where(flip, sv, su), np.where(flip, su, sv)
+        if acts is not None:
+            acts = np.where(flip[:, None], reverse_action(acts), acts)
+    keys, inv = np.unique(su * max(len(kept), 1) + sv, return_inverse=True)
+    counts = np.bincount(inv, minlength=len(keys)).astype(np.int64)
+    mean = np.zeros((len(keys), 4))
+    if acts is not None:
+        np.add.at(mean, inv, acts)
+        mean /= np.maximum(counts, 1)[:, None]
+    edges = np.stack([keys // max(len(kept), 1), keys % max(len(kept), 1)], axis=1)
+    n_comp = 0
+    if len(kept):
+        adj = coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])),
+                         shape=(len(kept), len(kept)))
+        n_comp = int(connected_components(adj, directed=False)[0])
+    return CutGraph(labels, kept, edges.astype(np.int64), mean, counts, n_comp)
+
+
+def compute_linkage(latents: np.ndarray, metric: str = "cityblock") -> np.ndarray:
+    """Average-linkage tree of the latent codes (the expensive part, done once)."""
+    return linkage(np.asarray(latents, dtype=np.float64), method="average", metric=metric)
+
+
+def cut_thresholds(z: np.ndarray) -> np.ndarray:
+    """Every distinct cut height of a linkage: its distinct merge heights, plus 0.0 for the
+    all-singletons cut when no merge has height 0 (identical points cannot be separated)."""
+    heights = np.unique(z[:, 2])
+    return np.concatenate([[0.0], heights]) if len(heights) and heights[0] > 0 else heights
+
+
+def evaluate_cut(z: np.ndarray, pairs: np.ndarray, threshold: float, *, directed: bool,
+                 min_node_size: int) -> tuple[int, int]:
+    """(edges, weakly connected components) at one cut, from scratch (brute force)."""
+    g = cut_graph(fcluster(z, float(threshold), "distance"), pairs, None,
+                  directed=directed, min_node_size=min_node_size)
+    return len(g.edges), g.n_components
+
+
+def sweep_cuts(z: np.ndarray, pairs: np.ndarray, *, directed: bool,
+               min_node_size: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Edges and components at every distinct cut, in one incremental pass over the merges.
+
+    Nodes are union-find representatives; each keeps a dict neighbour -> direction mask and
+    ``bw`` (weighted degree towards big nodes, big = size >= min_node_size). Merges fold the
+    smaller dict into the larger (self-loops vanish). Components of the big graph live in a
+    second union-find with an edge count per component; contraction never splits a component,
+    and a component without edges is a lone node, pruned as isolated, so it is not counted.
+    """
+    n = z.shape[0] + 1
+    m = int(min_node_size)
+    w = _W_DIRECTED if directed else _W_UNDIRECTED
+    size = [1] * n
+    adj: list[dict | None] = [{} for _ in range(n)]
+    for i, j in pairs.tolist():
+        if i != j:
+            mi = 1 if directed else 3
+            adj[i][j] = adj[i].get(j, 0) | mi
+            adj[j][i] = adj[j].get(i, 0) | _FLIP[mi]
+    big0 = m <= 1
+    bw = [sum(w[v] for v in d.values()) if big0 else 0 for d in adj]
+    parent = list(range(n))
+
+    def find(x: int) -> int:
+        while parent[x] != x:
+            parent[x] = parent[parent[x]]
+            x = parent[x]
+        return x
+
+    ecomp = [0] * n
+    if big0:
+        for i, d in enumerate(adj):
+            for j in d:
+                ri, rj = find(i), find(j)
+                if ri != rj:
+                    parent[ri] = rj
+        for i in range(n):
+            ecomp[find(i)] += bw[i]
+        ecomp = [e // 2 for e in ecomp]
+    n_edges = sum(bw) // 2 if big0 else 0
+    n_comp = sum(1 for i in range(n) if parent[i] == i and ecomp[i] > 0)
+    heights = z[:, 2].tolist()
+    if any(b < a for a, b in zip(heights, heights[1:], strict=False)):
+        raise ValueError("linkage heights are not monotone; average linkage expected")
+    thr, out_e, out_c = [], [], []
+    if heights and heights[0] > 0:
+        thr.append(0.0), out_e.append(n_edges), out_c.append(n_comp)
+    rep = list(range(n)) + [0] * (n - 1)
+    for k, (ca, cb) in enumerate(z[:, :2].astype(np.int64).tolist()):
+        a, b = rep[ca], rep[cb]
+        if len(adj[a]) < len(adj[b]):
+            a, b = b, a
+        adja, adjb = adj[a], adj[b]
+        big_a, big_b = size[a] >= m, size[b] >= m
+        size[a] += size[b]
+        big_c = size[a] >= m
+        mab = adja.pop(b, 0)
+        adjb.pop(a, None)
+        before = (bw[a] if big_a else 0) + (bw[b] if big_b else 0)
+        if big_a and big_b:
+            before -= w[mab]
+        if big_b and mab:
+            bw[a] -= w[mab]
+        roots = set()
+        if big_c and not big_a:  # a turns big: its neighbours gain it, its big ones join
+            for x, mx in adja.items():
+                bw[x] += w[mx]
+                if size[x] >= m:
+                    roots.add(find(x))
+        for x, mbx in adjb.items():
+            adjx = adj[x]
+            del adjx[b]
+            old = adja.get(x, 0)
+            new = old | mbx
+            big_x = size[x] >= m
+            bw[x] += (w[new] - w[old] if big_c else 0) - (w[mbx] if big_b else 0)
+            if big_x:
+                bw[a] += w[new] - w[old]
+                if big_c and not big_b:
+                    roots.add(find(x))
+            adjx[a] = _FLIP[new]
+            adja[x] = new
+        adj[b] = None
+        rep[n + k] = a
+        if big_c:
+            delta = bw[a] - before
+            n_edges += delta
+            roots.add(find(a))
+            if big_b:
+                roots.add(find(b))
+            n_comp -= sum(1 for r in roots if ecomp[r] > 0)
+            total = sum(ecomp[r] for r in roots) + delta
+            top = roots.pop()
+            for r in roots:
+                parent[r] = top
+            ecomp[top] = total
+            n_comp += total > 0
+        if k == n - 2 or heights[k + 1] != heights[k]:
+            thr.append(heights[k]), out_e.append(n_edges), out_c.append(n_comp)
+    return (np.asarray(thr, dtype=np.float64), np.asarray(out_e, dtype=np.int64),
+            np.asarray(out_c, dtype=np.int64))
+
+
+def select_cut(edges: np.ndarray, components: np.ndarray, cmax: int) -> int:
+    """Index of the best cut: most edges with components <= cmax, then fewer components,
+    then the smaller threshold (cuts are given in increasing threshold order)."""
+    ok = np.flatnonzero(np.asarray(components) <= cmax)
+    if len(ok) == 0:
+        raise ValueError(f"no cut has at most cmax={cmax} weakly connected components")
+    best = min(ok.tolist(), key=lambda i: (-int(edges[i]), int(components[i]), i))
+    return int(best)
+
+
+def _validate(latents: np.ndarray, obs_ids: np.ndarray, pairs: np.ndarray,
+              actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    latents, obs_ids = np.asarray(latents), np.asarray(obs_ids)
+    pairs, actions = np.asarray(pairs), np.asarray(actions)
+    if latents.ndim != 2 or latents.shape[0] < 2 or latents.shape[1] < 1:
+        raise ValueError(f"latents must be (n >= 2, d >= 1), got shape {latents.shape}")
+    if latents.dtype.kind not in "fiu" or not np.isfinite(latents).all():
+        raise ValueError("latents must be finite real numbers")
+    n = latents.shape[0]
+    if obs_ids.shape != (n,) or obs_ids.dtype.kind not in "iu":
+        raise ValueError(f"obs_ids must be ({n},) integers, got {obs_ids.dtype} {obs_ids.shape}")
+    if len(np.unique(obs_ids)) != n:
+        raise ValueError("obs_ids must be unique")
+    if pairs.size == 0:
+        pairs = pairs.reshape(0, 2)
+    if pairs.ndim != 2 or pairs.shape[1] != 2 or pairs.dtype.kind not in "iu":
+        raise ValueError(f"pairs must be (T, 2) integers, got {pairs.dtype} {pairs.shape}")
+    if len(pairs) and (pairs.min() < 0 or pairs.max() >= n):
+        raise ValueError(f"pairs holds a row index outside [0, {n})")
+    if actions.size == 0:
+        actions = actions.reshape(0, 4)
+    if actions.shape != (len(pairs), 4) or actions.dtype.kind not in "fiu":
+        raise ValueError(f"actions must be ({len(pairs)}, 4) real, got shape {actions.shape}")
+    if not np.isfinite(actions).all():
+        raise ValueError("actions must be finite")
+    return latents.astype(np.float64), obs_ids.astype(np.int64), pairs.astype(np.int64), actions
+
+
+def build_roadmap(latents: np.ndarray, obs_ids: np.ndarray, pairs: np.ndarray,
+                  actions: np.ndarray, *, directed: bool,
+                  config: RoadmapConfig = RoadmapConfig()) -> Roadmap:
+    """Build the roadmap at the exactly optimal cut of one average-linkage clustering."""
+    latents, obs_ids, pairs, actions = _validate(latents, obs_ids, pairs, actions)
+    z = compute_linkage(latents, config.metric)
+    thr, n_e, n_c = sweep_cuts(z, pairs, directed=directed, min_node_size=config.min_node_size)
+    best = select_cut(n_e, n_c, config.cmax)
+    threshold = float(thr[best])
+    g = cut_graph(fcluster(z, threshold, "distance"), pairs, actions, directed=directed,
+                  min_node_size=config.min_node_size)
+    if len(g.edges) != n_e[best] or g.n_components != n_c[best]:
+        raise RuntimeError(f"rebuild at {threshold} gives {len(g.edges)} edges/"
+                           f"{g.n_components} components, sweep said {n_e[best]}/{n_c[best]}")
+    order = np.argsort(g.labels, kind="stable")
+    bounds = np.searchsorted(g.labels[order], np.arange(int(g.labels.max()) + 2))
+    centroids = np.zeros((len(g.kept), latents.shape[1]), dtype=np.float32)
+    compositions = []
+    for node, lab in enumerate(g.kept.tolist()):
+        rows = order[bounds[lab]:bounds[lab + 1]]
+        centroids[node] = latents[rows].mean(axis=0)
+        compositions.append(np.sort(obs_ids[rows]))
+    return Roadmap(bool(directed), config.cmax, threshold, centroids, compositions,
+                   g.edges, g.edge_actions.astype(np.float32), g.edge_counts)
