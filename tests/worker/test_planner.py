@@ -1,0 +1,118 @@
+"""Planner on toy roadmaps: all shortest paths, orientation, directed edges, edge cases."""
+
+from __future__ import annotations
+
+import networkx as nx
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from worker.planner import nearest_node, plan_paths
+from worker.roadmap import Roadmap, reverse_action
+
+
+def toy(edges: list[tuple[int, int]], n: int, *, directed: bool = False) -> Roadmap:
+    """Roadmap with node i at centroid (i, 0) and edge e carrying action (e, e+.1, e+.2, e+.3)."""
+    cent = np.zeros((n, 2), dtype=np.float32)
+    cent[:, 0] = np.arange(n) * 10
+    acts = np.array([[e, e + 0.1, e + 0.2, e + 0.3] for e in range(len(edges))],
+                    dtype=np.float32).reshape(-1, 4)
+    return Roadmap(directed, 1, 0.5, cent, [np.array([100 + i]) for i in range(n)],
+                   np.array(edges, dtype=np.int64).reshape(-1, 2), acts,
+                   np.ones(len(edges), dtype=np.int64))
+
+
+def at(node: int) -> np.ndarray:
+    return np.array([node * 10 + 1.0, 0.5])
+
+
+DIAMOND = [(0, 2), (0, 1), (1, 3), (2, 3), (3, 4)]
+
+
+def test_all_shortest_paths_in_lexicographic_order():
+    plans = plan_paths(toy(DIAMOND, 5), at(0), at(4))
+    assert [p.nodes for p in plans] == [(0, 1, 3, 4), (0, 2, 3, 4)]
+    p = plans[1]
+    np.testing.assert_array_equal(p.latents, toy(DIAMOND, 5).centroids[[0, 2, 3, 4]])
+    assert p.actions.shape == (3, 4) and p.actions.dtype == np.float32
+    np.testing.assert_allclose(p.actions[0], [0, 0.1, 0.2, 0.3])  # edge 0 walked forwards
+    assert [c.tolist() for c in p.compositions] == [[100], [102], [103], [104]]
+
+
+def test_walking_an_undirected_edge_backwards_reverses_pick_and_place():
+    rm = toy(DIAMOND, 5)
+    (back,) = [p for p in plan_paths(rm, at(4), at(0)) if p.nodes == (4, 3, 2, 0)]
+    np.testing.assert_allclose(back.actions[0], reverse_action(rm.edge_actions[4]))
+    np.testing.assert_allclose(back.actions[2], [0.2, 0.3, 0.0, 0.1])
+
+
+def test_directed_edges_are_respected():
+    rm = toy([(0, 1), (1, 2), (2, 0)], 3, directed=True)
+    assert [p.nodes for p in plan_paths(rm, at(0), at(2))] == [(0, 1, 2)]
+    (p,) = plan_paths(rm, at(2), at(1))
+    assert p.nodes == (2, 0, 1)
+    np.testing.assert_allclose(p.actions, rm.edge_actions[[2, 0]])
+    assert plan_paths(toy([(0, 1)], 2, directed=True), at(1), at(0)) == []
+
+
+def test_no_path_start_equals_goal_and_empty_roadmap():
+    rm = toy([(0, 1), (2, 3)], 4)
+    assert plan_paths(rm, at(0), at(3)) == []
+    (same,) = plan_paths(rm, at(2), at(2) + 0.2)
+    assert same.nodes == (2,) and same.actions.shape == (0, 4) and same.latents.shape == (1, 2)
+    assert plan_paths(toy([], 0), np.zeros(2), np.zeros(2)) == []
+
+
+def test_max_plans_caps_and_keeps_the_first_in_order():
+    # a ladder of 4 diamonds in series: 2**4 shortest paths
+    edges = []
+    for i in range(4):
+        a, b, c, d = 3 * i, 3 * i + 1, 3 * i + 2, 3 * i + 3
+        edges += [(a, b), (a, c), (b, d), (c, d)]
+    rm = toy(edges, 13)
+    everything = plan_paths(rm, at(0), at(12))
+    assert len(everything) == 16
+    assert [p.nodes for p in plan_paths(rm, at(0), at(12), max_plans=5)] == [
+        p.nodes for p in everything[:5]]
+    with pytest.raises(ValueError, match="max_plans"):
+        plan_paths(rm, at(0), at(12), max_plans=0)
+
+
+def test_nearest_node_is_l1():
+    rm = Roadmap(False, 1, 0.0, np.array([[3.0, 0.0], [2.0, 2.0]], dtype=np.float32),
+                 [np.array([0]), np.array([1])], np.zeros((0, 2), np.int64),
+                 np.zeros((0, 4), np.float32), np.zeros(0, np.int64))
+    # from the origin: L1 distances 3 vs 4 pick node 0, L2 (9 vs 8) would pick node 1
+    assert nearest_node(rm, np.zeros(2)) == 0
+
+
+@pytest.mark.parametrize("bad", [np.zeros(3), np.zeros((1, 2)), np.array([np.nan, 0.0]),
+                                 np.array(["a", "b"])])
+def test_bad_latents_are_refused(bad):
+    rm = toy(DIAMOND, 5)
+    with pytest.raises(ValueError, match="z_start"):
+        plan_paths(rm, bad, at(0))
+    with pytest.raises(ValueError, match="z_goal"):
+        plan_paths(rm, at(0), bad)
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(1, 9), st.booleans(), st.integers(1, 6))
+def test_matches_networkx_all_shortest_paths(seed, n, directed, cap):
+    rng = np.random.default_rng(seed)
+    g = (nx.gnp_random_graph(n, 0.35, seed=int(seed % 1000), directed=directed))
+    edges = sorted(g.edges()) if directed else sorted(tuple(sorted(e)) for e in g.edges())
+    rm = toy(edges, n, directed=directed)
+    s, t = (int(v) for v in rng.integers(0, n, size=2))
+    plans = plan_paths(rm, at(s), at(t), max_plans=cap)
+    try:
+        want = sorted(tuple(p) for p in nx.all_shortest_paths(rm.graph(), s, t))
+    except nx.NetworkXNoPath:
+        want = []
+    assert [p.nodes for p in plans] == want[:cap]
+    for p in plans:
+        for (u, v), act in zip(zip(p.nodes, p.nodes[1:], strict=False), p.actions, strict=True):
+            e = edges.index((u, v)) if (u, v) in edges else edges.index((v, u))
+            fwd = rm.edge_actions[e]
+            np.testing.assert_allclose(act, fwd if edges[e] == (u, v) else reverse_action(fwd))

@@ -1,0 +1,101 @@
+"""Shortest-path planning on a Latent Space Roadmap.
+
+Start and goal latents snap to their L1-nearest nodes; every shortest path by hop count
+between them is a plan (latent plan, oriented action plan, node compositions). Paths come
+in lexicographic order of their node ids, enumerated directly in that order so the
+``max_plans`` cap bounds the work even when there are exponentially many paths.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import networkx as nx
+import numpy as np
+
+from worker.roadmap import Roadmap, reverse_action
+
+
+@dataclass(frozen=True)
+class Plan:
+    """One plan: nodes start -> goal, their centroids, the actions between them."""
+
+    nodes: tuple[int, ...]
+    latents: np.ndarray
+    actions: np.ndarray
+    compositions: tuple[np.ndarray, ...]
+
+
+def _check_z(roadmap: Roadmap, z: np.ndarray, name: str) -> np.ndarray:
+    z = np.asarray(z)
+    d = roadmap.centroids.shape[1] if roadmap.centroids.ndim == 2 else None
+    if z.ndim != 1 or (d is not None and z.shape[0] != d):
+        raise ValueError(f"{name} must have shape ({d},), got {z.shape}")
+    if z.dtype.kind not in "fiu" or not np.isfinite(z).all():
+        raise ValueError(f"{name} must hold finite real numbers")
+    return z.astype(np.float64)
+
+
+def nearest_node(roadmap: Roadmap, z: np.ndarray) -> int:
+    """Index of the centroid nearest to z in L1 (cityblock) distance, lowest id on ties."""
+    z = _check_z(roadmap, z, "z")
+    if len(roadmap.centroids) == 0:
+        raise ValueError("the roadmap has no nodes")
+    return int(np.argmin(np.abs(roadmap.centroids.astype(np.float64) - z).sum(axis=1)))
+
+
+def _shortest_paths(g: nx.Graph, start: int, goal: int, cap: int) -> list[list[int]]:
+    """Up to ``cap`` shortest paths start -> goal, in lexicographic order of node ids."""
+    if start == goal:
+        return [[start]]
+    back = g.reverse(copy=False) if g.is_directed() else g
+    dist = nx.single_source_shortest_path_length(back, goal)  # hops to the goal
+    if start not in dist:
+        return []
+    succ = g.successors if g.is_directed() else g.neighbors
+
+    def steps(u: int):  # neighbours one hop closer to the goal, in id order
+        return iter(sorted(v for v in succ(u) if dist.get(v) == dist[u] - 1))
+
+    paths: list[list[int]] = []
+    path, stack = [start], [steps(start)]
+    while stack and len(paths) < cap:
+        nxt = next(stack[-1], None)
+        if nxt is None:
+            stack.pop()
+            path.pop()
+        elif nxt == goal:
+            paths.append([*path, nxt])
+        else:
+            path.append(nxt)
+            stack.append(steps(nxt))
+    return paths
+
+
+def plan_paths(roadmap: Roadmap, z_start: np.ndarray, z_goal: np.ndarray, *,
+               max_plans: int = 100) -> list[Plan]:
+    """All shortest plans between the nodes nearest to z_start and z_goal (at most
+    max_plans, deterministic order); an empty list when there is no path or no node."""
+    if isinstance(max_plans, bool) or not isinstance(max_plans, (int, np.integer)) \
+            or max_plans < 1:
+        raise ValueError(f"max_plans must be an integer >= 1, got {max_plans!r}")
+    z_start = _check_z(roadmap, z_start, "z_start")
+    z_goal = _check_z(roadmap, z_goal, "z_goal")
+    if len(roadmap.centroids) == 0:
+        return []
+    start, goal = nearest_node(roadmap, z_start), nearest_node(roadmap, z_goal)
+    g = roadmap.graph()
+    plans = []
+    for path in _shortest_paths(g, start, goal, int(max_plans)):
+        acts = np.zeros((len(path) - 1, 4), dtype=np.float32)
+        for i, (u, v) in enumerate(zip(path, path[1:], strict=False)):
+            data = g.edges[u, v]
+            act = np.asarray(data["action"], dtype=np.float32)
+            acts[i] = act if g.is_directed() or data["src"] == u else reverse_action(act)
+        plans.append(Plan(
+            nodes=tuple(int(p) for p in path),
+            latents=roadmap.centroids[path].copy(),
+            actions=acts,
+            compositions=tuple(roadmap.compositions[p] for p in path),
+        ))
+    return plans
