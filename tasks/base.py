@@ -1,0 +1,103 @@
+"""The task contract: true states, rules as a transition function, and a renderer.
+
+A task is a small, fully known world. Its states are enumerated once and numbered; the
+transition function ``apply`` decides whether a pick-and-place action u = (p_x, p_y, r_x,
+r_y) in grid coordinates maps one state to another. Rendering is kept apart from the rules
+(as in Gymnasium's ``Env``) and is deterministic for a seed.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections import deque
+from functools import cached_property
+
+import numpy as np
+
+from enslsr.errors import ConfigError
+
+State = tuple[int, ...]
+Action = tuple[int, int, int, int]
+
+
+class Task(ABC):
+    """A simulated manipulation task with a known transition function."""
+
+    name: str = ""
+    directed: bool = False
+    grid_shape: tuple[int, int] = (0, 0)  # (columns, rows) of the action grid
+
+    @abstractmethod
+    def _enumerate(self) -> list[State]:
+        """Every legal state, in a fixed order."""
+
+    @abstractmethod
+    def actions(self, state: State) -> list[Action]:
+        """Every action that is legal in ``state``."""
+
+    @abstractmethod
+    def apply(self, state: State, action: Action) -> State | None:
+        """The state ``action`` leads to, or None when the rules forbid it."""
+
+    @abstractmethod
+    def render(self, state: State, rng: np.random.Generator, size: int = 64) -> np.ndarray:
+        """An RGB uint8 image (size, size, 3) of ``state`` under random nuisance factors."""
+
+    @abstractmethod
+    def cell_center(self, x: float, y: float) -> tuple[float, float]:
+        """Image position (u, v) in [0, 1] (u right, v down) of grid cell (x, y)."""
+
+    @cached_property
+    def states(self) -> tuple[State, ...]:
+        return tuple(self._enumerate())
+
+    @cached_property
+    def _index(self) -> dict[State, int]:
+        return {s: i for i, s in enumerate(self.states)}
+
+    @property
+    def n_states(self) -> int:
+        return len(self.states)
+
+    def state_id(self, state: State) -> int:
+        try:
+            return self._index[tuple(state)]
+        except KeyError:
+            raise ConfigError(f"{state!r} is not a legal {self.name} state") from None
+
+    def discretize(self, action: np.ndarray) -> Action:
+        """Round a (mean) action to grid cells, clipped to the grid, as the LSR code does."""
+        a = np.asarray(action, dtype=float).reshape(4)
+        cols, rows = self.grid_shape
+        hi = np.array([cols - 1, rows - 1, cols - 1, rows - 1], dtype=float)
+        r = np.clip(np.rint(np.nan_to_num(a, nan=-1.0)), 0, hi).astype(int)
+        return (int(r[0]), int(r[1]), int(r[2]), int(r[3]))
+
+    def apply_id(self, state_id: int, action: np.ndarray) -> int | None:
+        """``apply`` on state ids with a real-valued action (discretized first)."""
+        nxt = self.apply(self.states[state_id], self.discretize(action))
+        return None if nxt is None else self._index[nxt]
+
+    @cached_property
+    def successors(self) -> tuple[tuple[int, ...], ...]:
+        """For each state id, the ids one legal action away."""
+        return tuple(
+            tuple(sorted({self._index[self.apply(s, a)] for a in self.actions(s)}))
+            for s in self.states
+        )
+
+    @cached_property
+    def reachability(self) -> np.ndarray:
+        """Boolean matrix R[s, g]: g can be reached from s (s itself included)."""
+        n = self.n_states
+        reach = np.zeros((n, n), dtype=bool)
+        for s in range(n):
+            seen = {s}
+            todo = deque([s])
+            while todo:
+                for t in self.successors[todo.popleft()]:
+                    if t not in seen:
+                        seen.add(t)
+                        todo.append(t)
+            reach[s, list(seen)] = True
+        return reach

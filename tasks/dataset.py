@@ -1,0 +1,204 @@
+"""Datasets of tuples (O_i, O_j, a, u), observations stored once, true states kept apart.
+
+On disk a dataset is a folder:
+
+- ``observations.npy``  uint8 (N, S, S, 3), every training observation once;
+- ``tuples.npz``        ``i``, ``j`` (observation indices), ``a`` (1 = action), ``u`` (T, 4);
+- ``holdout.npy``       uint8 (H, S, S, 3), observations no member trains on;
+- ``states.npz``        true state ids of both, read by evaluation only;
+- ``manifest.json``     task, sizes, seed, mix, and a content fingerprint.
+
+Each tuple renders two fresh observations (as in the paper, where every tuple carries two
+images). With probability ``action_fraction`` a tuple applies a uniformly chosen legal
+action to a uniformly chosen state (a = 1); otherwise both images show the same state under
+different nuisance factors (a = 0).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from enslsr.errors import ConfigError, DatasetError
+from enslsr.seeding import make_rng
+from tasks import Task, get_task
+
+FORMAT = "enslsr.dataset"
+VERSION = 1
+DEFAULT_TUPLES = {"stacking": 2500, "harvesting": 5000}
+DEFAULT_HOLDOUT = 1000
+DEFAULT_ACTION_FRACTION = 0.7
+
+
+@dataclass
+class Dataset:
+    task: Task
+    observations: np.ndarray  # (N, S, S, 3) uint8
+    i: np.ndarray  # (T,) int64
+    j: np.ndarray  # (T,) int64
+    a: np.ndarray  # (T,) uint8
+    u: np.ndarray  # (T, 4) float32
+    holdout: np.ndarray  # (H, S, S, 3) uint8
+    manifest: dict
+    _states: dict | None = None
+    path: Path | None = None
+
+    @property
+    def fingerprint(self) -> str:
+        return self.manifest["fingerprint"]
+
+    @property
+    def n_tuples(self) -> int:
+        return len(self.i)
+
+    def states(self) -> tuple[np.ndarray, np.ndarray]:
+        """True state ids of (observations, holdout). For evaluation only."""
+        if self._states is None:
+            if self.path is None:
+                raise DatasetError("this dataset has no true states attached")
+            with np.load(self.path / "states.npz") as f:
+                self._states = {"observations": f["observations"], "holdout": f["holdout"]}
+        return self._states["observations"], self._states["holdout"]
+
+
+def fingerprint(task: str, observations, i, j, a, u, holdout) -> str:
+    h = hashlib.sha256(f"{FORMAT}/{VERSION}/{task}".encode())
+    for arr in (observations, i, j, a, u, holdout):
+        arr = np.ascontiguousarray(arr)
+        h.update(f"{arr.dtype.str}{arr.shape}".encode())
+        h.update(memoryview(arr).cast("B"))
+    return h.hexdigest()[:32]
+
+
+def generate(
+    task: str | Task,
+    n_tuples: int | None = None,
+    n_holdout: int = DEFAULT_HOLDOUT,
+    *,
+    seed: int,
+    size: int = 64,
+    action_fraction: float = DEFAULT_ACTION_FRACTION,
+    progress: bool = False,
+) -> Dataset:
+    """Render a dataset for ``task``; the same arguments give the same bytes."""
+    task = get_task(task) if isinstance(task, str) else task
+    n_tuples = DEFAULT_TUPLES[task.name] if n_tuples is None else n_tuples
+    for name, value, lo in (("tuples", n_tuples, 1), ("holdout", n_holdout, 2)):
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < lo:
+            raise ConfigError(f"--{name} must be an integer >= {lo}, got {value!r}")
+    if not 0.0 <= action_fraction <= 1.0:
+        raise ConfigError(f"action_fraction must be in [0, 1], got {action_fraction!r}")
+    rng = make_rng(seed)
+    n_act = int(round(n_tuples * action_fraction))
+    flags = rng.permutation(np.r_[np.ones(n_act, np.uint8), np.zeros(n_tuples - n_act, np.uint8)])
+    movable = [s for s in range(task.n_states) if task.actions(task.states[s])]
+    obs = np.empty((2 * n_tuples, size, size, 3), np.uint8)
+    obs_states = np.empty(2 * n_tuples, np.int64)
+    u = np.zeros((n_tuples, 4), np.float32)
+    it = range(n_tuples)
+    if progress:
+        from tqdm import tqdm
+
+        it = tqdm(it, desc=f"render {task.name}", unit="tuple")
+    for t in it:
+        if flags[t]:
+            s = int(movable[rng.integers(len(movable))])
+            acts = task.actions(task.states[s])
+            act = acts[int(rng.integers(len(acts)))]
+            s2 = task.state_id(task.apply(task.states[s], act))
+            u[t] = act
+        else:
+            s = s2 = int(rng.integers(task.n_states))
+        for k, st in ((2 * t, s), (2 * t + 1, s2)):
+            obs[k] = task.render(task.states[st], rng, size)
+            obs_states[k] = st
+    hold_states = rng.integers(task.n_states, size=n_holdout).astype(np.int64)
+    holdout = np.stack([task.render(task.states[s], rng, size) for s in hold_states])
+    i = np.arange(0, 2 * n_tuples, 2, dtype=np.int64)
+    j = i + 1
+    manifest = {
+        "format": FORMAT,
+        "version": VERSION,
+        "task": task.name,
+        "seed": int(seed),
+        "size": int(size),
+        "tuples": int(n_tuples),
+        "action_tuples": int(n_act),
+        "action_fraction": float(action_fraction),
+        "observations": int(len(obs)),
+        "holdout": int(n_holdout),
+        "fingerprint": fingerprint(task.name, obs, i, j, flags, u, holdout),
+    }
+    states = {"observations": obs_states, "holdout": hold_states}
+    return Dataset(task, obs, i, j, flags, u, holdout, manifest, states)
+
+
+def save(ds: Dataset, out: str | Path) -> Path:
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    obs_states, hold_states = ds.states()
+    np.save(out / "observations.npy", ds.observations)
+    np.save(out / "holdout.npy", ds.holdout)
+    np.savez(out / "tuples.npz", i=ds.i, j=ds.j, a=ds.a, u=ds.u)
+    np.savez(out / "states.npz", observations=obs_states, holdout=hold_states)
+    (out / "manifest.json").write_text(json.dumps(ds.manifest, indent=2) + "\n")
+    ds.path = out
+    return out
+
+
+def load(path: str | Path, *, verify: bool = True) -> Dataset:
+    """Load a dataset folder; with ``verify`` the content must match its fingerprint."""
+    path = Path(path)
+    mpath = path / "manifest.json"
+    if not mpath.is_file():
+        raise DatasetError(f"{path} is not a dataset folder (no manifest.json); make one with "
+                           "`enslsr data`")
+    try:
+        manifest = json.loads(mpath.read_text())
+        if manifest.get("format") != FORMAT or manifest.get("version") != VERSION:
+            raise DatasetError(f"{mpath}: unknown dataset format {manifest.get('format')!r} "
+                               f"version {manifest.get('version')!r}")
+        task = get_task(manifest["task"])
+        obs = np.load(path / "observations.npy", allow_pickle=False)
+        holdout = np.load(path / "holdout.npy", allow_pickle=False)
+        with np.load(path / "tuples.npz", allow_pickle=False) as f:
+            i, j, a, u = (f[k] for k in ("i", "j", "a", "u"))
+    except DatasetError:
+        raise
+    except (OSError, ValueError, KeyError, json.JSONDecodeError, ConfigError) as e:
+        raise DatasetError(f"{path}: unreadable dataset ({e})") from e
+    if verify:
+        got = fingerprint(task.name, obs, i, j, a, u, holdout)
+        if got != manifest["fingerprint"]:
+            raise DatasetError(f"{path}: content fingerprint {got} does not match the manifest's "
+                               f"{manifest['fingerprint']}; the dataset was changed or is corrupt")
+    return Dataset(task, obs, i, j, a, u, holdout, manifest, None, path)
+
+
+def preview(ds: Dataset, out: str | Path, *, n: int = 12, seed: int = 0, scale: int = 2) -> Path:
+    """A contact sheet of ``n`` sample tuples (O_i | O_j with a and u) for a person to check."""
+    from PIL import Image, ImageDraw
+
+    rng = make_rng(seed)
+    picks = rng.choice(ds.n_tuples, size=min(n, ds.n_tuples), replace=False)
+    s = ds.observations.shape[1] * scale
+    cols = 3
+    rows = -(-len(picks) // cols)
+    cell_w, cell_h = 2 * s + 12, s + 16
+    sheet = Image.new("RGB", (cols * cell_w, rows * cell_h), (255, 255, 255))
+    draw = ImageDraw.Draw(sheet)
+    for k, t in enumerate(picks):
+        x0, y0 = (k % cols) * cell_w, (k // cols) * cell_h
+        for m, idx in enumerate((ds.i[t], ds.j[t])):
+            im = Image.fromarray(ds.observations[idx]).resize((s, s), Image.NEAREST)
+            sheet.paste(im, (x0 + m * (s + 2), y0))
+        label = f"a=1 u={tuple(int(v) for v in ds.u[t])}" if ds.a[t] else "a=0 (no action)"
+        draw.text((x0 + 2, y0 + s + 2), label, fill=(0, 0, 0))
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    sheet.save(out)
+    return out
