@@ -1,0 +1,162 @@
+"""One ensemble member, an S-LSR: a mapping module plus its latent space roadmap.
+
+``build_slsr`` encodes every dataset observation with the trained encoder (latent means),
+builds the roadmap from the action tuples and returns the member; ``SLSR.plan`` encodes a
+start and a goal image, finds all shortest paths between their nearest nodes and decodes
+the latent plan into images. Artifacts are checksummed and loaded weights-only.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from enslsr.errors import ArtifactError, InputError
+from tasks.dataset import Dataset
+from worker import artifact
+from worker.model import VAE, ModelConfig, to_tensor
+from worker.planner import Plan, plan_paths
+from worker.roadmap import Roadmap, RoadmapConfig, build_roadmap
+from worker.train import TrainConfig
+
+ENCODE_BATCH = 512
+
+
+@dataclass(frozen=True)
+class VisualPlan:
+    """A visual action plan: the latent plan, its actions, compositions and decoded images."""
+
+    plan: Plan
+    images: np.ndarray | None  # (k + 1, S, S, 3) uint8, or None when not decoded
+
+    @property
+    def actions(self) -> np.ndarray:
+        return self.plan.actions
+
+
+def load_mapping(path: str | Path) -> tuple[VAE, dict]:
+    """A trained mapping module and its manifest, from ``mapping.pt``."""
+    data = artifact.read(path, "mapping")
+    return _model_from(data, path), data["manifest"]
+
+
+def _model_from(data: dict, path) -> VAE:
+    try:
+        cfg = TrainConfig.from_dict(data["manifest"]["config"]).model
+        model = VAE(cfg)
+        model.load_state_dict(data["state_dict"])
+    except (KeyError, TypeError, RuntimeError) as e:
+        raise ArtifactError(f"{path}: the weights do not fit the recorded model ({e})") from e
+    model.eval()
+    return model
+
+
+class SLSR:
+    """A single Latent Space Roadmap system {xi, G, omega}."""
+
+    def __init__(self, model: VAE, roadmap: Roadmap, manifest: dict) -> None:
+        self.model = model
+        self.roadmap = roadmap
+        self.manifest = manifest
+
+    @property
+    def cfg(self) -> ModelConfig:
+        return self.model.cfg
+
+    @property
+    def fingerprint(self) -> str:
+        return self.manifest["dataset_fingerprint"]
+
+    @property
+    def name(self) -> str:
+        return f"m{self.manifest['member']:02d}-c{self.roadmap.cmax}"
+
+    def check_images(self, images: np.ndarray, what: str = "image") -> np.ndarray:
+        """Validate a batch (N, S, S, 3) uint8 or a single (S, S, 3) image; return a batch."""
+        arr = np.asarray(images)
+        if arr.ndim == 3:
+            arr = arr[None]
+        s = self.cfg.image_size
+        if arr.dtype != np.uint8:
+            raise InputError(f"{what} must be uint8 RGB, got dtype {arr.dtype}")
+        if arr.ndim != 4 or arr.shape[1:] != (s, s, 3):
+            raise InputError(f"{what} must have shape ({s}, {s}, 3), got {arr.shape[1:]}")
+        return arr
+
+    @torch.no_grad()
+    def encode(self, images: np.ndarray) -> np.ndarray:
+        """Latent means (N, d) float32 of uint8 images (N, S, S, 3)."""
+        arr = self.check_images(images)
+        out = [self.model.encode(to_tensor(arr[k : k + ENCODE_BATCH]))[0]
+               for k in range(0, len(arr), ENCODE_BATCH)]
+        return torch.cat(out).numpy().astype(np.float32)
+
+    @torch.no_grad()
+    def decode(self, z: np.ndarray) -> np.ndarray:
+        x = self.model.decode(torch.as_tensor(np.asarray(z, np.float32)))
+        return (x.permute(0, 2, 3, 1).clamp(0, 1).numpy() * 255 + 0.5).astype(np.uint8)
+
+    def plan_latent(self, z_start, z_goal, *, max_plans: int = 100) -> list[Plan]:
+        return plan_paths(self.roadmap, z_start, z_goal, max_plans=max_plans)
+
+    def plan(self, start: np.ndarray, goal: np.ndarray, *, decode: bool = True,
+             max_plans: int = 100) -> list[VisualPlan]:
+        """All shortest visual action plans from ``start`` to ``goal`` ([] when there is none)."""
+        z = self.encode(np.stack([self.check_images(start, "start")[0],
+                                  self.check_images(goal, "goal")[0]]))
+        plans = self.plan_latent(z[0], z[1], max_plans=max_plans)
+        return [VisualPlan(p, self.decode(p.latents) if decode else None) for p in plans]
+
+    def save(self, path: str | Path) -> Path:
+        return artifact.write(path, "slsr", {
+            "manifest": self.manifest,
+            "state_dict": self.model.state_dict(),
+            "roadmap": {k: (torch.as_tensor(v) if isinstance(v, np.ndarray) else v)
+                        for k, v in self.roadmap.to_arrays().items()},
+        })
+
+    @classmethod
+    def load(cls, path: str | Path, *, dataset_fingerprint: str | None = None) -> SLSR:
+        """Load an S-LSR; with ``dataset_fingerprint`` refuse one built on other data."""
+        data = artifact.read(path, "slsr")
+        manifest = data.get("manifest", {})
+        if dataset_fingerprint is not None and manifest.get("dataset_fingerprint") != (
+            dataset_fingerprint
+        ):
+            raise ArtifactError(f"{path} was built on dataset {manifest.get('dataset_fingerprint')}"
+                                f", not on {dataset_fingerprint}")
+        try:
+            arrays = {k: (v.numpy() if isinstance(v, torch.Tensor) else v)
+                      for k, v in data["roadmap"].items()}
+            roadmap = Roadmap.from_arrays(arrays)
+        except (KeyError, ValueError, TypeError) as e:
+            raise ArtifactError(f"{path}: malformed roadmap ({e})") from e
+        return cls(_model_from(data, path), roadmap, manifest)
+
+
+def build_slsr(mapping_path: str | Path, ds: Dataset, *, cmax: int,
+               min_node_size: int = 1) -> SLSR:
+    """Build the S-LSR of one mapping module at ``cmax`` on all of the dataset's tuples."""
+    model, manifest = load_mapping(mapping_path)
+    if manifest["dataset_fingerprint"] != ds.fingerprint:
+        raise ArtifactError(f"{mapping_path} was trained on dataset "
+                            f"{manifest['dataset_fingerprint']}, not on {ds.fingerprint}")
+    member = SLSR(model, None, dict(manifest))  # type: ignore[arg-type]
+    latents = member.encode(ds.observations)
+    act = ds.a.astype(bool)
+    pairs = np.stack([ds.i[act], ds.j[act]], axis=1)
+    member.roadmap = build_roadmap(
+        latents, np.arange(len(latents), dtype=np.int64), pairs, ds.u[act],
+        directed=ds.task.directed,
+        config=RoadmapConfig(cmax=cmax, min_node_size=min_node_size),
+    )
+    member.manifest.update({"cmax": int(cmax), "min_node_size": int(min_node_size),
+                            "nodes": len(member.roadmap.centroids),
+                            "edges": int(len(member.roadmap.edges)),
+                            "threshold": float(member.roadmap.threshold),
+                            "mapping_id": f"{manifest['dataset_fingerprint'][:8]}-"
+                                          f"m{manifest['member']:02d}-s{manifest['member_seed']}"})
+    return member

@@ -1,0 +1,231 @@
+"""Training one mapping module: VAE loss + the LSR contrastive action term.
+
+Loss per tuple batch (LSR-NOTES.md): reconstruction (half the summed squared error per
+image) + beta * KL (beta annealed 0 -> beta_max over the first ``beta_warmup`` of training)
++ gamma * contrastive, where a = 0 pairs are pulled together (L1 distance of the two
+latent samples) and a = 1 pairs pushed beyond the minimum distance d_m (hinge). d_m grows by
+``dm_step`` every ``dm_every`` epochs while the epoch's gap (smallest action-pair distance
+minus largest no-action-pair distance) is not positive. Each member trains on its own
+random ``subset`` of the tuples with its own seed; the rest is its validation split.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from enslsr.errors import ArtifactError, ConfigError
+from enslsr.seeding import make_rng
+from tasks.dataset import Dataset
+from worker import artifact
+from worker.model import VAE, ModelConfig, to_tensor
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Hyperparameters of one member's training, each with a default sized for 2 CPU cores."""
+
+    epochs: int = 60  # passes over the member's tuples
+    batch_size: int = 64  # tuples per step (two images each)
+    lr: float = 1e-3  # Adam learning rate
+    lr_drop_at: float = 0.75  # fraction of training after which the rate is divided by 10
+    beta_max: float = 2.0  # final KL weight
+    beta_warmup: float = 0.4  # fraction of training over which beta rises from 0
+    gamma: float = 100.0  # weight of the contrastive action term
+    dm_step: float = 0.1  # growth of the minimum action distance d_m
+    dm_every: int = 1  # epochs between d_m updates
+    subset: float = 0.85  # fraction of tuples this member trains on
+    model: ModelConfig = field(default_factory=lambda: ModelConfig(width=16))
+
+    def __post_init__(self) -> None:
+        if self.epochs < 1 or self.batch_size < 2 or self.dm_every < 1:
+            raise ConfigError(f"epochs, batch_size, dm_every must be positive; got {self}")
+        if not 0.0 < self.subset <= 1.0:
+            raise ConfigError(f"--subset must be in (0, 1], got {self.subset}")
+        if self.lr <= 0 or self.gamma < 0 or self.beta_max < 0:
+            raise ConfigError(f"lr must be > 0, gamma and beta_max >= 0; got {self}")
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["model"] = self.model.to_dict()
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> TrainConfig:
+        d = dict(d)
+        return cls(model=ModelConfig(**d.pop("model")), **d)
+
+
+def member_seed(seed: int, member: int) -> int:
+    """A member's own seed, derived from the ensemble seed and its index."""
+    return int(np.random.SeedSequence([int(seed), int(member)]).generate_state(1)[0])
+
+
+def split_tuples(n_tuples: int, subset: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """(train, validation) tuple indices: a random ``subset`` fraction and the rest."""
+    perm = make_rng(seed).permutation(n_tuples)
+    k = max(1, int(round(subset * n_tuples)))
+    return np.sort(perm[:k]), np.sort(perm[k:])
+
+
+def loss_terms(model: VAE, x1, x2, a, dm: float):
+    """Per-batch mean of the reconstruction, KL and contrastive terms, and pair distances."""
+    x = torch.cat([x1, x2])
+    xh, mu, logvar, z = model(x)
+    n = x.shape[0]
+    recon = 0.5 * F.mse_loss(xh, x, reduction="sum") / n
+    kl = -0.5 * torch.sum(1 + logvar - mu.pow(2) - logvar.exp()) / n
+    z1, z2 = z.chunk(2)
+    dist = (z1 - z2).abs().sum(dim=1)
+    act = a.bool()
+    contrast = torch.where(act, F.relu(dm - dist), dist).mean()
+    return recon, kl, contrast, dist.detach(), act
+
+
+def _beta(cfg: TrainConfig, epoch: int) -> float:
+    warm = max(cfg.beta_warmup * cfg.epochs, 1e-9)
+    return cfg.beta_max * min(1.0, epoch / warm)
+
+
+def train_member(
+    ds: Dataset,
+    out: str | Path,
+    *,
+    member: int,
+    seed: int,
+    cfg: TrainConfig = TrainConfig(),
+    progress: bool = True,
+    max_epochs_this_call: int | None = None,
+) -> Path:
+    """Train (or resume) one member into ``out``; return the path of its ``mapping.pt``.
+
+    A checkpoint is written after every epoch, so an interrupted run resumes where it
+    stopped. ``max_epochs_this_call`` stops early on purpose (tests of resuming).
+    """
+    out = Path(out)
+    final = out / "mapping.pt"
+    if final.exists():
+        return final
+    if ds.observations.shape[1] != cfg.model.image_size:
+        raise ConfigError(f"dataset images are {ds.observations.shape[1]} px but the model "
+                          f"expects {cfg.model.image_size}")
+    mseed = member_seed(seed, member)
+    torch.manual_seed(mseed)
+    train_idx, val_idx = split_tuples(ds.n_tuples, cfg.subset, mseed)
+    model = VAE(cfg.model)
+    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
+    state = {"epoch": 0, "dm": 0.0, "elapsed": 0.0, "history": []}
+    ckpt = out / "checkpoint.pt"
+    if ckpt.exists():
+        state = _resume(ckpt, ds, cfg, mseed, model, opt)
+    images = torch.as_tensor(ds.observations)
+    i_all, j_all = torch.as_tensor(ds.i), torch.as_tensor(ds.j)
+    a_all = torch.as_tensor(ds.a)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=cfg.epochs, initial=state["epoch"], desc=f"member {member}", unit="ep")
+    gen = torch.Generator().manual_seed(mseed)
+    done_now = 0
+    while state["epoch"] < cfg.epochs:
+        if max_epochs_this_call is not None and done_now >= max_epochs_this_call:
+            break
+        t0 = time.perf_counter()
+        epoch = state["epoch"]
+        for g in opt.param_groups:
+            g["lr"] = cfg.lr * (0.1 if epoch >= cfg.lr_drop_at * cfg.epochs else 1.0)
+        beta = _beta(cfg, epoch)
+        gen.manual_seed(mseed + 7919 * (epoch + 1))  # resumable: the order depends on the epoch
+        torch.manual_seed(mseed + 104729 * (epoch + 1))
+        order = torch.as_tensor(train_idx)[torch.randperm(len(train_idx), generator=gen)]
+        sums = np.zeros(3)
+        min_act, max_noact = np.inf, -np.inf
+        model.train()
+        for b in range(0, len(order), cfg.batch_size):
+            idx = order[b : b + cfg.batch_size]
+            x1 = to_tensor(images[i_all[idx]])
+            x2 = to_tensor(images[j_all[idx]])
+            recon, kl, contrast, dist, act = loss_terms(model, x1, x2, a_all[idx], state["dm"])
+            loss = recon + beta * kl + cfg.gamma * contrast
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            sums += len(idx) * np.array([recon.item(), kl.item(), contrast.item()])
+            if act.any():
+                min_act = min(min_act, dist[act].min().item())
+            if (~act).any():
+                max_noact = max(max_noact, dist[~act].max().item())
+        gap = min_act - max_noact
+        if gap <= 0 and (epoch + 1) % cfg.dm_every == 0:
+            state["dm"] += cfg.dm_step
+        rec, kl_, con = (sums / len(order)).tolist()
+        state["history"].append({"epoch": epoch + 1, "recon": rec, "kl": kl_, "contrast": con,
+                                 "dm": state["dm"], "gap": gap, "beta": beta})
+        state["epoch"] = epoch + 1
+        state["elapsed"] += time.perf_counter() - t0
+        done_now += 1
+        _checkpoint(ckpt, ds, cfg, mseed, model, opt, state)
+        if bar is not None:
+            bar.set_postfix(recon=f"{rec:.1f}", kl=f"{kl_:.1f}", contrast=f"{con:.3f}",
+                            dm=f"{state['dm']:.1f}", gap=f"{gap:.2f}")
+            bar.update(1)
+    if bar is not None:
+        bar.close()
+    if state["epoch"] < cfg.epochs:
+        return ckpt
+    manifest = {
+        "member": int(member),
+        "seed": int(seed),
+        "member_seed": mseed,
+        "task": ds.task.name,
+        "dataset_fingerprint": ds.fingerprint,
+        "config": cfg.to_dict(),
+        "train_tuples": int(len(train_idx)),
+        "validation_tuples": int(len(val_idx)),
+        "training_time_s": round(state["elapsed"], 2),
+        "final": state["history"][-1],
+        "validation": validation_loss(model, ds, val_idx, state["dm"]),
+    }
+    artifact.write(final, "mapping", {"manifest": manifest, "state_dict": model.state_dict(),
+                                      "history": state["history"]})
+    ckpt.unlink(missing_ok=True)
+    return final
+
+
+@torch.no_grad()
+def validation_loss(model: VAE, ds: Dataset, idx: np.ndarray, dm: float) -> dict:
+    """Mean loss terms on the member's held-back tuples (latent means, no sampling)."""
+    if len(idx) == 0:
+        return {}
+    model.eval()
+    images = torch.as_tensor(ds.observations)
+    x1 = to_tensor(images[torch.as_tensor(ds.i[idx])])
+    x2 = to_tensor(images[torch.as_tensor(ds.j[idx])])
+    recon, kl, contrast, _, _ = loss_terms(model, x1, x2, torch.as_tensor(ds.a[idx]), dm)
+    return {"recon": recon.item(), "kl": kl.item(), "contrast": contrast.item()}
+
+
+def _checkpoint(path, ds, cfg, mseed, model, opt, state) -> None:
+    artifact.write(path, "checkpoint", {
+        "dataset_fingerprint": ds.fingerprint, "config": cfg.to_dict(), "member_seed": mseed,
+        "state_dict": model.state_dict(), "optimizer": opt.state_dict(), "state": state,
+    })
+
+
+def _resume(path, ds, cfg, mseed, model, opt) -> dict:
+    ck = artifact.read(path, "checkpoint")
+    if ck["dataset_fingerprint"] != ds.fingerprint:
+        raise ArtifactError(f"{path} was trained on dataset {ck['dataset_fingerprint']}, not "
+                            f"{ds.fingerprint}; delete it or use its dataset")
+    if ck["config"] != cfg.to_dict() or ck["member_seed"] != mseed:
+        raise ArtifactError(f"{path} was started with another configuration or seed; delete "
+                            "it to start over")
+    model.load_state_dict(ck["state_dict"])
+    opt.load_state_dict(ck["optimizer"])
+    return ck["state"]
