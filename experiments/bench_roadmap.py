@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from pathlib import Path
 
 import numpy as np
 from scipy.cluster.hierarchy import fcluster
@@ -122,6 +123,32 @@ def run_bench(latents: np.ndarray | None = None, obs_ids: np.ndarray | None = No
         "source": source, "points": int(len(latents)),
         "evaluations_published": int(published["evaluations"]),
     }
+
+
+DEFAULT_MODELS = Path("runs/stacking/models")
+
+
+def member_latent_map(models: str | Path | None = None):
+    """The latent map of a cached trained stacking member (2500 tuples), or None.
+
+    Returns (latents, obs_ids, pairs, actions, directed) like ``synthetic_latent_map``.
+    """
+    from tasks import dataset as D
+    from worker.slsr import SLSR, load_mapping
+
+    models = Path(models) if models is not None else DEFAULT_MODELS
+    mappings = sorted(models.glob("member-*/mapping.pt"))
+    info = models / "train.json"
+    if not mappings or not info.is_file():
+        return None
+    ds = D.load(json.loads(info.read_text())["data"])
+    if ds.task.name != "stacking" or ds.n_tuples != 2500:
+        return None
+    model, manifest = load_mapping(mappings[0])
+    latents = SLSR(model, None, manifest).encode(ds.observations)  # type: ignore[arg-type]
+    act = ds.a.astype(bool)
+    return (latents, np.arange(len(latents), dtype=np.int64),
+            np.stack([ds.i[act], ds.j[act]], axis=1), ds.u[act], False)
 
 
 def main(argv: list[str] | None = None) -> int:

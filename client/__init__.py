@@ -1,0 +1,1 @@
+"""Client side: rendering visual action plans (and, later, the Zenoh client)."""

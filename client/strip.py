@@ -1,0 +1,73 @@
+"""PNG strips of visual action plans, drawn like the paper's figures.
+
+Each row is one plan: the start image, the decoded images of the latent plan and the goal
+image. On every image that precedes an action the pick position is drawn as a ring and the
+place position as a dot, with an arrow between them.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+from PIL import Image, ImageDraw
+
+from tasks import Task
+
+PICK = (40, 110, 255)
+PLACE = (40, 200, 60)
+PAD = 6
+
+
+def _tile(img: np.ndarray, scale: int) -> Image.Image:
+    im = Image.fromarray(np.asarray(img, dtype=np.uint8))
+    return im.resize((im.width * scale, im.height * scale), Image.NEAREST)
+
+
+def draw_action(im: Image.Image, task: Task, action: np.ndarray) -> None:
+    """Mark pick (ring) and place (dot) of ``action`` on ``im`` in place."""
+    draw = ImageDraw.Draw(im)
+    w, h = im.size
+    px, py, rx, ry = task.discretize(action)
+    (pu, pv), (ru, rv) = task.cell_center(px, py), task.cell_center(rx, ry)
+    p, r = (pu * w, pv * h), (ru * w, rv * h)
+    rad = max(w // 14, 3)
+    draw.line([p, r], fill=(255, 255, 255), width=max(w // 80, 1))
+    draw.ellipse([p[0] - rad, p[1] - rad, p[0] + rad, p[1] + rad], outline=PICK,
+                 width=max(w // 50, 2))
+    d = rad * 0.6
+    draw.ellipse([r[0] - d, r[1] - d, r[0] + d, r[1] + d], fill=PLACE)
+
+
+def render_plans(task: Task, start: np.ndarray, goal: np.ndarray,
+                 plans: Sequence[tuple[np.ndarray, np.ndarray, str]], out: str | Path,
+                 *, scale: int = 2, max_rows: int = 6) -> Path:
+    """Write a PNG: one row per plan (images (k+1, S, S, 3), actions (k, 4), caption).
+
+    With no plans the strip shows start and goal and says that no plan was found.
+    """
+    s = np.asarray(start).shape[0] * scale
+    rows = list(plans)[:max_rows]
+    n_cols = max([2] + [len(imgs) + 2 for imgs, _, _ in rows])
+    width = n_cols * (s + PAD) + PAD
+    height = PAD + max(len(rows), 1) * (s + 2 * PAD + 12)
+    sheet = Image.new("RGB", (width, height), (250, 250, 250))
+    draw = ImageDraw.Draw(sheet)
+    if not rows:
+        sheet.paste(_tile(start, scale), (PAD, PAD + 12))
+        sheet.paste(_tile(goal, scale), (2 * PAD + s, PAD + 12))
+        draw.text((PAD, 2), "start -> goal: no plan found", fill=(160, 0, 0))
+    for r, (imgs, actions, caption) in enumerate(rows):
+        y = PAD + r * (s + 2 * PAD + 12)
+        draw.text((PAD, y), caption, fill=(0, 0, 0))
+        tiles = [_tile(start, scale)] + [_tile(im, scale) for im in imgs] + [_tile(goal, scale)]
+        for c, tile in enumerate(tiles):
+            k = c - 1  # action index leaving decoded image k
+            if 0 <= k < len(actions):
+                draw_action(tile, task, actions[k])
+            sheet.paste(tile, (PAD + c * (s + PAD), y + 12))
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    sheet.save(out)
+    return out

@@ -1,0 +1,121 @@
+"""The paper's evaluation protocol (DESIGN.md section 6).
+
+1000 start/goal pairs from the holdout set (for a directed task, only pairs whose goal is
+reachable). A plan is correct when its first node's state is the start's true state, its
+last node's the goal's, and every action maps each node's state to the next under the
+task's rules; a node's state is the majority true state of its composition. Reported as
+percentages: ``any`` (some returned plan correct), ``all`` (plans returned and every one
+correct), ``exists`` (plans returned). True states are read here and nowhere else.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from enslsr.errors import ConfigError
+from enslsr.seeding import make_rng
+from tasks import Task
+from worker.planner import Plan
+
+MAX_DRAWS = 200
+
+
+@dataclass(frozen=True)
+class Verdicts:
+    """Per query: was any plan correct, were all correct (and some returned), any returned."""
+
+    any: np.ndarray
+    all: np.ndarray
+    exists: np.ndarray
+
+    def summary(self) -> dict:
+        n = len(self.any)
+        pct = (lambda v: round(100.0 * float(np.mean(v)), 2)) if n else (lambda v: 0.0)
+        return {"pairs": n, "any": pct(self.any), "all": pct(self.all),
+                "exists": pct(self.exists)}
+
+
+def sample_pairs(task: Task, holdout_states: np.ndarray, n_pairs: int, *, seed: int) -> np.ndarray:
+    """``n_pairs`` distinct (start, goal) holdout index pairs, start != goal observation;
+    for a directed task only pairs whose goal state is reachable from the start state."""
+    if n_pairs < 1:
+        raise ConfigError(f"--pairs must be >= 1, got {n_pairs}")
+    rng = make_rng(seed)
+    n = len(holdout_states)
+    reach = task.reachability
+    chosen: dict[tuple[int, int], None] = {}
+    for _ in range(MAX_DRAWS):
+        cand = rng.integers(n, size=(4 * n_pairs, 2))
+        ok = cand[:, 0] != cand[:, 1]
+        if task.directed:
+            ok &= reach[holdout_states[cand[:, 0]], holdout_states[cand[:, 1]]]
+        for s, g in cand[ok]:
+            chosen.setdefault((int(s), int(g)))
+            if len(chosen) == n_pairs:
+                return np.array(list(chosen), dtype=np.int64)
+    raise ConfigError(f"the holdout set of {n} observations has fewer than {n_pairs} usable "
+                      "start/goal pairs; generate a larger --holdout")
+
+
+def node_states(compositions: Sequence[np.ndarray], obs_states: np.ndarray) -> np.ndarray:
+    """Majority true state of each node's composition (ties: the smallest state id)."""
+    out = np.empty(len(compositions), dtype=np.int64)
+    for k, comp in enumerate(compositions):
+        vals, counts = np.unique(obs_states[np.asarray(comp, dtype=np.int64)], return_counts=True)
+        out[k] = vals[np.argmax(counts)]
+    return out
+
+
+def plan_correct(task: Task, plan: Plan, states_of_nodes: np.ndarray, start: int,
+                 goal: int) -> bool:
+    """Whether ``plan`` takes the start's true state to the goal's under the task's rules."""
+    seq = states_of_nodes[list(plan.nodes)]
+    if seq[0] != start or seq[-1] != goal:
+        return False
+    return all(task.apply_id(int(s), u) == int(t) for s, t, u in zip(seq[:-1], seq[1:],
+                                                                    plan.actions))
+
+
+def judge_plan_sets(task: Task, plan_sets: Sequence[Sequence[tuple[Plan, np.ndarray]]],
+                    starts: np.ndarray, goals: np.ndarray) -> Verdicts:
+    """Judge each query's output set; every plan comes with its own member's node states."""
+    n = len(plan_sets)
+    v_any, v_all, v_exists = (np.zeros(n, dtype=bool) for _ in range(3))
+    for q, plans in enumerate(plan_sets):
+        ok = [plan_correct(task, p, ns, int(starts[q]), int(goals[q])) for p, ns in plans]
+        v_exists[q] = bool(ok)
+        v_any[q] = any(ok)
+        v_all[q] = bool(ok) and all(ok)
+    return Verdicts(v_any, v_all, v_exists)
+
+
+def member_plan_sets(slsr, holdout: np.ndarray, pairs: np.ndarray,
+                     *, max_plans: int = 100) -> list[list[Plan]]:
+    """Every query's plans from one member; the holdout is encoded once, not per query."""
+    z = slsr.encode(holdout)
+    cache: dict[tuple[int, int], list[Plan]] = {}
+    from worker.planner import nearest_node
+
+    nodes = np.array([nearest_node(slsr.roadmap, zz) for zz in z]) if len(
+        slsr.roadmap.centroids) else np.full(len(z), -1)
+    out = []
+    for s, g in pairs:
+        key = (int(nodes[s]), int(nodes[g]))
+        if key not in cache:
+            cache[key] = slsr.plan_latent(z[s], z[g], max_plans=max_plans)
+        out.append(cache[key])
+    return out
+
+
+def evaluate_single(slsr, ds, pairs: np.ndarray, *, max_plans: int = 100) -> dict:
+    """The paper's figures for one S-LSR on ``pairs`` of the dataset's holdout set."""
+    obs_states, hold_states = ds.states()
+    ns = node_states(slsr.roadmap.compositions, obs_states)
+    sets = member_plan_sets(slsr, ds.holdout, pairs, max_plans=max_plans)
+    verdicts = judge_plan_sets(ds.task, [[(p, ns) for p in plans] for plans in sets],
+                               hold_states[pairs[:, 0]], hold_states[pairs[:, 1]])
+    return {"task": ds.task.name, "method": "single", "member": slsr.name,
+            **verdicts.summary()}
