@@ -1,0 +1,205 @@
+"""Datasets of tuples: generation, the on-disk folder, fingerprints and the preview sheet."""
+
+from __future__ import annotations
+
+import json
+import re
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from enslsr.errors import ConfigError, DatasetError
+from tasks import TASKS
+from tasks import dataset as D
+
+ALL = sorted(TASKS)
+SIZE = 16
+ARRAYS = ("observations", "i", "j", "a", "u", "holdout")
+
+
+def small(task: str = "stacking", seed: int = 0, **kw) -> D.Dataset:
+    kw = {"n_tuples": 30, "n_holdout": 10, "size": SIZE, **kw}
+    return D.generate(task, kw.pop("n_tuples"), kw.pop("n_holdout"), seed=seed, **kw)
+
+
+@pytest.fixture(scope="module", params=ALL)
+def saved(request, tmp_path_factory):
+    """(generated dataset, loaded copy) of a small dataset of each task."""
+    ds = small(request.param, seed=3)
+    path = D.save(ds, tmp_path_factory.mktemp(f"data-{request.param}"))
+    return ds, D.load(path)
+
+
+def test_round_trip_keeps_arrays_states_and_fingerprint(saved):
+    ds, back = saved
+    for name in ARRAYS:
+        got, want = getattr(back, name), getattr(ds, name)
+        assert got.dtype == want.dtype and got.shape == want.shape, name
+        np.testing.assert_array_equal(got, want, err_msg=name)
+    assert back.fingerprint == ds.fingerprint
+    assert back.manifest == ds.manifest
+    assert back.task.name == ds.task.name
+    for got, want in zip(back.states(), ds.states(), strict=True):
+        np.testing.assert_array_equal(got, want)
+
+
+def test_shapes_and_dtypes(saved):
+    ds, _ = saved
+    t = ds.n_tuples
+    assert ds.observations.shape == (2 * t, SIZE, SIZE, 3) and ds.observations.dtype == np.uint8
+    assert ds.holdout.shape == (10, SIZE, SIZE, 3) and ds.holdout.dtype == np.uint8
+    assert ds.u.shape == (t, 4) and ds.u.dtype == np.float32
+    assert ds.a.dtype == np.uint8 and set(np.unique(ds.a).tolist()) <= {0, 1}
+    obs_states, hold_states = ds.states()
+    assert obs_states.shape == (2 * t,) and hold_states.shape == (10,)
+
+
+def test_same_seed_gives_identical_bytes_other_seed_differs(tmp_path):
+    one, two, other = small(seed=5), small(seed=5), small(seed=6)
+    for name in ARRAYS:
+        assert getattr(one, name).tobytes() == getattr(two, name).tobytes(), name
+    assert one.fingerprint == two.fingerprint
+    assert other.fingerprint != one.fingerprint
+    assert not np.array_equal(other.observations, one.observations)
+    # on disk: the .npy files and the manifest are byte for byte the same
+    p1, p2 = D.save(one, tmp_path / "one"), D.save(two, tmp_path / "two")
+    for name in ("observations.npy", "holdout.npy", "manifest.json"):
+        assert (p1 / name).read_bytes() == (p2 / name).read_bytes(), name
+    for name in ("tuples.npz", "states.npz"):
+        with np.load(p1 / name) as f1, np.load(p2 / name) as f2:
+            assert sorted(f1.files) == sorted(f2.files)
+            for k in f1.files:
+                assert f1[k].tobytes() == f2[k].tobytes(), (name, k)
+
+
+@pytest.mark.parametrize("task", ALL)
+def test_no_action_tuples_show_one_state_action_tuples_follow_the_rules(task):
+    ds = small(task, seed=1, n_tuples=60)
+    obs_states, _ = ds.states()
+    t = ds.task
+    si, sj = obs_states[ds.i], obs_states[ds.j]
+    noact = ds.a == 0
+    assert noact.any() and (~noact).any()
+    np.testing.assert_array_equal(si[noact], sj[noact])
+    assert not ds.u[noact].any()
+    for s, g, u in zip(si[~noact], sj[~noact], ds.u[~noact], strict=True):
+        action = tuple(int(v) for v in u)
+        assert np.array_equal(u, np.array(action, dtype=np.float32))  # grid cells, exactly
+        assert t.apply(t.states[s], action) == t.states[g]
+
+
+@pytest.mark.parametrize("task", ALL)
+def test_every_observation_is_indexed_exactly_once(task):
+    ds = small(task, seed=2)
+    used = np.concatenate([ds.i, ds.j])
+    assert used.min() >= 0 and used.max() < len(ds.observations)
+    np.testing.assert_array_equal(np.sort(used), np.arange(len(ds.observations)))
+    assert ds.manifest["observations"] == len(ds.observations) == 2 * ds.n_tuples
+
+
+@pytest.mark.parametrize("fraction", [0.0, 0.3, 0.7, 1.0], ids=lambda f: f"fraction={f}")
+def test_action_fraction_is_respected(fraction):
+    ds = small(seed=4, n_tuples=40, action_fraction=fraction)
+    expected = int(round(40 * fraction))
+    assert int(ds.a.sum()) == expected == ds.manifest["action_tuples"]
+    assert ds.manifest["action_fraction"] == fraction
+
+
+def test_tampered_observations_are_refused_by_fingerprint(tmp_path):
+    ds = small(seed=7)
+    path = D.save(ds, tmp_path / "d")
+    obs = np.load(path / "observations.npy")
+    obs.reshape(-1)[123] ^= 0x01  # one bit of one pixel
+    np.save(path / "observations.npy", obs)
+    with pytest.raises(DatasetError, match="fingerprint") as err:
+        D.load(path)
+    assert ds.fingerprint in str(err.value)
+    assert D.load(path, verify=False).observations.reshape(-1)[123] == obs.reshape(-1)[123]
+
+
+def test_tampered_tuple_is_refused(tmp_path):
+    ds = small(seed=7)
+    path = D.save(ds, tmp_path / "d")
+    np.savez(path / "tuples.npz", i=ds.j, j=ds.i, a=ds.a, u=ds.u)  # swapped pairs
+    with pytest.raises(DatasetError, match="fingerprint"):
+        D.load(path)
+
+
+def test_missing_folder_is_a_dataset_error(tmp_path):
+    with pytest.raises(DatasetError, match="no manifest.json"):
+        D.load(tmp_path / "nowhere")
+
+
+def test_missing_array_file_is_a_dataset_error(tmp_path):
+    path = D.save(small(seed=8), tmp_path / "d")
+    (path / "tuples.npz").unlink()
+    with pytest.raises(DatasetError, match="unreadable"):
+        D.load(path)
+
+
+def test_foreign_manifest_is_refused(tmp_path):
+    path = D.save(small(seed=8), tmp_path / "d")
+    manifest = json.loads((path / "manifest.json").read_text())
+    manifest["version"] = 99
+    (path / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(DatasetError, match="version 99"):
+        D.load(path)
+
+
+@pytest.mark.xfail(strict=True, reason="bug: load() lets KeyError/AttributeError escape for a "
+                   "manifest without 'fingerprint' or one that is not a JSON object")
+@pytest.mark.parametrize("manifest", ["no-fingerprint", "not-an-object"])
+def test_a_malformed_manifest_is_a_dataset_error(tmp_path, manifest):
+    ds = small(seed=8)
+    path = D.save(ds, tmp_path / "d")
+    content = ({k: v for k, v in ds.manifest.items() if k != "fingerprint"}
+               if manifest == "no-fingerprint" else [ds.manifest])
+    (path / "manifest.json").write_text(json.dumps(content))
+    with pytest.raises(DatasetError):
+        D.load(path)
+
+
+@pytest.mark.xfail(strict=True, reason="bug: Dataset.states() lets FileNotFoundError escape "
+                   "when states.npz is missing instead of raising DatasetError")
+def test_missing_states_file_is_a_dataset_error(tmp_path):
+    path = D.save(small(seed=8), tmp_path / "d")
+    (path / "states.npz").unlink()
+    ds = D.load(path)
+    with pytest.raises(DatasetError):
+        ds.states()
+
+
+@pytest.mark.parametrize("kw, shown", [
+    ({"n_tuples": 0}, "--tuples must be an integer >= 1, got 0"),
+    ({"n_tuples": -3}, "got -3"),
+    ({"n_tuples": 2.5}, "--tuples must be an integer >= 1, got 2.5"),
+    ({"n_tuples": True}, "--tuples must be an integer >= 1, got True"),
+    ({"n_holdout": 1}, "--holdout must be an integer >= 2, got 1"),
+    ({"n_holdout": "10"}, "--holdout must be an integer >= 2, got '10'"),
+    ({"action_fraction": 1.5}, "action_fraction must be in [0, 1], got 1.5"),
+    ({"action_fraction": -0.1}, "got -0.1"),
+], ids=["tuples=0", "tuples=-3", "tuples=2.5", "tuples=True", "holdout=1", "holdout=str",
+        "fraction=1.5", "fraction=-0.1"])
+def test_bad_sizes_are_config_errors_naming_the_value(kw, shown):
+    with pytest.raises(ConfigError, match=re.escape(shown)):
+        small(**kw)
+
+
+def test_unknown_task_is_a_config_error():
+    with pytest.raises(ConfigError, match="'juggling'"):
+        D.generate("juggling", 10, 5, seed=0, size=SIZE)
+
+
+def test_preview_writes_a_png_pillow_opens(tmp_path):
+    ds = small(seed=9, n_tuples=20)
+    out = D.preview(ds, tmp_path / "sub" / "preview.png", n=12, scale=2)
+    assert out == tmp_path / "sub" / "preview.png"
+    with Image.open(out) as im:
+        im.verify()
+    with Image.open(out) as im:
+        assert im.format == "PNG" and im.mode == "RGB"
+        s = SIZE * 2
+        assert im.size == (3 * (2 * s + 12), 4 * (s + 16))  # 12 tuples, 3 per row
+        pixels = np.asarray(im).reshape(-1, 3)
+        assert len(np.unique(pixels, axis=0)) > 2  # images and labels, not a blank sheet

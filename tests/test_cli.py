@@ -1,0 +1,211 @@
+"""The command line's error paths: exit status 2 and one line on stderr naming the problem."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from enslsr.cli import main
+from tasks import dataset as D
+from worker.model import VAE, ModelConfig
+from worker.roadmap import Roadmap
+from worker.slsr import SLSR
+from worker.train import TrainConfig
+
+SIZE = 32
+
+
+def fails(capsys, *argv) -> str:
+    """Run the CLI, require exit status 2 and a one-line error; return that line."""
+    rc = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    assert rc == 2, (out, err)
+    assert out == ""
+    assert err.endswith("\n") and err.count("\n") == 1, err
+    assert err.startswith(f"enslsr {argv[0]}: error: "), err
+    return err
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    ds = D.generate("stacking", 20, 10, seed=0, size=SIZE)
+    return D.save(ds, tmp_path_factory.mktemp("data") / "D")
+
+
+@pytest.fixture(scope="module")
+def foreign_slsr(tmp_path_factory):
+    """A 32 px S-LSR (untrained encoder, two-node roadmap) built on some other dataset."""
+    cfg = TrainConfig(epochs=1, model=ModelConfig(image_size=SIZE, width=4, hidden=32))
+    roadmap = Roadmap(False, 1, 1.0, np.zeros((2, 12), np.float32),
+                      [np.array([0]), np.array([1])], np.array([[0, 1]]),
+                      np.zeros((1, 4), np.float32), np.array([1]))
+    manifest = {"member": 0, "member_seed": 1, "task": "stacking", "dataset_fingerprint": "f" * 32,
+                "config": cfg.to_dict()}
+    slsr = SLSR(VAE(cfg.model).eval(), roadmap, manifest)
+    return slsr.save(tmp_path_factory.mktemp("slsr") / "m00-c1.slsr")
+
+
+@pytest.fixture(scope="module")
+def models(data, tmp_path_factory):
+    """A models folder with one member trained for one epoch on ``data``."""
+    out = tmp_path_factory.mktemp("models") / "M"
+    assert main(["train", "--data", str(data), "--out", str(out), "--epochs", "1",
+                 "--width", "4", "--threads", "1", "--quiet"]) == 0
+    return out
+
+
+def png(path, side: int) -> str:
+    Image.fromarray(np.full((side, side, 3), 128, np.uint8)).save(path)
+    return str(path)
+
+
+def test_evaluate_with_a_missing_data_dir(capsys, tmp_path, foreign_slsr):
+    err = fails(capsys, "evaluate", "--data", tmp_path / "nowhere", "--slsr", foreign_slsr)
+    assert str(tmp_path / "nowhere") in err and "manifest.json" in err
+
+
+def test_evaluate_with_an_slsr_of_another_dataset(capsys, data, foreign_slsr):
+    err = fails(capsys, "evaluate", "--data", data, "--slsr", foreign_slsr, "--pairs", 5)
+    assert "f" * 32 in err and D.load(data).fingerprint in err
+
+
+def test_evaluate_with_zero_pairs(capsys, data, foreign_slsr):
+    err = fails(capsys, "evaluate", "--data", data, "--slsr", foreign_slsr, "--pairs", 0)
+    assert "--pairs must be >= 1, got 0" in err
+
+
+def test_evaluate_with_more_pairs_than_the_holdout_has(capsys, data, foreign_slsr):
+    err = fails(capsys, "evaluate", "--data", data, "--slsr", foreign_slsr, "--pairs", 1000)
+    assert "fewer than 1000" in err and "--holdout" in err
+
+
+@pytest.mark.parametrize("side", [16, 64])
+def test_plan_with_an_image_of_the_wrong_size(capsys, tmp_path, foreign_slsr, side):
+    start, goal = png(tmp_path / "a.png", side), png(tmp_path / "b.png", SIZE)
+    err = fails(capsys, "plan", "--slsr", foreign_slsr, "--start", start, "--goal", goal,
+                "--out", tmp_path / "plan.png")
+    assert f"start must have shape ({SIZE}, {SIZE}, 3), got ({side}, {side}, 3)" in err
+    assert not (tmp_path / "plan.png").exists()
+
+
+def test_plan_with_a_file_that_is_not_an_image(capsys, tmp_path, foreign_slsr):
+    (tmp_path / "a.png").write_text("not a picture")
+    err = fails(capsys, "plan", "--slsr", foreign_slsr, "--start", tmp_path / "a.png",
+                "--goal", png(tmp_path / "b.png", SIZE), "--out", tmp_path / "plan.png")
+    assert "cannot read image" in err and "a.png" in err
+
+
+def test_plan_with_a_missing_slsr(capsys, tmp_path):
+    a = png(tmp_path / "a.png", SIZE)
+    err = fails(capsys, "plan", "--slsr", tmp_path / "none.slsr", "--start", a, "--goal", a,
+                "--out", tmp_path / "plan.png")
+    assert "none.slsr" in err
+
+
+def test_plan_with_a_good_image_writes_the_strip(capsys, tmp_path, foreign_slsr):
+    a = png(tmp_path / "a.png", SIZE)
+    assert main(["plan", "--slsr", str(foreign_slsr), "--start", a, "--goal", a,
+                 "--out", str(tmp_path / "plan.png")]) == 0
+    assert '"plans": 1' in capsys.readouterr().out
+    with Image.open(tmp_path / "plan.png") as im:
+        assert im.format == "PNG"
+
+
+def test_build_on_an_empty_folder(capsys, tmp_path):
+    err = fails(capsys, "build", "--models", tmp_path)
+    assert str(tmp_path) in err and "train.json" in err
+
+
+def test_build_on_an_empty_folder_with_data(capsys, tmp_path, data):
+    err = fails(capsys, "build", "--models", tmp_path, "--data", data)
+    assert "no trained members" in err and str(tmp_path) in err
+
+
+@pytest.mark.xfail(strict=True, reason="bug: RoadmapConfig raises a plain ValueError, which "
+                   "main() does not catch, so a bad --cmax/--min-node-size is a traceback")
+@pytest.mark.parametrize("flag", ["--cmax", "--min-node-size"])
+def test_build_with_a_bad_roadmap_value(capsys, models, flag, tmp_path):
+    err = fails(capsys, "build", "--models", models, flag, 0, "--out", tmp_path)
+    assert "got 0" in err
+
+
+@pytest.mark.xfail(strict=True, reason="bug: plan_paths raises a plain ValueError, which "
+                   "main() does not catch, so --max-plans 0 is a traceback")
+def test_plan_with_zero_max_plans(capsys, tmp_path, foreign_slsr):
+    a = png(tmp_path / "a.png", SIZE)
+    err = fails(capsys, "plan", "--slsr", foreign_slsr, "--start", a, "--goal", a, "--out",
+                tmp_path / "plan.png", "--max-plans", 0)
+    assert "max_plans" in err and "got 0" in err
+
+
+@pytest.mark.xfail(strict=True, reason="bug: Dataset.states() lets FileNotFoundError escape, "
+                   "so evaluate on a folder without states.npz is a traceback")
+def test_evaluate_on_a_dataset_without_true_states(capsys, tmp_path, data, foreign_slsr):
+    import shutil
+
+    copy = shutil.copytree(data, tmp_path / "D")
+    (copy / "states.npz").unlink()
+    err = fails(capsys, "evaluate", "--data", copy, "--slsr", foreign_slsr, "--pairs", 5)
+    assert "states.npz" in err
+
+
+def test_build_then_evaluate_the_trained_member(capsys, models, data, tmp_path):
+    assert main(["build", "--models", str(models), "--cmax", "3", "--out", str(tmp_path)]) == 0
+    capsys.readouterr()
+    assert main(["evaluate", "--data", str(data), "--slsr", str(tmp_path / "m00-c3.slsr"),
+                 "--pairs", "5", "--threads", "1"]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("stacking") and "pairs=5" in out and out.count("\n") == 1
+
+
+@pytest.mark.parametrize("argv, shown", [
+    (["--tuples", "0"], "--tuples must be an integer >= 1, got 0"),
+    (["--tuples", "10", "--holdout", "1"], "--holdout must be an integer >= 2, got 1"),
+    (["--tuples", "10", "--action-fraction", "2"], "action_fraction must be in [0, 1], got 2.0"),
+    (["--tuples", "10", "--seed", "-1"], "seed must be a non-negative integer, got -1"),
+], ids=["tuples=0", "holdout=1", "fraction=2", "seed=-1"])
+def test_data_with_bad_values(capsys, tmp_path, argv, shown):
+    err = fails(capsys, "data", "--task", "stacking", "--out", tmp_path / "D", "--size", 16, *argv)
+    assert shown in err
+    assert not (tmp_path / "D").exists()
+
+
+def test_train_with_a_missing_data_dir(capsys, tmp_path):
+    err = fails(capsys, "train", "--data", tmp_path / "nowhere", "--out", tmp_path / "M",
+                "--quiet")
+    assert "nowhere" in err
+
+
+@pytest.mark.parametrize("argv, shown", [
+    (["--width", "0"], "width must be >= 1, got 0"),
+    (["--subset", "0"], "--subset must be in (0, 1], got 0.0"),
+], ids=["width=0", "subset=0"])
+def test_train_with_bad_values(capsys, tmp_path, data, argv, shown):
+    err = fails(capsys, "train", "--data", data, "--out", tmp_path / "M", "--quiet",
+                "--threads", 1, *argv)
+    assert shown in err
+
+
+@pytest.mark.xfail(strict=True, reason="bug: `train --epochs 0` silently trains the default "
+                   "60 epochs (`if args.epochs` treats 0 as not given)")
+def test_train_with_zero_epochs_is_refused(capsys, tmp_path, data, monkeypatch):
+    seen = []
+
+    def fake_train_member(ds, out, *, cfg, **kw):
+        seen.append(cfg.epochs)
+        return out / "mapping.pt"
+
+    monkeypatch.setattr("worker.train.train_member", fake_train_member)
+    rc = main(["train", "--data", str(data), "--out", str(tmp_path / "M"), "--epochs", "0",
+               "--quiet", "--threads", "1"])
+    capsys.readouterr()
+    assert seen == []
+    assert rc == 2
+
+
+def test_no_subcommand_is_a_usage_error(capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main([])
+    assert exit_.value.code == 2
+    assert "usage" in capsys.readouterr().err

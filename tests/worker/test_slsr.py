@@ -1,0 +1,187 @@
+"""One S-LSR: build on a tiny trained member, save/load, refusals, input checks, plans."""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+import pytest
+
+from enslsr.errors import ArtifactError, InputError
+from tasks import dataset as D
+from worker.model import ModelConfig
+from worker.roadmap import Roadmap, reverse_action
+from worker.slsr import SLSR, VisualPlan, build_slsr, load_mapping
+from worker.train import TrainConfig, train_member
+
+SIZE = 32
+CFG = TrainConfig(epochs=1, batch_size=16, model=ModelConfig(image_size=SIZE, width=4, hidden=32))
+
+
+@pytest.fixture(scope="module")
+def ds(tmp_path_factory):
+    ds = D.generate("stacking", 40, 12, seed=0, size=SIZE)
+    D.save(ds, tmp_path_factory.mktemp("data"))
+    return ds
+
+
+@pytest.fixture(scope="module")
+def mapping(ds, tmp_path_factory):
+    return train_member(ds, tmp_path_factory.mktemp("m") / "member-00", member=0, seed=0,
+                        cfg=CFG, progress=False)
+
+
+@pytest.fixture(scope="module")
+def member(ds, mapping):
+    return build_slsr(mapping, ds, cmax=5)
+
+
+@pytest.fixture(scope="module")
+def saved(member, tmp_path_factory):
+    return member.save(tmp_path_factory.mktemp("slsr") / f"{member.name}.slsr")
+
+
+def test_build_records_the_roadmap_in_the_manifest(member, ds):
+    m = member.manifest
+    assert m["cmax"] == 5 and member.roadmap.cmax == 5 and m["min_node_size"] == 1
+    assert m["nodes"] == len(member.roadmap.centroids)
+    assert m["edges"] == len(member.roadmap.edges)
+    assert m["threshold"] == member.roadmap.threshold
+    assert member.roadmap.n_components() <= 5
+    assert member.fingerprint == ds.fingerprint
+    assert member.name == "m00-c5"
+    assert m["mapping_id"].startswith(ds.fingerprint[:8] + "-m00-s")
+    comp = np.concatenate(member.roadmap.compositions) if member.roadmap.compositions else []
+    assert len(set(np.asarray(comp).tolist())) == len(comp)  # every observation at most once
+    assert all(0 <= c < len(ds.observations) for c in np.asarray(comp).tolist())
+
+
+def test_encode_gives_float32_latent_means(member, ds):
+    z = member.encode(ds.holdout)
+    assert z.shape == (len(ds.holdout), 12) and z.dtype == np.float32
+    np.testing.assert_allclose(member.encode(ds.holdout[3]), z[3:4], atol=1e-6)  # one image
+
+
+def test_save_load_round_trip(member, saved, ds):
+    back = SLSR.load(saved, dataset_fingerprint=ds.fingerprint)
+    want, got = member.roadmap.to_arrays(), back.roadmap.to_arrays()
+    assert set(got) == set(want)
+    for k in want:
+        if isinstance(want[k], np.ndarray):
+            assert got[k].dtype == want[k].dtype, k
+            np.testing.assert_array_equal(got[k], want[k], err_msg=k)
+        else:
+            assert got[k] == want[k], k
+    np.testing.assert_array_equal(back.encode(ds.holdout), member.encode(ds.holdout))
+    assert back.manifest == member.manifest and back.name == member.name
+    assert back.cfg == member.cfg
+
+
+def test_load_with_another_fingerprint_is_refused(saved, ds):
+    with pytest.raises(ArtifactError, match=re.escape(ds.fingerprint)):
+        SLSR.load(saved, dataset_fingerprint="0" * 32)
+
+
+def test_a_corrupt_slsr_is_refused(saved, tmp_path):
+    raw = bytearray(saved.read_bytes())
+    raw[len(raw) // 2] ^= 0xFF
+    bad = tmp_path / "bad.slsr"
+    bad.write_bytes(bytes(raw))
+    with pytest.raises(ArtifactError, match="corrupt"):
+        SLSR.load(bad)
+
+
+def test_a_mapping_file_is_not_an_slsr(mapping):
+    with pytest.raises(ArtifactError, match="expected 'slsr'"):
+        SLSR.load(mapping)
+    model, manifest = load_mapping(mapping)
+    assert model.cfg == CFG.model and not model.training and manifest["member"] == 0
+
+
+def test_build_on_another_dataset_is_refused(mapping):
+    other = D.generate("stacking", 20, 4, seed=9, size=SIZE)
+    with pytest.raises(ArtifactError, match=re.escape(other.fingerprint)):
+        build_slsr(mapping, other, cmax=5)
+
+
+@pytest.mark.parametrize("which", ["start", "goal"])
+@pytest.mark.parametrize("bad, shown", [
+    (np.zeros((16, 16, 3), np.uint8), "must have shape (32, 32, 3), got (16, 16, 3)"),
+    (np.zeros((32, 32, 4), np.uint8), "got (32, 32, 4)"),
+    (np.zeros((32, 32, 3), np.float64), "must be uint8 RGB, got dtype float64"),
+    (np.zeros((32, 32, 3), np.float32), "got dtype float32"),
+    (np.zeros((32, 32, 3), np.int64), "got dtype int64"),
+], ids=["16px", "rgba", "float64", "float32", "int64"])
+def test_plan_validates_its_images(member, ds, which, bad, shown):
+    good = ds.holdout[0]
+    start, goal = (bad, good) if which == "start" else (good, bad)
+    with pytest.raises(InputError, match=re.escape(shown)) as err:
+        member.plan(start, goal)
+    assert str(err.value).startswith(which)
+
+
+@pytest.mark.xfail(strict=True, reason="bug: check_images reports arr.shape[1:] for a "
+                   "non-3/4-D input, so a (32, 32) grey image is reported as '(32,)'")
+def test_plan_names_the_shape_of_a_grey_image(member, ds):
+    with pytest.raises(InputError, match=re.escape("got (32, 32)")):
+        member.plan(np.zeros((32, 32), np.uint8), ds.holdout[0])
+
+
+def assert_visual_plan(vp: VisualPlan, size: int) -> None:
+    k = len(vp.plan.nodes) - 1
+    assert vp.images.shape == (k + 1, size, size, 3) and vp.images.dtype == np.uint8
+    assert vp.actions.shape == (k, 4)
+    assert vp.actions is vp.plan.actions
+    assert vp.plan.latents.shape == (k + 1, 12)
+
+
+def test_plan_from_an_image_to_itself_is_one_node(member, ds):
+    plans = member.plan(ds.holdout[0], ds.holdout[0])
+    assert len(plans) == 1 and isinstance(plans[0], VisualPlan)
+    assert_visual_plan(plans[0], SIZE)
+    assert plans[0].actions.shape == (0, 4)
+
+
+def test_plans_of_the_built_roadmap_are_well_formed(member, ds):
+    for s, g in [(0, 1), (2, 3), (4, 5), (6, 7), (8, 9)]:
+        plans = member.plan(ds.holdout[s], ds.holdout[g], max_plans=3)
+        assert isinstance(plans, list) and len(plans) <= 3
+        for vp in plans:
+            assert_visual_plan(vp, SIZE)
+            np.testing.assert_array_equal(vp.images, member.decode(vp.plan.latents))
+        bare = member.plan(ds.holdout[s], ds.holdout[g], max_plans=3, decode=False)
+        assert [vp.plan.nodes for vp in bare] == [vp.plan.nodes for vp in plans]
+        assert all(vp.images is None for vp in bare)
+
+
+@pytest.fixture(scope="module")
+def two_islands(member, ds):
+    """The member's encoder over a hand-made roadmap: nodes 0-1 and 2-3, not joined.
+
+    Each node's centroid is the code of one holdout image, so that image snaps to it."""
+    z = member.encode(ds.holdout[:4])
+    d = np.abs(z[:, None] - z[None]).sum(-1)
+    assert (d[~np.eye(4, dtype=bool)] > 0).all()  # four distinct codes
+    u01, u23 = np.array([0, 1, 2, 3], np.float32), np.array([3, 0, 1, 1], np.float32)
+    roadmap = Roadmap(False, 2, 1.0, z.astype(np.float32),
+                      [np.array([k]) for k in range(4)], np.array([[0, 1], [2, 3]]),
+                      np.stack([u01, u23]), np.array([1, 1]))
+    assert roadmap.n_components() == 2
+    return SLSR(member.model, roadmap, dict(member.manifest)), u01, u23
+
+
+def test_plan_along_an_edge_both_ways(two_islands, ds):
+    slsr, u01, _ = two_islands
+    [vp] = slsr.plan(ds.holdout[0], ds.holdout[1])
+    assert vp.plan.nodes == (0, 1)
+    assert_visual_plan(vp, SIZE)
+    np.testing.assert_array_equal(vp.actions, u01[None])
+    [back] = slsr.plan(ds.holdout[1], ds.holdout[0])
+    assert back.plan.nodes == (1, 0)
+    np.testing.assert_array_equal(back.actions, reverse_action(u01)[None])
+
+
+@pytest.mark.parametrize("s, g", [(0, 2), (3, 1)], ids=["0->2", "3->1"])
+def test_no_path_between_islands_is_an_empty_list(two_islands, ds, s, g):
+    slsr, _, _ = two_islands
+    assert slsr.plan(ds.holdout[s], ds.holdout[g]) == []
