@@ -62,15 +62,13 @@ def test_same_seed_gives_identical_bytes_other_seed_differs(tmp_path):
     assert one.fingerprint == two.fingerprint
     assert other.fingerprint != one.fingerprint
     assert not np.array_equal(other.observations, one.observations)
-    # on disk: the .npy files and the manifest are byte for byte the same
+    # on disk: every file of the two folders is byte for byte the same
     p1, p2 = D.save(one, tmp_path / "one"), D.save(two, tmp_path / "two")
-    for name in ("observations.npy", "holdout.npy", "manifest.json"):
+    names = sorted(p.name for p in p1.iterdir())
+    assert names == ["holdout.npy", "manifest.json", "observations.npy", "states.npz",
+                     "tuples.npz"]
+    for name in names:
         assert (p1 / name).read_bytes() == (p2 / name).read_bytes(), name
-    for name in ("tuples.npz", "states.npz"):
-        with np.load(p1 / name) as f1, np.load(p2 / name) as f2:
-            assert sorted(f1.files) == sorted(f2.files)
-            for k in f1.files:
-                assert f1[k].tobytes() == f2[k].tobytes(), (name, k)
 
 
 @pytest.mark.parametrize("task", ALL)
