@@ -41,7 +41,7 @@ def _cmd_train(args) -> int:
     ds = D.load(args.data)
     cfg = TrainConfig(subset=args.subset, model=ModelConfig(image_size=ds.manifest["size"],
                                                             width=args.width),
-                      **({"epochs": args.epochs} if args.epochs else {}))
+                      **({"epochs": args.epochs} if args.epochs is not None else {}))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     info = {"data": str(Path(args.data).resolve()), "dataset_fingerprint": ds.fingerprint,

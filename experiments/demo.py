@@ -34,7 +34,7 @@ def run(out: Path, *, task: str = "stacking", tuples: int = 2500, seed: int = 0,
         ds = D.generate(task, tuples, seed=seed, progress=True)
         D.save(ds, data_dir)
         D.preview(ds, out / "preview.png", seed=seed)
-    cfg = TrainConfig(**({"epochs": epochs} if epochs else {}))
+    cfg = TrainConfig(**({"epochs": epochs} if epochs is not None else {}))
     print("[demo] training one mapping module (cached after the first run)", flush=True)
     mapping = train_member(ds, out / "models" / "member-00", member=0, seed=seed, cfg=cfg)
     slsr_path = out / "models" / "slsr" / f"m00-c{cmax}.slsr"

@@ -118,4 +118,6 @@ def evaluate_single(slsr, ds, pairs: np.ndarray, *, max_plans: int = 100) -> dic
     verdicts = judge_plan_sets(ds.task, [[(p, ns) for p in plans] for plans in sets],
                                hold_states[pairs[:, 0]], hold_states[pairs[:, 1]])
     return {"task": ds.task.name, "method": "single", "member": slsr.name,
-            **verdicts.summary()}
+            **verdicts.summary(), "cmax": slsr.roadmap.cmax,
+            "nodes": int(len(slsr.roadmap.centroids)), "edges": int(len(slsr.roadmap.edges)),
+            "training_time_s": slsr.manifest.get("training_time_s")}

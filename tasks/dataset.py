@@ -60,8 +60,11 @@ class Dataset:
         if self._states is None:
             if self.path is None:
                 raise DatasetError("this dataset has no true states attached")
-            with np.load(self.path / "states.npz") as f:
-                self._states = {"observations": f["observations"], "holdout": f["holdout"]}
+            try:
+                with np.load(self.path / "states.npz", allow_pickle=False) as f:
+                    self._states = {"observations": f["observations"], "holdout": f["holdout"]}
+            except (OSError, ValueError, KeyError) as e:
+                raise DatasetError(f"{self.path}: cannot read the true states ({e})") from e
         return self._states["observations"], self._states["holdout"]
 
 
@@ -159,6 +162,9 @@ def load(path: str | Path, *, verify: bool = True) -> Dataset:
                            "`enslsr data`")
     try:
         manifest = json.loads(mpath.read_text())
+        if not isinstance(manifest, dict):
+            raise DatasetError(f"{mpath}: the manifest is not a JSON object")
+        expected = manifest["fingerprint"]
         if manifest.get("format") != FORMAT or manifest.get("version") != VERSION:
             raise DatasetError(f"{mpath}: unknown dataset format {manifest.get('format')!r} "
                                f"version {manifest.get('version')!r}")
@@ -173,9 +179,9 @@ def load(path: str | Path, *, verify: bool = True) -> Dataset:
         raise DatasetError(f"{path}: unreadable dataset ({e})") from e
     if verify:
         got = fingerprint(task.name, obs, i, j, a, u, holdout)
-        if got != manifest["fingerprint"]:
+        if got != expected:
             raise DatasetError(f"{path}: content fingerprint {got} does not match the manifest's "
-                               f"{manifest['fingerprint']}; the dataset was changed or is corrupt")
+                               f"{expected}; the dataset was changed or is corrupt")
     return Dataset(task, obs, i, j, a, u, holdout, manifest, None, path)
 
 

@@ -71,9 +71,9 @@ class Lighting:
     @classmethod
     def sample(cls, rng: np.random.Generator, strength: float = 1.0) -> Lighting:
         return cls(
-            brightness=float(1.0 + strength * rng.uniform(-0.3, 0.3)),
-            tint=tuple(float(1.0 + strength * t) for t in rng.uniform(-0.12, 0.12, 3)),
-            ramp=float(strength * rng.uniform(0.0, 0.35)),
+            brightness=float(1.0 + strength * rng.uniform(-0.15, 0.15)),
+            tint=tuple(float(1.0 + strength * t) for t in rng.uniform(-0.06, 0.06, 3)),
+            ramp=float(strength * rng.uniform(0.0, 0.2)),
             direction=float(rng.uniform(0.0, 2 * np.pi)),
         )
 

@@ -25,10 +25,10 @@ POSITION_NOISE = 0.15  # of a cell, as in the paper
 
 # Wood tones stained a little differently, each with its own surface pattern.
 BOX_COLORS = (
-    (0.78, 0.48, 0.30),
-    (0.60, 0.56, 0.34),
-    (0.80, 0.66, 0.34),
-    (0.62, 0.44, 0.42),
+    (0.80, 0.42, 0.28),
+    (0.50, 0.62, 0.32),
+    (0.86, 0.74, 0.36),
+    (0.52, 0.46, 0.66),
 )
 PATTERN_CONTRAST = 0.22
 

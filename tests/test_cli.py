@@ -122,16 +122,12 @@ def test_build_on_an_empty_folder_with_data(capsys, tmp_path, data):
     assert "no trained members" in err and str(tmp_path) in err
 
 
-@pytest.mark.xfail(strict=True, reason="bug: RoadmapConfig raises a plain ValueError, which "
-                   "main() does not catch, so a bad --cmax/--min-node-size is a traceback")
 @pytest.mark.parametrize("flag", ["--cmax", "--min-node-size"])
 def test_build_with_a_bad_roadmap_value(capsys, models, flag, tmp_path):
     err = fails(capsys, "build", "--models", models, flag, 0, "--out", tmp_path)
     assert "got 0" in err
 
 
-@pytest.mark.xfail(strict=True, reason="bug: plan_paths raises a plain ValueError, which "
-                   "main() does not catch, so --max-plans 0 is a traceback")
 def test_plan_with_zero_max_plans(capsys, tmp_path, foreign_slsr):
     a = png(tmp_path / "a.png", SIZE)
     err = fails(capsys, "plan", "--slsr", foreign_slsr, "--start", a, "--goal", a, "--out",
@@ -139,8 +135,6 @@ def test_plan_with_zero_max_plans(capsys, tmp_path, foreign_slsr):
     assert "max_plans" in err and "got 0" in err
 
 
-@pytest.mark.xfail(strict=True, reason="bug: Dataset.states() lets FileNotFoundError escape, "
-                   "so evaluate on a folder without states.npz is a traceback")
 def test_evaluate_on_a_dataset_without_true_states(capsys, tmp_path, data, foreign_slsr):
     import shutil
 
@@ -187,8 +181,6 @@ def test_train_with_bad_values(capsys, tmp_path, data, argv, shown):
     assert shown in err
 
 
-@pytest.mark.xfail(strict=True, reason="bug: `train --epochs 0` silently trains the default "
-                   "60 epochs (`if args.epochs` treats 0 as not given)")
 def test_train_with_zero_epochs_is_refused(capsys, tmp_path, data, monkeypatch):
     seen = []
 

@@ -1,8 +1,8 @@
 """The mapping module: a small convolutional VAE (encoder xi, decoder omega).
 
-Sized for two CPU cores: four stride-2 convolutions down to 4 x 4, a 12-dimensional latent
-space, and the mirror image up again with a sigmoid output, as in the LSR code but
-narrower and for 64 x 64 inputs.
+Sized for two CPU cores: the dataset's images are average-pooled to ``input_size`` (32 by
+default), four stride-2 convolutions go down to 2 x 2, a 12-dimensional latent space, and
+the mirror image up again with a sigmoid output, as in the LSR code but narrower.
 """
 
 from __future__ import annotations
@@ -11,6 +11,7 @@ from dataclasses import asdict, dataclass
 
 import torch
 from torch import nn
+from torch.nn import functional as F
 
 from enslsr.errors import ConfigError
 
@@ -19,14 +20,19 @@ from enslsr.errors import ConfigError
 class ModelConfig:
     """Shape of the mapping module."""
 
-    image_size: int = 64  # input side in pixels, a multiple of 16
+    image_size: int = 64  # side of the dataset's images in pixels
+    input_size: int = 32  # side the network sees (images are average-pooled to it), % 16 == 0
     latent_dim: int = 12  # dimension of the latent space (12 in the LSR papers)
     width: int = 32  # channels of the first convolution; later ones double up to 4x
     hidden: int = 256  # width of the fully connected layer around the latent code
+    batchnorm: bool = False  # batch normalisation after each hidden convolution (trains faster)
 
     def __post_init__(self) -> None:
-        if self.image_size < 16 or self.image_size % 16:
-            raise ConfigError(f"image_size must be a multiple of 16, >= 16; got {self.image_size}")
+        if self.input_size < 16 or self.input_size % 16:
+            raise ConfigError(f"input_size must be a multiple of 16, >= 16; got {self.input_size}")
+        if self.image_size < self.input_size or self.image_size % self.input_size:
+            raise ConfigError(f"image_size {self.image_size} must be a multiple of input_size "
+                              f"{self.input_size}")
         for name in ("latent_dim", "width", "hidden"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name} must be >= 1, got {getattr(self, name)}")
@@ -47,11 +53,12 @@ class VAE(nn.Module):
         super().__init__()
         self.cfg = cfg
         ch = _channels(cfg)
-        self.side = cfg.image_size // 16
+        self.side = cfg.input_size // 16
+        self.pool = cfg.image_size // cfg.input_size
         flat = ch[-1] * self.side * self.side
         enc: list[nn.Module] = []
         for cin, cout in zip(ch[:-1], ch[1:]):
-            enc += [nn.Conv2d(cin, cout, 4, 2, 1), nn.LeakyReLU(0.2)]
+            enc += [nn.Conv2d(cin, cout, 4, 2, 1), *self._norm(cout), nn.LeakyReLU(0.2)]
         self.encoder = nn.Sequential(
             *enc, nn.Flatten(), nn.Linear(flat, cfg.hidden), nn.LeakyReLU(0.2)
         )
@@ -64,14 +71,24 @@ class VAE(nn.Module):
         rev = ch[::-1]
         for k, (cin, cout) in enumerate(zip(rev[:-1], rev[1:])):
             dec.append(nn.ConvTranspose2d(cin, cout, 4, 2, 1))
-            dec.append(nn.LeakyReLU(0.2) if k < len(rev) - 2 else nn.Sigmoid())
+            last = k == len(rev) - 2
+            dec += [nn.Sigmoid()] if last else [*self._norm(cout), nn.LeakyReLU(0.2)]
         self.decoder = nn.Sequential(*dec)
 
+    def _norm(self, channels: int) -> list[nn.Module]:
+        return [nn.BatchNorm2d(channels)] if self.cfg.batchnorm else []
+
+    def shrink(self, x: torch.Tensor) -> torch.Tensor:
+        """Images at the dataset's size -> the network's input size (average pooling)."""
+        return F.avg_pool2d(x, self.pool) if self.pool > 1 else x
+
     def encode(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        mu, logvar = self.to_stats(self.encoder(x)).chunk(2, dim=1)
+        """(mu, logvar) of images at the dataset's size."""
+        mu, logvar = self.to_stats(self.encoder(self.shrink(x))).chunk(2, dim=1)
         return mu, logvar.clamp(-10.0, 10.0)
 
     def decode(self, z: torch.Tensor) -> torch.Tensor:
+        """Images at the network's input size."""
         h = self.from_latent(z).view(-1, _channels(self.cfg)[-1], self.side, self.side)
         return self.decoder(h)
 

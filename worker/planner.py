@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import networkx as nx
 import numpy as np
 
+from enslsr.errors import ConfigError, InputError
 from worker.roadmap import Roadmap, reverse_action
 
 
@@ -30,9 +31,9 @@ def _check_z(roadmap: Roadmap, z: np.ndarray, name: str) -> np.ndarray:
     z = np.asarray(z)
     d = roadmap.centroids.shape[1] if roadmap.centroids.ndim == 2 else None
     if z.ndim != 1 or (d is not None and z.shape[0] != d):
-        raise ValueError(f"{name} must have shape ({d},), got {z.shape}")
+        raise InputError(f"{name} must have shape ({d},), got {z.shape}")
     if z.dtype.kind not in "fiu" or not np.isfinite(z).all():
-        raise ValueError(f"{name} must hold finite real numbers")
+        raise InputError(f"{name} must hold finite real numbers")
     return z.astype(np.float64)
 
 
@@ -78,7 +79,7 @@ def plan_paths(roadmap: Roadmap, z_start: np.ndarray, z_goal: np.ndarray, *,
     max_plans, deterministic order); an empty list when there is no path or no node."""
     if isinstance(max_plans, bool) or not isinstance(max_plans, (int, np.integer)) \
             or max_plans < 1:
-        raise ValueError(f"max_plans must be an integer >= 1, got {max_plans!r}")
+        raise ConfigError(f"max_plans must be an integer >= 1, got {max_plans!r}")
     z_start = _check_z(roadmap, z_start, "z_start")
     z_goal = _check_z(roadmap, z_goal, "z_goal")
     if len(roadmap.centroids) == 0:

@@ -17,6 +17,8 @@ from scipy.cluster.hierarchy import fcluster, linkage
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
+from enslsr.errors import ConfigError
+
 _FLIP = (0, 2, 1, 3)  # edge mask seen from the other end: bit0 X->Y, bit1 Y->X
 _W_DIRECTED = (0, 1, 1, 2)  # number of directed edges a mask stands for
 _W_UNDIRECTED = (0, 1, 1, 1)
@@ -34,9 +36,9 @@ class RoadmapConfig:
         for name in ("cmax", "min_node_size"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-                raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+                raise ConfigError(f"{name} must be an integer >= 1, got {value!r}")
         if not isinstance(self.metric, str) or not self.metric:
-            raise ValueError(f"metric must be a non-empty string, got {self.metric!r}")
+            raise ConfigError(f"metric must be a non-empty string, got {self.metric!r}")
 
 
 def reverse_action(actions: np.ndarray) -> np.ndarray:

@@ -76,14 +76,14 @@ class SLSR:
 
     def check_images(self, images: np.ndarray, what: str = "image") -> np.ndarray:
         """Validate a batch (N, S, S, 3) uint8 or a single (S, S, 3) image; return a batch."""
-        arr = np.asarray(images)
+        arr = orig = np.asarray(images)
         if arr.ndim == 3:
             arr = arr[None]
         s = self.cfg.image_size
         if arr.dtype != np.uint8:
             raise InputError(f"{what} must be uint8 RGB, got dtype {arr.dtype}")
         if arr.ndim != 4 or arr.shape[1:] != (s, s, 3):
-            raise InputError(f"{what} must have shape ({s}, {s}, 3), got {arr.shape[1:]}")
+            raise InputError(f"{what} must have shape ({s}, {s}, 3), got {orig.shape}")
         return arr
 
     @torch.no_grad()
@@ -97,6 +97,8 @@ class SLSR:
     @torch.no_grad()
     def decode(self, z: np.ndarray) -> np.ndarray:
         x = self.model.decode(torch.as_tensor(np.asarray(z, np.float32)))
+        if self.model.pool > 1:  # back to the dataset's image size for display
+            x = torch.nn.functional.interpolate(x, scale_factor=self.model.pool, mode="bilinear")
         return (x.permute(0, 2, 3, 1).clamp(0, 1).numpy() * 255 + 0.5).astype(np.uint8)
 
     def plan_latent(self, z_start, z_goal, *, max_plans: int = 100) -> list[Plan]:

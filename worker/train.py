@@ -40,13 +40,17 @@ class TrainConfig:
     dm_step: float = 0.1  # growth of the minimum action distance d_m
     dm_every: int = 1  # epochs between d_m updates
     subset: float = 0.85  # fraction of tuples this member trains on
+    contrast_on: str = "mu"  # latent means ("mu") or samples ("z") in the contrastive term
     model: ModelConfig = field(default_factory=lambda: ModelConfig(width=16))
 
     def __post_init__(self) -> None:
-        if self.epochs < 1 or self.batch_size < 2 or self.dm_every < 1:
-            raise ConfigError(f"epochs, batch_size, dm_every must be positive; got {self}")
+        for name, lo in (("epochs", 1), ("batch_size", 2), ("dm_every", 1)):
+            if getattr(self, name) < lo:
+                raise ConfigError(f"{name} must be >= {lo}, got {getattr(self, name)}")
         if not 0.0 < self.subset <= 1.0:
             raise ConfigError(f"--subset must be in (0, 1], got {self.subset}")
+        if self.contrast_on not in ("mu", "z"):
+            raise ConfigError(f"contrast_on must be 'mu' or 'z', got {self.contrast_on!r}")
         if self.lr <= 0 or self.gamma < 0 or self.beta_max < 0:
             raise ConfigError(f"lr must be > 0, gamma and beta_max >= 0; got {self}")
 
@@ -73,14 +77,14 @@ def split_tuples(n_tuples: int, subset: float, seed: int) -> tuple[np.ndarray, n
     return np.sort(perm[:k]), np.sort(perm[k:])
 
 
-def loss_terms(model: VAE, x1, x2, a, dm: float):
+def loss_terms(model: VAE, x1, x2, a, dm: float, contrast_on: str = "mu"):
     """Per-batch mean of the reconstruction, KL and contrastive terms, and pair distances."""
     x = torch.cat([x1, x2])
     xh, mu, logvar, z = model(x)
     n = x.shape[0]
-    recon = 0.5 * F.mse_loss(xh, x, reduction="sum") / n
+    recon = 0.5 * F.mse_loss(xh, model.shrink(x), reduction="sum") / n
     kl = -0.5 * torch.sum(1 + logvar - mu.pow(2) - logvar.exp()) / n
-    z1, z2 = z.chunk(2)
+    z1, z2 = (mu if contrast_on == "mu" else z).chunk(2)
     dist = (z1 - z2).abs().sum(dim=1)
     act = a.bool()
     contrast = torch.where(act, F.relu(dm - dist), dist).mean()
@@ -109,12 +113,13 @@ def train_member(
     """
     out = Path(out)
     final = out / "mapping.pt"
+    mseed = member_seed(seed, member)
     if final.exists():
+        _check_done(final, ds, cfg, mseed)
         return final
     if ds.observations.shape[1] != cfg.model.image_size:
         raise ConfigError(f"dataset images are {ds.observations.shape[1]} px but the model "
                           f"expects {cfg.model.image_size}")
-    mseed = member_seed(seed, member)
     torch.manual_seed(mseed)
     train_idx, val_idx = split_tuples(ds.n_tuples, cfg.subset, mseed)
     model = VAE(cfg.model)
@@ -151,7 +156,8 @@ def train_member(
             idx = order[b : b + cfg.batch_size]
             x1 = to_tensor(images[i_all[idx]])
             x2 = to_tensor(images[j_all[idx]])
-            recon, kl, contrast, dist, act = loss_terms(model, x1, x2, a_all[idx], state["dm"])
+            recon, kl, contrast, dist, act = loss_terms(model, x1, x2, a_all[idx], state["dm"],
+                                                          cfg.contrast_on)
             loss = recon + beta * kl + cfg.gamma * contrast
             opt.zero_grad(set_to_none=True)
             loss.backward()
@@ -190,7 +196,7 @@ def train_member(
         "validation_tuples": int(len(val_idx)),
         "training_time_s": round(state["elapsed"], 2),
         "final": state["history"][-1],
-        "validation": validation_loss(model, ds, val_idx, state["dm"]),
+        "validation": validation_loss(model, ds, val_idx, state["dm"], cfg.contrast_on),
     }
     artifact.write(final, "mapping", {"manifest": manifest, "state_dict": model.state_dict(),
                                       "history": state["history"]})
@@ -199,7 +205,8 @@ def train_member(
 
 
 @torch.no_grad()
-def validation_loss(model: VAE, ds: Dataset, idx: np.ndarray, dm: float) -> dict:
+def validation_loss(model: VAE, ds: Dataset, idx: np.ndarray, dm: float,
+                    contrast_on: str = "mu") -> dict:
     """Mean loss terms on the member's held-back tuples (latent means, no sampling)."""
     if len(idx) == 0:
         return {}
@@ -207,7 +214,8 @@ def validation_loss(model: VAE, ds: Dataset, idx: np.ndarray, dm: float) -> dict
     images = torch.as_tensor(ds.observations)
     x1 = to_tensor(images[torch.as_tensor(ds.i[idx])])
     x2 = to_tensor(images[torch.as_tensor(ds.j[idx])])
-    recon, kl, contrast, _, _ = loss_terms(model, x1, x2, torch.as_tensor(ds.a[idx]), dm)
+    recon, kl, contrast, _, _ = loss_terms(model, x1, x2, torch.as_tensor(ds.a[idx]), dm,
+                                           contrast_on)
     return {"recon": recon.item(), "kl": kl.item(), "contrast": contrast.item()}
 
 
@@ -218,14 +226,23 @@ def _checkpoint(path, ds, cfg, mseed, model, opt, state) -> None:
     })
 
 
+def _check_same_run(path, record: dict, ds, cfg, mseed) -> None:
+    """Refuse a checkpoint or finished member made from other data, config or seed."""
+    if record["dataset_fingerprint"] != ds.fingerprint:
+        raise ArtifactError(f"{path} was trained on dataset {record['dataset_fingerprint']}, not "
+                            f"{ds.fingerprint}; delete it or use its dataset")
+    if record["config"] != cfg.to_dict() or record["member_seed"] != mseed:
+        raise ArtifactError(f"{path} was made with another configuration or seed; delete it "
+                            "to train again")
+
+
+def _check_done(path, ds, cfg, mseed) -> None:
+    _check_same_run(path, artifact.read(path, "mapping")["manifest"], ds, cfg, mseed)
+
+
 def _resume(path, ds, cfg, mseed, model, opt) -> dict:
     ck = artifact.read(path, "checkpoint")
-    if ck["dataset_fingerprint"] != ds.fingerprint:
-        raise ArtifactError(f"{path} was trained on dataset {ck['dataset_fingerprint']}, not "
-                            f"{ds.fingerprint}; delete it or use its dataset")
-    if ck["config"] != cfg.to_dict() or ck["member_seed"] != mseed:
-        raise ArtifactError(f"{path} was started with another configuration or seed; delete "
-                            "it to start over")
+    _check_same_run(path, ck, ds, cfg, mseed)
     model.load_state_dict(ck["state_dict"])
     opt.load_state_dict(ck["optimizer"])
     return ck["state"]

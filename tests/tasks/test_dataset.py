@@ -145,8 +145,6 @@ def test_foreign_manifest_is_refused(tmp_path):
         D.load(path)
 
 
-@pytest.mark.xfail(strict=True, reason="bug: load() lets KeyError/AttributeError escape for a "
-                   "manifest without 'fingerprint' or one that is not a JSON object")
 @pytest.mark.parametrize("manifest", ["no-fingerprint", "not-an-object"])
 def test_a_malformed_manifest_is_a_dataset_error(tmp_path, manifest):
     ds = small(seed=8)
@@ -158,8 +156,6 @@ def test_a_malformed_manifest_is_a_dataset_error(tmp_path, manifest):
         D.load(path)
 
 
-@pytest.mark.xfail(strict=True, reason="bug: Dataset.states() lets FileNotFoundError escape "
-                   "when states.npz is missing instead of raising DatasetError")
 def test_missing_states_file_is_a_dataset_error(tmp_path):
     path = D.save(small(seed=8), tmp_path / "d")
     (path / "states.npz").unlink()

@@ -120,8 +120,6 @@ def test_plan_validates_its_images(member, ds, which, bad, shown):
     assert str(err.value).startswith(which)
 
 
-@pytest.mark.xfail(strict=True, reason="bug: check_images reports arr.shape[1:] for a "
-                   "non-3/4-D input, so a (32, 32) grey image is reported as '(32,)'")
 def test_plan_names_the_shape_of_a_grey_image(member, ds):
     with pytest.raises(InputError, match=re.escape("got (32, 32)")):
         member.plan(np.zeros((32, 32), np.uint8), ds.holdout[0])

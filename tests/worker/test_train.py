@@ -151,8 +151,6 @@ def test_a_checkpoint_of_another_config_or_seed_is_refused(ds, checkpoint_dir, k
     assert not (checkpoint_dir / "mapping.pt").exists()
 
 
-@pytest.mark.xfail(strict=True, reason="bug: train_member returns an existing mapping.pt "
-                   "without checking its dataset fingerprint, config or seed")
 def test_a_finished_mapping_of_another_dataset_is_refused(ds, other_ds, tmp_path):
     out = tmp_path / "m"
     train(ds, out, cfg=TrainConfig(epochs=1, batch_size=16, model=MODEL))
@@ -167,9 +165,9 @@ def test_image_size_mismatch_is_named(ds, tmp_path):
 
 
 @pytest.mark.parametrize("kw, shown", [
-    ({"epochs": 0}, "epochs=0"),
-    ({"batch_size": 1}, "batch_size=1"),
-    ({"dm_every": 0}, "dm_every=0"),
+    ({"epochs": 0}, "epochs must be >= 1, got 0"),
+    ({"batch_size": 1}, "batch_size must be >= 2, got 1"),
+    ({"dm_every": 0}, "dm_every must be >= 1, got 0"),
     ({"subset": 0.0}, "got 0.0"),
     ({"subset": 1.5}, "got 1.5"),
     ({"lr": 0.0}, "lr=0.0"),
