@@ -173,7 +173,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--out", required=True)
     t.add_argument("--epochs", type=int, default=None)
     t.add_argument("--subset", type=float, default=0.85)
-    t.add_argument("--width", type=int, default=16, help="channels of the first convolution")
+    t.add_argument("--width", type=int, default=32, help="channels of the first convolution")
     t.add_argument("--threads", type=int, default=2)
     t.add_argument("--quiet", action="store_true")
     t.set_defaults(fn=_cmd_train)

@@ -12,7 +12,7 @@ random ``subset`` of the tuples with its own seed; the rest is its validation sp
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -30,22 +30,24 @@ from worker.model import VAE, ModelConfig, to_tensor
 class TrainConfig:
     """Hyperparameters of one member's training, each with a default sized for 2 CPU cores."""
 
-    epochs: int = 60  # passes over the member's tuples
+    epochs: int | None = None  # passes over the tuples; None: about ``steps`` optimizer steps
+    steps: int = 2400  # training budget used when epochs is None (72 epochs at 2125 tuples)
     batch_size: int = 64  # tuples per step (two images each)
     lr: float = 1e-3  # Adam learning rate
     lr_drop_at: float = 0.75  # fraction of training after which the rate is divided by 10
-    beta_max: float = 2.0  # final KL weight
+    beta_max: float = 0.5  # final KL weight
     beta_warmup: float = 0.4  # fraction of training over which beta rises from 0
-    gamma: float = 100.0  # weight of the contrastive action term
+    gamma: float = 25.0  # weight of the contrastive action term
+    recon_scale: float = 1.0  # weight of the reconstruction term
     dm_step: float = 0.1  # growth of the minimum action distance d_m
     dm_every: int = 1  # epochs between d_m updates
     subset: float = 0.85  # fraction of tuples this member trains on
     contrast_on: str = "mu"  # latent means ("mu") or samples ("z") in the contrastive term
-    model: ModelConfig = field(default_factory=lambda: ModelConfig(width=16))
+    model: ModelConfig = field(default_factory=ModelConfig)
 
     def __post_init__(self) -> None:
-        for name, lo in (("epochs", 1), ("batch_size", 2), ("dm_every", 1)):
-            if getattr(self, name) < lo:
+        for name, lo in (("epochs", 1), ("steps", 1), ("batch_size", 2), ("dm_every", 1)):
+            if getattr(self, name) is not None and getattr(self, name) < lo:
                 raise ConfigError(f"{name} must be >= {lo}, got {getattr(self, name)}")
         if not 0.0 < self.subset <= 1.0:
             raise ConfigError(f"--subset must be in (0, 1], got {self.subset}")
@@ -91,6 +93,14 @@ def loss_terms(model: VAE, x1, x2, a, dm: float, contrast_on: str = "mu"):
     return recon, kl, contrast, dist.detach(), act
 
 
+def resolve_epochs(cfg: TrainConfig, n_train: int) -> TrainConfig:
+    """Fix ``epochs`` from the step budget when it was left to the default."""
+    if cfg.epochs is not None:
+        return cfg
+    per_epoch = -(-n_train // cfg.batch_size)
+    return replace(cfg, epochs=max(1, round(cfg.steps / per_epoch)))
+
+
 def _beta(cfg: TrainConfig, epoch: int) -> float:
     warm = max(cfg.beta_warmup * cfg.epochs, 1e-9)
     return cfg.beta_max * min(1.0, epoch / warm)
@@ -114,6 +124,8 @@ def train_member(
     out = Path(out)
     final = out / "mapping.pt"
     mseed = member_seed(seed, member)
+    train_idx, val_idx = split_tuples(ds.n_tuples, cfg.subset, mseed)
+    cfg = resolve_epochs(cfg, len(train_idx))
     if final.exists():
         _check_done(final, ds, cfg, mseed)
         return final
@@ -121,7 +133,6 @@ def train_member(
         raise ConfigError(f"dataset images are {ds.observations.shape[1]} px but the model "
                           f"expects {cfg.model.image_size}")
     torch.manual_seed(mseed)
-    train_idx, val_idx = split_tuples(ds.n_tuples, cfg.subset, mseed)
     model = VAE(cfg.model)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     state = {"epoch": 0, "dm": 0.0, "elapsed": 0.0, "history": []}
@@ -137,6 +148,7 @@ def train_member(
 
         bar = tqdm(total=cfg.epochs, initial=state["epoch"], desc=f"member {member}", unit="ep")
     gen = torch.Generator().manual_seed(mseed)
+    w_recon = cfg.recon_scale
     done_now = 0
     while state["epoch"] < cfg.epochs:
         if max_epochs_this_call is not None and done_now >= max_epochs_this_call:
@@ -158,7 +170,7 @@ def train_member(
             x2 = to_tensor(images[j_all[idx]])
             recon, kl, contrast, dist, act = loss_terms(model, x1, x2, a_all[idx], state["dm"],
                                                           cfg.contrast_on)
-            loss = recon + beta * kl + cfg.gamma * contrast
+            loss = w_recon * recon + beta * kl + cfg.gamma * contrast
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
