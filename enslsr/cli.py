@@ -143,7 +143,11 @@ def _cmd_bench(args) -> int:
     latent_map = member_latent_map(args.models)
     if latent_map is None and args.models:
         raise ConfigError(f"{args.models} holds no trained 2500-tuple stacking member")
-    res = run_bench(*(latent_map or ()), cmax=args.cmax, seed=args.seed)
+    if latent_map is None:
+        res = run_bench(cmax=args.cmax, seed=args.seed)
+    else:
+        *arrays, directed = latent_map
+        res = run_bench(*arrays, directed=directed, cmax=args.cmax, seed=args.seed)
     print(json.dumps(res) if args.json else "\n".join(f"{k:>20}: {v}" for k, v in res.items()))
     return 0
 
