@@ -34,15 +34,23 @@ def draw_action(im: Image.Image, task: Task, action: np.ndarray) -> None:
     p, r = (pu * w, pv * h), (ru * w, rv * h)
     rad = max(w // 14, 3)
     draw.line([p, r], fill=(255, 255, 255), width=max(w // 80, 1))
-    draw.ellipse([p[0] - rad, p[1] - rad, p[0] + rad, p[1] + rad], outline=PICK,
-                 width=max(w // 50, 2))
+    draw.ellipse(
+        [p[0] - rad, p[1] - rad, p[0] + rad, p[1] + rad], outline=PICK, width=max(w // 50, 2)
+    )
     d = rad * 0.6
     draw.ellipse([r[0] - d, r[1] - d, r[0] + d, r[1] + d], fill=PLACE)
 
 
-def render_plans(task: Task, start: np.ndarray, goal: np.ndarray,
-                 plans: Sequence[tuple[np.ndarray, np.ndarray, str]], out: str | Path,
-                 *, scale: int = 2, max_rows: int = 6) -> Path:
+def render_plans(
+    task: Task,
+    start: np.ndarray,
+    goal: np.ndarray,
+    plans: Sequence[tuple[np.ndarray, np.ndarray, str]],
+    out: str | Path,
+    *,
+    scale: int = 2,
+    max_rows: int = 6,
+) -> Path:
     """Write a PNG: one row per plan (images (k+1, S, S, 3), actions (k, 4), caption).
 
     With no plans the strip shows start and goal and says that no plan was found.

@@ -21,8 +21,15 @@ TRAIN_INFO = "train.json"
 def _cmd_data(args) -> int:
     from tasks import dataset as D
 
-    ds = D.generate(args.task, args.tuples, args.holdout, seed=args.seed, size=args.size,
-                    action_fraction=args.action_fraction, progress=not args.quiet)
+    ds = D.generate(
+        args.task,
+        args.tuples,
+        args.holdout,
+        seed=args.seed,
+        size=args.size,
+        action_fraction=args.action_fraction,
+        progress=not args.quiet,
+    )
     D.save(ds, args.out)
     if args.preview:
         D.preview(ds, args.preview, seed=args.seed)
@@ -39,20 +46,30 @@ def _cmd_train(args) -> int:
 
     torch.set_num_threads(args.threads)
     ds = D.load(args.data)
-    cfg = TrainConfig(subset=args.subset, model=ModelConfig(image_size=ds.manifest["size"],
-                                                            width=args.width),
-                      **({"epochs": args.epochs} if args.epochs is not None else {}))
+    cfg = TrainConfig(
+        subset=args.subset,
+        model=ModelConfig(image_size=ds.manifest["size"], width=args.width),
+        **({"epochs": args.epochs} if args.epochs is not None else {}),
+    )
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    info = {"data": str(Path(args.data).resolve()), "dataset_fingerprint": ds.fingerprint,
-            "task": ds.task.name, "seed": args.seed}
+    info = {
+        "data": str(Path(args.data).resolve()),
+        "dataset_fingerprint": ds.fingerprint,
+        "task": ds.task.name,
+        "seed": args.seed,
+    }
     (out / TRAIN_INFO).write_text(json.dumps(info, indent=2) + "\n")
     for m in range(args.first_member, args.first_member + args.members):
         t0 = time.perf_counter()
-        path = train_member(ds, out / f"member-{m:02d}", member=m, seed=args.seed, cfg=cfg,
-                            progress=not args.quiet)
-        print(json.dumps({"member": m, "mapping": str(path),
-                          "wall_s": round(time.perf_counter() - t0, 2)}))
+        path = train_member(
+            ds, out / f"member-{m:02d}", member=m, seed=args.seed, cfg=cfg, progress=not args.quiet
+        )
+        print(
+            json.dumps(
+                {"member": m, "mapping": str(path), "wall_s": round(time.perf_counter() - t0, 2)}
+            )
+        )
     return 0
 
 
@@ -81,10 +98,17 @@ def _cmd_build(args) -> int:
             t0 = time.perf_counter()
             slsr = build_slsr(mp, ds, cmax=c, min_node_size=args.min_node_size)
             path = slsr.save(out / f"{slsr.name}.slsr")
-            print(json.dumps({"slsr": str(path), "nodes": slsr.manifest["nodes"],
-                              "edges": slsr.manifest["edges"],
-                              "components": slsr.roadmap.n_components(),
-                              "build_s": round(time.perf_counter() - t0, 2)}))
+            print(
+                json.dumps(
+                    {
+                        "slsr": str(path),
+                        "nodes": slsr.manifest["nodes"],
+                        "edges": slsr.manifest["edges"],
+                        "components": slsr.roadmap.n_components(),
+                        "build_s": round(time.perf_counter() - t0, 2),
+                    }
+                )
+            )
     return 0
 
 
@@ -107,11 +131,20 @@ def _cmd_plan(args) -> int:
     start, goal = read_png(args.start), read_png(args.goal)
     plans = slsr.plan(start, goal, max_plans=args.max_plans)
     task = get_task(slsr.manifest["task"])
-    rows = [(vp.images, vp.actions, f"{slsr.name} plan {k + 1}/{len(plans)}: "
-             f"{len(vp.actions)} actions") for k, vp in enumerate(plans)]
+    rows = [
+        (vp.images, vp.actions, f"{slsr.name} plan {k + 1}/{len(plans)}: {len(vp.actions)} actions")
+        for k, vp in enumerate(plans)
+    ]
     render_plans(task, start, goal, rows, args.out)
-    print(json.dumps({"out": str(args.out), "plans": len(plans),
-                      "actions": [vp.actions.round(2).tolist() for vp in plans]}))
+    print(
+        json.dumps(
+            {
+                "out": str(args.out),
+                "plans": len(plans),
+                "actions": [vp.actions.round(2).tolist() for vp in plans],
+            }
+        )
+    )
     return 0
 
 
@@ -132,8 +165,10 @@ def _cmd_evaluate(args) -> int:
         if args.json:
             print(json.dumps(res))
         else:
-            print(f"{res['task']:<11} {res['member']:<10} pairs={res['pairs']} "
-                  f"any={res['any']:.1f}% all={res['all']:.1f}% exists={res['exists']:.1f}%")
+            print(
+                f"{res['task']:<11} {res['member']:<10} pairs={res['pairs']} "
+                f"any={res['any']:.1f}% all={res['all']:.1f}% exists={res['exists']:.1f}%"
+            )
     return 0
 
 
@@ -163,8 +198,9 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--seed", type=int, default=0)
     d.add_argument("--out", required=True)
     d.add_argument("--size", type=int, default=64, help="image side in pixels")
-    d.add_argument("--action-fraction", type=float, default=0.7,
-                   help="share of tuples with an action (a = 1)")
+    d.add_argument(
+        "--action-fraction", type=float, default=0.7, help="share of tuples with an action (a = 1)"
+    )
     d.add_argument("--preview", default=None, help="write a contact sheet PNG of sample tuples")
     d.add_argument("--quiet", action="store_true")
     d.set_defaults(fn=_cmd_data)
@@ -212,9 +248,12 @@ def build_parser() -> argparse.ArgumentParser:
     bsub = be.add_subparsers(dest="bench", required=True)
     br = bsub.add_parser("roadmap", help="our roadmap build against the published procedure")
     br.add_argument("--json", action="store_true")
-    br.add_argument("--models", default=None,
-                    help="a trained stacking models folder (default: runs/stacking/models if "
-                         "cached, else a synthetic clustered latent map)")
+    br.add_argument(
+        "--models",
+        default=None,
+        help="a trained stacking models folder (default: runs/stacking/models if "
+        "cached, else a synthetic clustered latent map)",
+    )
     br.add_argument("--cmax", type=int, default=20)
     br.add_argument("--seed", type=int, default=0)
     br.set_defaults(fn=_cmd_bench)

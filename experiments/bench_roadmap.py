@@ -19,9 +19,14 @@ from scipy.optimize import minimize_scalar
 from worker.roadmap import RoadmapConfig, build_roadmap, compute_linkage, cut_graph
 
 
-def synthetic_latent_map(n_tuples: int = 2500, *, n_states: int = 288, dim: int = 12,
-                         seed: int = 0, action_fraction: float = 0.7,
-                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, bool]:
+def synthetic_latent_map(
+    n_tuples: int = 2500,
+    *,
+    n_states: int = 288,
+    dim: int = 12,
+    seed: int = 0,
+    action_fraction: float = 0.7,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, bool]:
     """A clustered latent map like a trained stacking member (deterministic for the seed).
 
     ``n_states`` Gaussian centres in [0, 0.5]^dim (L1 distances between centres about 2,
@@ -38,8 +43,9 @@ def synthetic_latent_map(n_tuples: int = 2500, *, n_states: int = 288, dim: int 
     centres = rng.uniform(0.0, 0.5, size=(n_states, dim))
     # random spanning tree plus extra random edges: a connected sparse state graph
     perm = rng.permutation(n_states)
-    graph = {tuple(sorted((int(perm[i]), int(perm[rng.integers(0, i)]))))
-             for i in range(1, n_states)}
+    graph = {
+        tuple(sorted((int(perm[i]), int(perm[rng.integers(0, i)])))) for i in range(1, n_states)
+    }
     while len(graph) < int(1.5 * n_states):
         a, b = rng.choice(n_states, size=2, replace=False)
         graph.add((int(min(a, b)), int(max(a, b))))
@@ -52,8 +58,11 @@ def synthetic_latent_map(n_tuples: int = 2500, *, n_states: int = 288, dim: int 
     forward = rng.random(n_tuples) < 0.5
     states[:, 0] = np.where(forward, state_edges[e, 0], state_edges[e, 1])
     states[:, 1] = np.where(forward, state_edges[e, 1], state_edges[e, 0])
-    actions[:] = np.where(forward[:, None], edge_action[e],
-                          np.concatenate([edge_action[e, 2:], edge_action[e, :2]], axis=1))
+    actions[:] = np.where(
+        forward[:, None],
+        edge_action[e],
+        np.concatenate([edge_action[e, 2:], edge_action[e, :2]], axis=1),
+    )
     same = rng.integers(0, n_states, size=n_tuples)
     states[~is_action] = same[~is_action, None]
     point_state = states.reshape(-1)
@@ -67,9 +76,16 @@ def synthetic_latent_map(n_tuples: int = 2500, *, n_states: int = 288, dim: int 
     return latents, obs_ids, pairs, actions[rows].astype(np.float32), False
 
 
-def published_build(latents: np.ndarray, obs_ids: np.ndarray, pairs: np.ndarray,
-                    actions: np.ndarray, *, directed: bool, cmax: int,
-                    min_node_size: int) -> dict:
+def published_build(
+    latents: np.ndarray,
+    obs_ids: np.ndarray,
+    pairs: np.ndarray,
+    actions: np.ndarray,
+    *,
+    directed: bool,
+    cmax: int,
+    min_node_size: int,
+) -> dict:
     """The published threshold search: a bounded scalar minimiser over x in [0, 3] of
     -(edges at x), +inf above cmax components, with the linkage recomputed at every
     evaluation, then the graph at the result. [0, 3] is kept as published although it is
@@ -80,8 +96,13 @@ def published_build(latents: np.ndarray, obs_ids: np.ndarray, pairs: np.ndarray,
 
     def graph_at(x: float):
         z = compute_linkage(latents)
-        return cut_graph(fcluster(z, x, "distance"), pairs, actions, directed=directed,
-                         min_node_size=min_node_size)
+        return cut_graph(
+            fcluster(z, x, "distance"),
+            pairs,
+            actions,
+            directed=directed,
+            min_node_size=min_node_size,
+        )
 
     def objective(x: float) -> float:
         nonlocal evaluations
@@ -92,14 +113,26 @@ def published_build(latents: np.ndarray, obs_ids: np.ndarray, pairs: np.ndarray,
     with np.errstate(invalid="ignore"):  # inf plateaus give Brent's parabola NaN steps
         res = minimize_scalar(objective, bounds=(0.0, 3.0), method="bounded")
     g = graph_at(float(res.x))
-    return {"threshold": float(res.x), "edges": len(g.edges), "components": g.n_components,
-            "evaluations": evaluations}
+    return {
+        "threshold": float(res.x),
+        "edges": len(g.edges),
+        "components": g.n_components,
+        "evaluations": evaluations,
+    }
 
 
-def run_bench(latents: np.ndarray | None = None, obs_ids: np.ndarray | None = None,
-              pairs: np.ndarray | None = None, actions: np.ndarray | None = None, *,
-              directed: bool = False, n_tuples: int = 2500, cmax: int = 20,
-              min_node_size: int = 1, seed: int = 0) -> dict:
+def run_bench(
+    latents: np.ndarray | None = None,
+    obs_ids: np.ndarray | None = None,
+    pairs: np.ndarray | None = None,
+    actions: np.ndarray | None = None,
+    *,
+    directed: bool = False,
+    n_tuples: int = 2500,
+    cmax: int = 20,
+    min_node_size: int = 1,
+    seed: int = 0,
+) -> dict:
     """Time our build and the published build on one map (synthetic unless latents given)."""
     source = "member"
     if latents is None:
@@ -108,19 +141,30 @@ def run_bench(latents: np.ndarray | None = None, obs_ids: np.ndarray | None = No
     elif obs_ids is None or pairs is None or actions is None:
         raise ValueError("with latents, obs_ids, pairs and actions must be given too")
     t0 = time.perf_counter()
-    ours = build_roadmap(latents, obs_ids, pairs, actions, directed=directed,
-                         config=RoadmapConfig(cmax=cmax, min_node_size=min_node_size))
+    ours = build_roadmap(
+        latents,
+        obs_ids,
+        pairs,
+        actions,
+        directed=directed,
+        config=RoadmapConfig(cmax=cmax, min_node_size=min_node_size),
+    )
     t1 = time.perf_counter()
-    published = published_build(latents, obs_ids, pairs, actions, directed=directed,
-                                cmax=cmax, min_node_size=min_node_size)
+    published = published_build(
+        latents, obs_ids, pairs, actions, directed=directed, cmax=cmax, min_node_size=min_node_size
+    )
     t2 = time.perf_counter()
     ours_s, published_s = t1 - t0, t2 - t1
     return {
-        "ours_s": ours_s, "published_s": published_s,
+        "ours_s": ours_s,
+        "published_s": published_s,
         "ratio": published_s / ours_s if ours_s > 0 else float("inf"),
-        "edges_ours": int(len(ours.edges)), "edges_published": int(published["edges"]),
-        "components_ours": int(ours.n_components()), "cmax": int(cmax),
-        "source": source, "points": int(len(latents)),
+        "edges_ours": int(len(ours.edges)),
+        "edges_published": int(published["edges"]),
+        "components_ours": int(ours.n_components()),
+        "cmax": int(cmax),
+        "source": source,
+        "points": int(len(latents)),
         "evaluations_published": int(published["evaluations"]),
     }
 
@@ -147,8 +191,13 @@ def member_latent_map(models: str | Path | None = None):
     model, manifest = load_mapping(mappings[0])
     latents = SLSR(model, None, manifest).encode(ds.observations)  # type: ignore[arg-type]
     act = ds.a.astype(bool)
-    return (latents, np.arange(len(latents), dtype=np.int64),
-            np.stack([ds.i[act], ds.j[act]], axis=1), ds.u[act], False)
+    return (
+        latents,
+        np.arange(len(latents), dtype=np.int64),
+        np.stack([ds.i[act], ds.j[act]], axis=1),
+        ds.u[act],
+        False,
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -159,8 +208,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--min-node-size", type=int, default=1)
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
-    result = run_bench(n_tuples=args.tuples, cmax=args.cmax,
-                       min_node_size=args.min_node_size, seed=args.seed)
+    result = run_bench(
+        n_tuples=args.tuples, cmax=args.cmax, min_node_size=args.min_node_size, seed=args.seed
+    )
     print(json.dumps(result))
     return 0
 

@@ -22,8 +22,16 @@ from worker.slsr import SLSR, build_slsr
 from worker.train import TrainConfig, train_member
 
 
-def run(out: Path, *, task: str = "stacking", tuples: int = 2500, seed: int = 0, cmax: int = 20,
-        pairs: int = 300, epochs: int | None = None) -> dict:
+def run(
+    out: Path,
+    *,
+    task: str = "stacking",
+    tuples: int = 2500,
+    seed: int = 0,
+    cmax: int = 20,
+    pairs: int = 300,
+    epochs: int | None = None,
+) -> dict:
     torch.set_num_threads(2)
     t0 = time.perf_counter()
     data_dir = out / f"data-{task}"
@@ -43,18 +51,28 @@ def run(out: Path, *, task: str = "stacking", tuples: int = 2500, seed: int = 0,
     else:
         slsr = build_slsr(mapping, ds, cmax=cmax)
         slsr.save(slsr_path)
-    print(f"[demo] roadmap: {slsr.manifest['nodes']} nodes, {slsr.manifest['edges']} edges, "
-          f"{slsr.roadmap.n_components()} components (c_max {cmax})", flush=True)
+    print(
+        f"[demo] roadmap: {slsr.manifest['nodes']} nodes, {slsr.manifest['edges']} edges, "
+        f"{slsr.roadmap.n_components()} components (c_max {cmax})",
+        flush=True,
+    )
     _, hold_states = ds.states()
     query = sample_pairs(ds.task, hold_states, pairs, seed=seed)
     s, g = _far_pair(ds, query)
     plans = slsr.plan(ds.holdout[s], ds.holdout[g])
-    rows = [(vp.images, vp.actions, f"{slsr.name} plan {k + 1}/{len(plans)}")
-            for k, vp in enumerate(plans)]
+    rows = [
+        (vp.images, vp.actions, f"{slsr.name} plan {k + 1}/{len(plans)}")
+        for k, vp in enumerate(plans)
+    ]
     png = render_plans(ds.task, ds.holdout[s], ds.holdout[g], rows, out / "plan.png")
     summary = evaluate_single(slsr, ds, query)
-    summary.update({"plan_png": str(png), "plans_in_png": len(plans),
-                    "wall_s": round(time.perf_counter() - t0, 1)})
+    summary.update(
+        {
+            "plan_png": str(png),
+            "plans_in_png": len(plans),
+            "wall_s": round(time.perf_counter() - t0, 1),
+        }
+    )
     return summary
 
 
@@ -75,8 +93,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--epochs", type=int, default=None)
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args(argv)
-    summary = run(Path(args.out), task=args.task, tuples=args.tuples, seed=args.seed,
-                  epochs=args.epochs)
+    summary = run(
+        Path(args.out), task=args.task, tuples=args.tuples, seed=args.seed, epochs=args.epochs
+    )
     print(json.dumps(summary))
     return 0
 

@@ -34,8 +34,7 @@ class Verdicts:
     def summary(self) -> dict:
         n = len(self.any)
         pct = (lambda v: round(100.0 * float(np.mean(v)), 2)) if n else (lambda v: 0.0)
-        return {"pairs": n, "any": pct(self.any), "all": pct(self.all),
-                "exists": pct(self.exists)}
+        return {"pairs": n, "any": pct(self.any), "all": pct(self.all), "exists": pct(self.exists)}
 
 
 def sample_pairs(task: Task, holdout_states: np.ndarray, n_pairs: int, *, seed: int) -> np.ndarray:
@@ -56,8 +55,10 @@ def sample_pairs(task: Task, holdout_states: np.ndarray, n_pairs: int, *, seed: 
             chosen.setdefault((int(s), int(g)))
             if len(chosen) == n_pairs:
                 return np.array(list(chosen), dtype=np.int64)
-    raise ConfigError(f"the holdout set of {n} observations has fewer than {n_pairs} usable "
-                      "start/goal pairs; generate a larger --holdout")
+    raise ConfigError(
+        f"the holdout set of {n} observations has fewer than {n_pairs} usable "
+        "start/goal pairs; generate a larger --holdout"
+    )
 
 
 def node_states(compositions: Sequence[np.ndarray], obs_states: np.ndarray) -> np.ndarray:
@@ -69,18 +70,24 @@ def node_states(compositions: Sequence[np.ndarray], obs_states: np.ndarray) -> n
     return out
 
 
-def plan_correct(task: Task, plan: Plan, states_of_nodes: np.ndarray, start: int,
-                 goal: int) -> bool:
+def plan_correct(
+    task: Task, plan: Plan, states_of_nodes: np.ndarray, start: int, goal: int
+) -> bool:
     """Whether ``plan`` takes the start's true state to the goal's under the task's rules."""
     seq = states_of_nodes[list(plan.nodes)]
     if seq[0] != start or seq[-1] != goal:
         return False
-    return all(task.apply_id(int(s), u) == int(t) for s, t, u in zip(seq[:-1], seq[1:],
-                                                                    plan.actions))
+    return all(
+        task.apply_id(int(s), u) == int(t) for s, t, u in zip(seq[:-1], seq[1:], plan.actions)
+    )
 
 
-def judge_plan_sets(task: Task, plan_sets: Sequence[Sequence[tuple[Plan, np.ndarray]]],
-                    starts: np.ndarray, goals: np.ndarray) -> Verdicts:
+def judge_plan_sets(
+    task: Task,
+    plan_sets: Sequence[Sequence[tuple[Plan, np.ndarray]]],
+    starts: np.ndarray,
+    goals: np.ndarray,
+) -> Verdicts:
     """Judge each query's output set; every plan comes with its own member's node states."""
     n = len(plan_sets)
     v_any, v_all, v_exists = (np.zeros(n, dtype=bool) for _ in range(3))
@@ -92,15 +99,19 @@ def judge_plan_sets(task: Task, plan_sets: Sequence[Sequence[tuple[Plan, np.ndar
     return Verdicts(v_any, v_all, v_exists)
 
 
-def member_plan_sets(slsr, holdout: np.ndarray, pairs: np.ndarray,
-                     *, max_plans: int = 100) -> list[list[Plan]]:
+def member_plan_sets(
+    slsr, holdout: np.ndarray, pairs: np.ndarray, *, max_plans: int = 100
+) -> list[list[Plan]]:
     """Every query's plans from one member; the holdout is encoded once, not per query."""
     z = slsr.encode(holdout)
     cache: dict[tuple[int, int], list[Plan]] = {}
     from worker.planner import nearest_node
 
-    nodes = np.array([nearest_node(slsr.roadmap, zz) for zz in z]) if len(
-        slsr.roadmap.centroids) else np.full(len(z), -1)
+    nodes = (
+        np.array([nearest_node(slsr.roadmap, zz) for zz in z])
+        if len(slsr.roadmap.centroids)
+        else np.full(len(z), -1)
+    )
     out = []
     for s, g in pairs:
         key = (int(nodes[s]), int(nodes[g]))
@@ -115,9 +126,19 @@ def evaluate_single(slsr, ds, pairs: np.ndarray, *, max_plans: int = 100) -> dic
     obs_states, hold_states = ds.states()
     ns = node_states(slsr.roadmap.compositions, obs_states)
     sets = member_plan_sets(slsr, ds.holdout, pairs, max_plans=max_plans)
-    verdicts = judge_plan_sets(ds.task, [[(p, ns) for p in plans] for plans in sets],
-                               hold_states[pairs[:, 0]], hold_states[pairs[:, 1]])
-    return {"task": ds.task.name, "method": "single", "member": slsr.name,
-            **verdicts.summary(), "cmax": slsr.roadmap.cmax,
-            "nodes": int(len(slsr.roadmap.centroids)), "edges": int(len(slsr.roadmap.edges)),
-            "training_time_s": slsr.manifest.get("training_time_s")}
+    verdicts = judge_plan_sets(
+        ds.task,
+        [[(p, ns) for p in plans] for plans in sets],
+        hold_states[pairs[:, 0]],
+        hold_states[pairs[:, 1]],
+    )
+    return {
+        "task": ds.task.name,
+        "method": "single",
+        "member": slsr.name,
+        **verdicts.summary(),
+        "cmax": slsr.roadmap.cmax,
+        "nodes": int(len(slsr.roadmap.centroids)),
+        "edges": int(len(slsr.roadmap.edges)),
+        "training_time_s": slsr.manifest.get("training_time_s"),
+    }

@@ -158,16 +158,19 @@ def load(path: str | Path, *, verify: bool = True) -> Dataset:
     path = Path(path)
     mpath = path / "manifest.json"
     if not mpath.is_file():
-        raise DatasetError(f"{path} is not a dataset folder (no manifest.json); make one with "
-                           "`enslsr data`")
+        raise DatasetError(
+            f"{path} is not a dataset folder (no manifest.json); make one with `enslsr data`"
+        )
     try:
         manifest = json.loads(mpath.read_text())
         if not isinstance(manifest, dict):
             raise DatasetError(f"{mpath}: the manifest is not a JSON object")
         expected = manifest["fingerprint"]
         if manifest.get("format") != FORMAT or manifest.get("version") != VERSION:
-            raise DatasetError(f"{mpath}: unknown dataset format {manifest.get('format')!r} "
-                               f"version {manifest.get('version')!r}")
+            raise DatasetError(
+                f"{mpath}: unknown dataset format {manifest.get('format')!r} "
+                f"version {manifest.get('version')!r}"
+            )
         task = get_task(manifest["task"])
         obs = np.load(path / "observations.npy", allow_pickle=False)
         holdout = np.load(path / "holdout.npy", allow_pickle=False)
@@ -180,8 +183,10 @@ def load(path: str | Path, *, verify: bool = True) -> Dataset:
     if verify:
         got = fingerprint(task.name, obs, i, j, a, u, holdout)
         if got != expected:
-            raise DatasetError(f"{path}: content fingerprint {got} does not match the manifest's "
-                               f"{expected}; the dataset was changed or is corrupt")
+            raise DatasetError(
+                f"{path}: content fingerprint {got} does not match the manifest's "
+                f"{expected}; the dataset was changed or is corrupt"
+            )
     return Dataset(task, obs, i, j, a, u, holdout, manifest, None, path)
 
 

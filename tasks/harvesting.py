@@ -68,9 +68,7 @@ class GrapeHarvesting(Task):
                 if state[_cell(x, y)] == 0:
                     continue
                 out.extend(
-                    (x, y, dx, CRATE_Y)
-                    for dx in range(N_COLS)
-                    if state[_cell(dx, CRATE_Y)] == 0
+                    (x, y, dx, CRATE_Y) for dx in range(N_COLS) if state[_cell(dx, CRATE_Y)] == 0
                 )
         return out
 

@@ -37,11 +37,23 @@ def data(tmp_path_factory):
 def foreign_slsr(tmp_path_factory):
     """A 32 px S-LSR (untrained encoder, two-node roadmap) built on some other dataset."""
     cfg = TrainConfig(epochs=1, model=ModelConfig(image_size=SIZE, width=4, hidden=32))
-    roadmap = Roadmap(False, 1, 1.0, np.zeros((2, 12), np.float32),
-                      [np.array([0]), np.array([1])], np.array([[0, 1]]),
-                      np.zeros((1, 4), np.float32), np.array([1]))
-    manifest = {"member": 0, "member_seed": 1, "task": "stacking", "dataset_fingerprint": "f" * 32,
-                "config": cfg.to_dict()}
+    roadmap = Roadmap(
+        False,
+        1,
+        1.0,
+        np.zeros((2, 12), np.float32),
+        [np.array([0]), np.array([1])],
+        np.array([[0, 1]]),
+        np.zeros((1, 4), np.float32),
+        np.array([1]),
+    )
+    manifest = {
+        "member": 0,
+        "member_seed": 1,
+        "task": "stacking",
+        "dataset_fingerprint": "f" * 32,
+        "config": cfg.to_dict(),
+    }
     slsr = SLSR(VAE(cfg.model).eval(), roadmap, manifest)
     return slsr.save(tmp_path_factory.mktemp("slsr") / "m00-c1.slsr")
 
@@ -50,8 +62,25 @@ def foreign_slsr(tmp_path_factory):
 def models(data, tmp_path_factory):
     """A models folder with one member trained for one epoch on ``data``."""
     out = tmp_path_factory.mktemp("models") / "M"
-    assert main(["train", "--data", str(data), "--out", str(out), "--epochs", "1",
-                 "--width", "4", "--threads", "1", "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "train",
+                "--data",
+                str(data),
+                "--out",
+                str(out),
+                "--epochs",
+                "1",
+                "--width",
+                "4",
+                "--threads",
+                "1",
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     return out
 
 
@@ -83,30 +112,74 @@ def test_evaluate_with_more_pairs_than_the_holdout_has(capsys, data, foreign_sls
 @pytest.mark.parametrize("side", [16, 64])
 def test_plan_with_an_image_of_the_wrong_size(capsys, tmp_path, foreign_slsr, side):
     start, goal = png(tmp_path / "a.png", side), png(tmp_path / "b.png", SIZE)
-    err = fails(capsys, "plan", "--slsr", foreign_slsr, "--start", start, "--goal", goal,
-                "--out", tmp_path / "plan.png")
+    err = fails(
+        capsys,
+        "plan",
+        "--slsr",
+        foreign_slsr,
+        "--start",
+        start,
+        "--goal",
+        goal,
+        "--out",
+        tmp_path / "plan.png",
+    )
     assert f"start must have shape ({SIZE}, {SIZE}, 3), got ({side}, {side}, 3)" in err
     assert not (tmp_path / "plan.png").exists()
 
 
 def test_plan_with_a_file_that_is_not_an_image(capsys, tmp_path, foreign_slsr):
     (tmp_path / "a.png").write_text("not a picture")
-    err = fails(capsys, "plan", "--slsr", foreign_slsr, "--start", tmp_path / "a.png",
-                "--goal", png(tmp_path / "b.png", SIZE), "--out", tmp_path / "plan.png")
+    err = fails(
+        capsys,
+        "plan",
+        "--slsr",
+        foreign_slsr,
+        "--start",
+        tmp_path / "a.png",
+        "--goal",
+        png(tmp_path / "b.png", SIZE),
+        "--out",
+        tmp_path / "plan.png",
+    )
     assert "cannot read image" in err and "a.png" in err
 
 
 def test_plan_with_a_missing_slsr(capsys, tmp_path):
     a = png(tmp_path / "a.png", SIZE)
-    err = fails(capsys, "plan", "--slsr", tmp_path / "none.slsr", "--start", a, "--goal", a,
-                "--out", tmp_path / "plan.png")
+    err = fails(
+        capsys,
+        "plan",
+        "--slsr",
+        tmp_path / "none.slsr",
+        "--start",
+        a,
+        "--goal",
+        a,
+        "--out",
+        tmp_path / "plan.png",
+    )
     assert "none.slsr" in err
 
 
 def test_plan_with_a_good_image_writes_the_strip(capsys, tmp_path, foreign_slsr):
     a = png(tmp_path / "a.png", SIZE)
-    assert main(["plan", "--slsr", str(foreign_slsr), "--start", a, "--goal", a,
-                 "--out", str(tmp_path / "plan.png")]) == 0
+    assert (
+        main(
+            [
+                "plan",
+                "--slsr",
+                str(foreign_slsr),
+                "--start",
+                a,
+                "--goal",
+                a,
+                "--out",
+                str(tmp_path / "plan.png"),
+            ]
+        )
+        == 0
+    )
     assert '"plans": 1' in capsys.readouterr().out
     with Image.open(tmp_path / "plan.png") as im:
         assert im.format == "PNG"
@@ -130,8 +203,20 @@ def test_build_with_a_bad_roadmap_value(capsys, models, flag, tmp_path):
 
 def test_plan_with_zero_max_plans(capsys, tmp_path, foreign_slsr):
     a = png(tmp_path / "a.png", SIZE)
-    err = fails(capsys, "plan", "--slsr", foreign_slsr, "--start", a, "--goal", a, "--out",
-                tmp_path / "plan.png", "--max-plans", 0)
+    err = fails(
+        capsys,
+        "plan",
+        "--slsr",
+        foreign_slsr,
+        "--start",
+        a,
+        "--goal",
+        a,
+        "--out",
+        tmp_path / "plan.png",
+        "--max-plans",
+        0,
+    )
     assert "max_plans" in err and "got 0" in err
 
 
@@ -147,18 +232,39 @@ def test_evaluate_on_a_dataset_without_true_states(capsys, tmp_path, data, forei
 def test_build_then_evaluate_the_trained_member(capsys, models, data, tmp_path):
     assert main(["build", "--models", str(models), "--cmax", "3", "--out", str(tmp_path)]) == 0
     capsys.readouterr()
-    assert main(["evaluate", "--data", str(data), "--slsr", str(tmp_path / "m00-c3.slsr"),
-                 "--pairs", "5", "--threads", "1"]) == 0
+    assert (
+        main(
+            [
+                "evaluate",
+                "--data",
+                str(data),
+                "--slsr",
+                str(tmp_path / "m00-c3.slsr"),
+                "--pairs",
+                "5",
+                "--threads",
+                "1",
+            ]
+        )
+        == 0
+    )
     out = capsys.readouterr().out
     assert out.startswith("stacking") and "pairs=5" in out and out.count("\n") == 1
 
 
-@pytest.mark.parametrize("argv, shown", [
-    (["--tuples", "0"], "--tuples must be an integer >= 1, got 0"),
-    (["--tuples", "10", "--holdout", "1"], "--holdout must be an integer >= 2, got 1"),
-    (["--tuples", "10", "--action-fraction", "2"], "action_fraction must be in [0, 1], got 2.0"),
-    (["--tuples", "10", "--seed", "-1"], "seed must be a non-negative integer, got -1"),
-], ids=["tuples=0", "holdout=1", "fraction=2", "seed=-1"])
+@pytest.mark.parametrize(
+    "argv, shown",
+    [
+        (["--tuples", "0"], "--tuples must be an integer >= 1, got 0"),
+        (["--tuples", "10", "--holdout", "1"], "--holdout must be an integer >= 2, got 1"),
+        (
+            ["--tuples", "10", "--action-fraction", "2"],
+            "action_fraction must be in [0, 1], got 2.0",
+        ),
+        (["--tuples", "10", "--seed", "-1"], "seed must be a non-negative integer, got -1"),
+    ],
+    ids=["tuples=0", "holdout=1", "fraction=2", "seed=-1"],
+)
 def test_data_with_bad_values(capsys, tmp_path, argv, shown):
     err = fails(capsys, "data", "--task", "stacking", "--out", tmp_path / "D", "--size", 16, *argv)
     assert shown in err
@@ -166,18 +272,22 @@ def test_data_with_bad_values(capsys, tmp_path, argv, shown):
 
 
 def test_train_with_a_missing_data_dir(capsys, tmp_path):
-    err = fails(capsys, "train", "--data", tmp_path / "nowhere", "--out", tmp_path / "M",
-                "--quiet")
+    err = fails(capsys, "train", "--data", tmp_path / "nowhere", "--out", tmp_path / "M", "--quiet")
     assert "nowhere" in err
 
 
-@pytest.mark.parametrize("argv, shown", [
-    (["--width", "0"], "width must be >= 1, got 0"),
-    (["--subset", "0"], "--subset must be in (0, 1], got 0.0"),
-], ids=["width=0", "subset=0"])
+@pytest.mark.parametrize(
+    "argv, shown",
+    [
+        (["--width", "0"], "width must be >= 1, got 0"),
+        (["--subset", "0"], "--subset must be in (0, 1], got 0.0"),
+    ],
+    ids=["width=0", "subset=0"],
+)
 def test_train_with_bad_values(capsys, tmp_path, data, argv, shown):
-    err = fails(capsys, "train", "--data", data, "--out", tmp_path / "M", "--quiet",
-                "--threads", 1, *argv)
+    err = fails(
+        capsys, "train", "--data", data, "--out", tmp_path / "M", "--quiet", "--threads", 1, *argv
+    )
     assert shown in err
 
 
@@ -189,8 +299,20 @@ def test_train_with_zero_epochs_is_refused(capsys, tmp_path, data, monkeypatch):
         return out / "mapping.pt"
 
     monkeypatch.setattr("worker.train.train_member", fake_train_member)
-    rc = main(["train", "--data", str(data), "--out", str(tmp_path / "M"), "--epochs", "0",
-               "--quiet", "--threads", "1"])
+    rc = main(
+        [
+            "train",
+            "--data",
+            str(data),
+            "--out",
+            str(tmp_path / "M"),
+            "--epochs",
+            "0",
+            "--quiet",
+            "--threads",
+            "1",
+        ]
+    )
     capsys.readouterr()
     assert seen == []
     assert rc == 2

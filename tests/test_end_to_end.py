@@ -23,17 +23,50 @@ def run(capsys, *argv: str) -> list[dict]:
 
 def test_cli_end_to_end(tmp_path, capsys):
     data, models = tmp_path / "D", tmp_path / "M"
-    [made] = run(capsys, "data", "--task", "stacking", "--tuples", 60, "--holdout", 30,
-                 "--size", 32, "--seed", 0, "--out", data, "--preview", tmp_path / "P.png",
-                 "--quiet")
+    [made] = run(
+        capsys,
+        "data",
+        "--task",
+        "stacking",
+        "--tuples",
+        60,
+        "--holdout",
+        30,
+        "--size",
+        32,
+        "--seed",
+        0,
+        "--out",
+        data,
+        "--preview",
+        tmp_path / "P.png",
+        "--quiet",
+    )
     ds = D.load(data)
     assert made["fingerprint"] == ds.fingerprint and made["tuples"] == 60
     assert ds.observations.shape == (120, 32, 32, 3) and ds.holdout.shape == (30, 32, 32, 3)
     with Image.open(tmp_path / "P.png") as im:
         assert im.format == "PNG"
 
-    trained = run(capsys, "train", "--data", data, "--members", 2, "--seed", 0, "--out", models,
-                  "--epochs", 2, "--width", 4, "--threads", 1, "--quiet")
+    trained = run(
+        capsys,
+        "train",
+        "--data",
+        data,
+        "--members",
+        2,
+        "--seed",
+        0,
+        "--out",
+        models,
+        "--epochs",
+        2,
+        "--width",
+        4,
+        "--threads",
+        1,
+        "--quiet",
+    )
     assert [t["member"] for t in trained] == [0, 1]
     for m in (0, 1):
         assert (models / f"member-{m:02d}" / "mapping.pt").is_file()
@@ -51,16 +84,38 @@ def test_cli_end_to_end(tmp_path, capsys):
     start, goal = tmp_path / "a.png", tmp_path / "b.png"
     Image.fromarray(ds.holdout[0]).save(start)
     Image.fromarray(ds.holdout[1]).save(goal)
-    [planned] = run(capsys, "plan", "--slsr", models / "slsr" / "m00-c20.slsr", "--start",
-                    start, "--goal", goal, "--out", tmp_path / "plan.png")
+    [planned] = run(
+        capsys,
+        "plan",
+        "--slsr",
+        models / "slsr" / "m00-c20.slsr",
+        "--start",
+        start,
+        "--goal",
+        goal,
+        "--out",
+        tmp_path / "plan.png",
+    )
     assert planned["plans"] == len(planned["actions"])
     assert all(len(step) == 4 for plan in planned["actions"] for step in plan)
     with Image.open(tmp_path / "plan.png") as im:
         assert im.format == "PNG" and im.width >= 2 * 32
 
     both = [models / "slsr" / "m00-c20.slsr", models / "slsr" / "m01-c20.slsr"]
-    argv = ["evaluate", "--data", data, "--slsr", *both, "--pairs", 20, "--seed", 0, "--json",
-            "--threads", 1]
+    argv = [
+        "evaluate",
+        "--data",
+        data,
+        "--slsr",
+        *both,
+        "--pairs",
+        20,
+        "--seed",
+        0,
+        "--json",
+        "--threads",
+        1,
+    ]
     rows = run(capsys, *argv)
     assert len(rows) == 2
     assert [r["member"] for r in rows] == ["m00-c20", "m01-c20"]

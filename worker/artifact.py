@@ -47,7 +47,7 @@ def read(path: str | Path, kind: str) -> dict:
         raise ArtifactError(f"cannot read artifact {path}: {e.strerror or e}") from e
     if not raw.startswith(MAGIC):
         raise ArtifactError(f"{path} is not an ENS-LSR artifact (bad header)")
-    digest, _, body = raw[len(MAGIC):].partition(b"\n")
+    digest, _, body = raw[len(MAGIC) :].partition(b"\n")
     if hashlib.sha256(body).hexdigest().encode() != digest:
         raise ArtifactError(f"{path} is corrupt: its checksum does not match its content")
     try:

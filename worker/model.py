@@ -31,8 +31,9 @@ class ModelConfig:
         if self.input_size < 16 or self.input_size % 16:
             raise ConfigError(f"input_size must be a multiple of 16, >= 16; got {self.input_size}")
         if self.image_size < self.input_size or self.image_size % self.input_size:
-            raise ConfigError(f"image_size {self.image_size} must be a multiple of input_size "
-                              f"{self.input_size}")
+            raise ConfigError(
+                f"image_size {self.image_size} must be a multiple of input_size {self.input_size}"
+            )
         for name in ("latent_dim", "width", "hidden"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name} must be >= 1, got {getattr(self, name)}")
@@ -64,8 +65,10 @@ class VAE(nn.Module):
         )
         self.to_stats = nn.Linear(cfg.hidden, 2 * cfg.latent_dim)
         self.from_latent = nn.Sequential(
-            nn.Linear(cfg.latent_dim, cfg.hidden), nn.LeakyReLU(0.2),
-            nn.Linear(cfg.hidden, flat), nn.LeakyReLU(0.2),
+            nn.Linear(cfg.latent_dim, cfg.hidden),
+            nn.LeakyReLU(0.2),
+            nn.Linear(cfg.hidden, flat),
+            nn.LeakyReLU(0.2),
         )
         dec: list[nn.Module] = []
         rev = ch[::-1]

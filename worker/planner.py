@@ -73,12 +73,12 @@ def _shortest_paths(g: nx.Graph, start: int, goal: int, cap: int) -> list[list[i
     return paths
 
 
-def plan_paths(roadmap: Roadmap, z_start: np.ndarray, z_goal: np.ndarray, *,
-               max_plans: int = 100) -> list[Plan]:
+def plan_paths(
+    roadmap: Roadmap, z_start: np.ndarray, z_goal: np.ndarray, *, max_plans: int = 100
+) -> list[Plan]:
     """All shortest plans between the nodes nearest to z_start and z_goal (at most
     max_plans, deterministic order); an empty list when there is no path or no node."""
-    if isinstance(max_plans, bool) or not isinstance(max_plans, (int, np.integer)) \
-            or max_plans < 1:
+    if isinstance(max_plans, bool) or not isinstance(max_plans, (int, np.integer)) or max_plans < 1:
         raise ConfigError(f"max_plans must be an integer >= 1, got {max_plans!r}")
     z_start = _check_z(roadmap, z_start, "z_start")
     z_goal = _check_z(roadmap, z_goal, "z_goal")
@@ -93,10 +93,12 @@ def plan_paths(roadmap: Roadmap, z_start: np.ndarray, z_goal: np.ndarray, *,
             data = g.edges[u, v]
             act = np.asarray(data["action"], dtype=np.float32)
             acts[i] = act if g.is_directed() or data["src"] == u else reverse_action(act)
-        plans.append(Plan(
-            nodes=tuple(int(p) for p in path),
-            latents=roadmap.centroids[path].copy(),
-            actions=acts,
-            compositions=tuple(roadmap.compositions[p] for p in path),
-        ))
+        plans.append(
+            Plan(
+                nodes=tuple(int(p) for p in path),
+                latents=roadmap.centroids[path].copy(),
+                actions=acts,
+                compositions=tuple(roadmap.compositions[p] for p in path),
+            )
+        )
     return plans

@@ -86,13 +86,18 @@ class Roadmap:
         sizes = [len(c) for c in self.compositions]
         ptr = np.zeros(len(sizes) + 1, dtype=np.int64)
         np.cumsum(sizes, out=ptr[1:])
-        ids = (np.concatenate(self.compositions).astype(np.int64) if self.compositions
-               else np.zeros(0, dtype=np.int64))
+        ids = (
+            np.concatenate(self.compositions).astype(np.int64)
+            if self.compositions
+            else np.zeros(0, dtype=np.int64)
+        )
         return {
-            "directed": bool(self.directed), "cmax": int(self.cmax),
+            "directed": bool(self.directed),
+            "cmax": int(self.cmax),
             "threshold": float(self.threshold),
             "centroids": np.asarray(self.centroids, dtype=np.float32),
-            "comp_ptr": ptr, "comp_ids": ids,
+            "comp_ptr": ptr,
+            "comp_ids": ids,
             "edges": np.asarray(self.edges, dtype=np.int64),
             "edge_actions": np.asarray(self.edge_actions, dtype=np.float32),
             "edge_counts": np.asarray(self.edge_counts, dtype=np.int64),
@@ -101,6 +106,7 @@ class Roadmap:
     @classmethod
     def from_arrays(cls, d: dict) -> Roadmap:
         """Inverse of ``to_arrays``; raises ValueError naming the first malformed field."""
+
         def get(name: str) -> np.ndarray:
             if name not in d:
                 raise ValueError(f"roadmap field {name!r} is missing")
@@ -117,7 +123,8 @@ class Roadmap:
             if a.dtype.kind not in kinds or a.ndim != ndim or (width and a.shape[1] != width):
                 raise ValueError(
                     f"roadmap field {name!r} has dtype {a.dtype} shape {a.shape}, expected "
-                    f"kind {kinds!r} with {ndim} dims" + (f" x {width}" if width else ""))
+                    f"kind {kinds!r} with {ndim} dims" + (f" x {width}" if width else "")
+                )
             return a
 
         directed = scalar("directed", "b")
@@ -132,17 +139,17 @@ class Roadmap:
         actions = arr("edge_actions", "f", 2, 4).astype(np.float32)
         counts = arr("edge_counts", "iu", 1).astype(np.int64)
         n = len(centroids)
-        if (len(ptr) != n + 1 or ptr[0] != 0 or ptr[-1] != len(ids)
-                or np.any(np.diff(ptr) < 1)):
+        if len(ptr) != n + 1 or ptr[0] != 0 or ptr[-1] != len(ids) or np.any(np.diff(ptr) < 1):
             raise ValueError("roadmap field 'comp_ptr' does not match centroids/comp_ids")
-        if len(edges) and (edges.min() < 0 or edges.max() >= n
-                           or np.any(edges[:, 0] == edges[:, 1])):
+        if len(edges) and (
+            edges.min() < 0 or edges.max() >= n or np.any(edges[:, 0] == edges[:, 1])
+        ):
             raise ValueError("roadmap field 'edges' holds an out-of-range node or a self-loop")
         if len(actions) != len(edges) or len(counts) != len(edges) or np.any(counts < 1):
             raise ValueError("roadmap fields 'edge_actions'/'edge_counts' do not match 'edges'")
         if not (np.isfinite(centroids).all() and np.isfinite(actions).all()):
             raise ValueError("roadmap field 'centroids' or 'edge_actions' is not finite")
-        comps = [ids[ptr[i]:ptr[i + 1]].copy() for i in range(n)]
+        comps = [ids[ptr[i] : ptr[i + 1]].copy() for i in range(n)]
         return cls(bool(directed), int(cmax), threshold, centroids, comps, edges, actions, counts)
 
 
@@ -158,8 +165,14 @@ class CutGraph:
     n_components: int
 
 
-def cut_graph(labels: np.ndarray, pairs: np.ndarray, actions: np.ndarray | None, *,
-              directed: bool, min_node_size: int) -> CutGraph:
+def cut_graph(
+    labels: np.ndarray,
+    pairs: np.ndarray,
+    actions: np.ndarray | None,
+    *,
+    directed: bool,
+    min_node_size: int,
+) -> CutGraph:
     """Graph of one flat clustering: no self-loops, small then isolated nodes pruned."""
     _, labels = np.unique(np.asarray(labels), return_inverse=True)
     labels = labels.astype(np.int64)
@@ -194,8 +207,9 @@ def cut_graph(labels: np.ndarray, pairs: np.ndarray, actions: np.ndarray | None,
     edges = np.stack([keys // max(len(kept), 1), keys % max(len(kept), 1)], axis=1)
     n_comp = 0
     if len(kept):
-        adj = coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])),
-                         shape=(len(kept), len(kept)))
+        adj = coo_matrix(
+            (np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(len(kept), len(kept))
+        )
         n_comp = int(connected_components(adj, directed=False)[0])
     return CutGraph(labels, kept, edges.astype(np.int64), mean, counts, n_comp)
 
@@ -212,16 +226,23 @@ def cut_thresholds(z: np.ndarray) -> np.ndarray:
     return np.concatenate([[0.0], heights]) if len(heights) and heights[0] > 0 else heights
 
 
-def evaluate_cut(z: np.ndarray, pairs: np.ndarray, threshold: float, *, directed: bool,
-                 min_node_size: int) -> tuple[int, int]:
+def evaluate_cut(
+    z: np.ndarray, pairs: np.ndarray, threshold: float, *, directed: bool, min_node_size: int
+) -> tuple[int, int]:
     """(edges, weakly connected components) at one cut, from scratch (brute force)."""
-    g = cut_graph(fcluster(z, float(threshold), "distance"), pairs, None,
-                  directed=directed, min_node_size=min_node_size)
+    g = cut_graph(
+        fcluster(z, float(threshold), "distance"),
+        pairs,
+        None,
+        directed=directed,
+        min_node_size=min_node_size,
+    )
     return len(g.edges), g.n_components
 
 
-def sweep_cuts(z: np.ndarray, pairs: np.ndarray, *, directed: bool,
-               min_node_size: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def sweep_cuts(
+    z: np.ndarray, pairs: np.ndarray, *, directed: bool, min_node_size: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Edges and components at every distinct cut, in one incremental pass over the merges.
 
     Nodes are union-find representatives; each keeps a dict neighbour -> direction mask and
@@ -320,8 +341,11 @@ def sweep_cuts(z: np.ndarray, pairs: np.ndarray, *, directed: bool,
             n_comp += total > 0
         if k == n - 2 or heights[k + 1] != heights[k]:
             thr.append(heights[k]), out_e.append(n_edges), out_c.append(n_comp)
-    return (np.asarray(thr, dtype=np.float64), np.asarray(out_e, dtype=np.int64),
-            np.asarray(out_c, dtype=np.int64))
+    return (
+        np.asarray(thr, dtype=np.float64),
+        np.asarray(out_e, dtype=np.int64),
+        np.asarray(out_c, dtype=np.int64),
+    )
 
 
 def select_cut(edges: np.ndarray, components: np.ndarray, cmax: int) -> int:
@@ -334,8 +358,9 @@ def select_cut(edges: np.ndarray, components: np.ndarray, cmax: int) -> int:
     return int(best)
 
 
-def _validate(latents: np.ndarray, obs_ids: np.ndarray, pairs: np.ndarray,
-              actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def _validate(
+    latents: np.ndarray, obs_ids: np.ndarray, pairs: np.ndarray, actions: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     latents, obs_ids = np.asarray(latents), np.asarray(obs_ids)
     pairs, actions = np.asarray(pairs), np.asarray(actions)
     if latents.ndim != 2 or latents.shape[0] < 2 or latents.shape[1] < 1:
@@ -362,27 +387,48 @@ def _validate(latents: np.ndarray, obs_ids: np.ndarray, pairs: np.ndarray,
     return latents.astype(np.float64), obs_ids.astype(np.int64), pairs.astype(np.int64), actions
 
 
-def build_roadmap(latents: np.ndarray, obs_ids: np.ndarray, pairs: np.ndarray,
-                  actions: np.ndarray, *, directed: bool,
-                  config: RoadmapConfig = RoadmapConfig()) -> Roadmap:
+def build_roadmap(
+    latents: np.ndarray,
+    obs_ids: np.ndarray,
+    pairs: np.ndarray,
+    actions: np.ndarray,
+    *,
+    directed: bool,
+    config: RoadmapConfig = RoadmapConfig(),
+) -> Roadmap:
     """Build the roadmap at the exactly optimal cut of one average-linkage clustering."""
     latents, obs_ids, pairs, actions = _validate(latents, obs_ids, pairs, actions)
     z = compute_linkage(latents, config.metric)
     thr, n_e, n_c = sweep_cuts(z, pairs, directed=directed, min_node_size=config.min_node_size)
     best = select_cut(n_e, n_c, config.cmax)
     threshold = float(thr[best])
-    g = cut_graph(fcluster(z, threshold, "distance"), pairs, actions, directed=directed,
-                  min_node_size=config.min_node_size)
+    g = cut_graph(
+        fcluster(z, threshold, "distance"),
+        pairs,
+        actions,
+        directed=directed,
+        min_node_size=config.min_node_size,
+    )
     if len(g.edges) != n_e[best] or g.n_components != n_c[best]:
-        raise RuntimeError(f"rebuild at {threshold} gives {len(g.edges)} edges/"
-                           f"{g.n_components} components, sweep said {n_e[best]}/{n_c[best]}")
+        raise RuntimeError(
+            f"rebuild at {threshold} gives {len(g.edges)} edges/"
+            f"{g.n_components} components, sweep said {n_e[best]}/{n_c[best]}"
+        )
     order = np.argsort(g.labels, kind="stable")
     bounds = np.searchsorted(g.labels[order], np.arange(int(g.labels.max()) + 2))
     centroids = np.zeros((len(g.kept), latents.shape[1]), dtype=np.float32)
     compositions = []
     for node, lab in enumerate(g.kept.tolist()):
-        rows = order[bounds[lab]:bounds[lab + 1]]
+        rows = order[bounds[lab] : bounds[lab + 1]]
         centroids[node] = latents[rows].mean(axis=0)
         compositions.append(np.sort(obs_ids[rows]))
-    return Roadmap(bool(directed), config.cmax, threshold, centroids, compositions,
-                   g.edges, g.edge_actions.astype(np.float32), g.edge_counts)
+    return Roadmap(
+        bool(directed),
+        config.cmax,
+        threshold,
+        centroids,
+        compositions,
+        g.edges,
+        g.edge_actions.astype(np.float32),
+        g.edge_counts,
+    )

@@ -90,8 +90,10 @@ class SLSR:
     def encode(self, images: np.ndarray) -> np.ndarray:
         """Latent means (N, d) float32 of uint8 images (N, S, S, 3)."""
         arr = self.check_images(images)
-        out = [self.model.encode(to_tensor(arr[k : k + ENCODE_BATCH]))[0]
-               for k in range(0, len(arr), ENCODE_BATCH)]
+        out = [
+            self.model.encode(to_tensor(arr[k : k + ENCODE_BATCH]))[0]
+            for k in range(0, len(arr), ENCODE_BATCH)
+        ]
         return torch.cat(out).numpy().astype(np.float32)
 
     @torch.no_grad()
@@ -104,21 +106,29 @@ class SLSR:
     def plan_latent(self, z_start, z_goal, *, max_plans: int = 100) -> list[Plan]:
         return plan_paths(self.roadmap, z_start, z_goal, max_plans=max_plans)
 
-    def plan(self, start: np.ndarray, goal: np.ndarray, *, decode: bool = True,
-             max_plans: int = 100) -> list[VisualPlan]:
+    def plan(
+        self, start: np.ndarray, goal: np.ndarray, *, decode: bool = True, max_plans: int = 100
+    ) -> list[VisualPlan]:
         """All shortest visual action plans from ``start`` to ``goal`` ([] when there is none)."""
-        z = self.encode(np.stack([self.check_images(start, "start")[0],
-                                  self.check_images(goal, "goal")[0]]))
+        z = self.encode(
+            np.stack([self.check_images(start, "start")[0], self.check_images(goal, "goal")[0]])
+        )
         plans = self.plan_latent(z[0], z[1], max_plans=max_plans)
         return [VisualPlan(p, self.decode(p.latents) if decode else None) for p in plans]
 
     def save(self, path: str | Path) -> Path:
-        return artifact.write(path, "slsr", {
-            "manifest": self.manifest,
-            "state_dict": self.model.state_dict(),
-            "roadmap": {k: (torch.as_tensor(v) if isinstance(v, np.ndarray) else v)
-                        for k, v in self.roadmap.to_arrays().items()},
-        })
+        return artifact.write(
+            path,
+            "slsr",
+            {
+                "manifest": self.manifest,
+                "state_dict": self.model.state_dict(),
+                "roadmap": {
+                    k: (torch.as_tensor(v) if isinstance(v, np.ndarray) else v)
+                    for k, v in self.roadmap.to_arrays().items()
+                },
+            },
+        )
 
     @classmethod
     def load(cls, path: str | Path, *, dataset_fingerprint: str | None = None) -> SLSR:
@@ -128,37 +138,50 @@ class SLSR:
         if dataset_fingerprint is not None and manifest.get("dataset_fingerprint") != (
             dataset_fingerprint
         ):
-            raise ArtifactError(f"{path} was built on dataset {manifest.get('dataset_fingerprint')}"
-                                f", not on {dataset_fingerprint}")
+            raise ArtifactError(
+                f"{path} was built on dataset {manifest.get('dataset_fingerprint')}"
+                f", not on {dataset_fingerprint}"
+            )
         try:
-            arrays = {k: (v.numpy() if isinstance(v, torch.Tensor) else v)
-                      for k, v in data["roadmap"].items()}
+            arrays = {
+                k: (v.numpy() if isinstance(v, torch.Tensor) else v)
+                for k, v in data["roadmap"].items()
+            }
             roadmap = Roadmap.from_arrays(arrays)
         except (KeyError, ValueError, TypeError) as e:
             raise ArtifactError(f"{path}: malformed roadmap ({e})") from e
         return cls(_model_from(data, path), roadmap, manifest)
 
 
-def build_slsr(mapping_path: str | Path, ds: Dataset, *, cmax: int,
-               min_node_size: int = 1) -> SLSR:
+def build_slsr(mapping_path: str | Path, ds: Dataset, *, cmax: int, min_node_size: int = 1) -> SLSR:
     """Build the S-LSR of one mapping module at ``cmax`` on all of the dataset's tuples."""
     model, manifest = load_mapping(mapping_path)
     if manifest["dataset_fingerprint"] != ds.fingerprint:
-        raise ArtifactError(f"{mapping_path} was trained on dataset "
-                            f"{manifest['dataset_fingerprint']}, not on {ds.fingerprint}")
+        raise ArtifactError(
+            f"{mapping_path} was trained on dataset "
+            f"{manifest['dataset_fingerprint']}, not on {ds.fingerprint}"
+        )
     member = SLSR(model, None, dict(manifest))  # type: ignore[arg-type]
     latents = member.encode(ds.observations)
     act = ds.a.astype(bool)
     pairs = np.stack([ds.i[act], ds.j[act]], axis=1)
     member.roadmap = build_roadmap(
-        latents, np.arange(len(latents), dtype=np.int64), pairs, ds.u[act],
+        latents,
+        np.arange(len(latents), dtype=np.int64),
+        pairs,
+        ds.u[act],
         directed=ds.task.directed,
         config=RoadmapConfig(cmax=cmax, min_node_size=min_node_size),
     )
-    member.manifest.update({"cmax": int(cmax), "min_node_size": int(min_node_size),
-                            "nodes": len(member.roadmap.centroids),
-                            "edges": int(len(member.roadmap.edges)),
-                            "threshold": float(member.roadmap.threshold),
-                            "mapping_id": f"{manifest['dataset_fingerprint'][:8]}-"
-                                          f"m{manifest['member']:02d}-s{manifest['member_seed']}"})
+    member.manifest.update(
+        {
+            "cmax": int(cmax),
+            "min_node_size": int(min_node_size),
+            "nodes": len(member.roadmap.centroids),
+            "edges": int(len(member.roadmap.edges)),
+            "threshold": float(member.roadmap.threshold),
+            "mapping_id": f"{manifest['dataset_fingerprint'][:8]}-"
+            f"m{manifest['member']:02d}-s{manifest['member_seed']}",
+        }
+    )
     return member

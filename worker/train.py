@@ -130,8 +130,10 @@ def train_member(
         _check_done(final, ds, cfg, mseed)
         return final
     if ds.observations.shape[1] != cfg.model.image_size:
-        raise ConfigError(f"dataset images are {ds.observations.shape[1]} px but the model "
-                          f"expects {cfg.model.image_size}")
+        raise ConfigError(
+            f"dataset images are {ds.observations.shape[1]} px but the model "
+            f"expects {cfg.model.image_size}"
+        )
     torch.manual_seed(mseed)
     model = VAE(cfg.model)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
@@ -168,8 +170,9 @@ def train_member(
             idx = order[b : b + cfg.batch_size]
             x1 = to_tensor(images[i_all[idx]])
             x2 = to_tensor(images[j_all[idx]])
-            recon, kl, contrast, dist, act = loss_terms(model, x1, x2, a_all[idx], state["dm"],
-                                                          cfg.contrast_on)
+            recon, kl, contrast, dist, act = loss_terms(
+                model, x1, x2, a_all[idx], state["dm"], cfg.contrast_on
+            )
             loss = w_recon * recon + beta * kl + cfg.gamma * contrast
             opt.zero_grad(set_to_none=True)
             loss.backward()
@@ -183,15 +186,29 @@ def train_member(
         if gap <= 0 and (epoch + 1) % cfg.dm_every == 0:
             state["dm"] += cfg.dm_step
         rec, kl_, con = (sums / len(order)).tolist()
-        state["history"].append({"epoch": epoch + 1, "recon": rec, "kl": kl_, "contrast": con,
-                                 "dm": state["dm"], "gap": gap, "beta": beta})
+        state["history"].append(
+            {
+                "epoch": epoch + 1,
+                "recon": rec,
+                "kl": kl_,
+                "contrast": con,
+                "dm": state["dm"],
+                "gap": gap,
+                "beta": beta,
+            }
+        )
         state["epoch"] = epoch + 1
         state["elapsed"] += time.perf_counter() - t0
         done_now += 1
         _checkpoint(ckpt, ds, cfg, mseed, model, opt, state)
         if bar is not None:
-            bar.set_postfix(recon=f"{rec:.1f}", kl=f"{kl_:.1f}", contrast=f"{con:.3f}",
-                            dm=f"{state['dm']:.1f}", gap=f"{gap:.2f}")
+            bar.set_postfix(
+                recon=f"{rec:.1f}",
+                kl=f"{kl_:.1f}",
+                contrast=f"{con:.3f}",
+                dm=f"{state['dm']:.1f}",
+                gap=f"{gap:.2f}",
+            )
             bar.update(1)
     if bar is not None:
         bar.close()
@@ -210,15 +227,19 @@ def train_member(
         "final": state["history"][-1],
         "validation": validation_loss(model, ds, val_idx, state["dm"], cfg.contrast_on),
     }
-    artifact.write(final, "mapping", {"manifest": manifest, "state_dict": model.state_dict(),
-                                      "history": state["history"]})
+    artifact.write(
+        final,
+        "mapping",
+        {"manifest": manifest, "state_dict": model.state_dict(), "history": state["history"]},
+    )
     ckpt.unlink(missing_ok=True)
     return final
 
 
 @torch.no_grad()
-def validation_loss(model: VAE, ds: Dataset, idx: np.ndarray, dm: float,
-                    contrast_on: str = "mu") -> dict:
+def validation_loss(
+    model: VAE, ds: Dataset, idx: np.ndarray, dm: float, contrast_on: str = "mu"
+) -> dict:
     """Mean loss terms on the member's held-back tuples (latent means, no sampling)."""
     if len(idx) == 0:
         return {}
@@ -226,26 +247,38 @@ def validation_loss(model: VAE, ds: Dataset, idx: np.ndarray, dm: float,
     images = torch.as_tensor(ds.observations)
     x1 = to_tensor(images[torch.as_tensor(ds.i[idx])])
     x2 = to_tensor(images[torch.as_tensor(ds.j[idx])])
-    recon, kl, contrast, _, _ = loss_terms(model, x1, x2, torch.as_tensor(ds.a[idx]), dm,
-                                           contrast_on)
+    recon, kl, contrast, _, _ = loss_terms(
+        model, x1, x2, torch.as_tensor(ds.a[idx]), dm, contrast_on
+    )
     return {"recon": recon.item(), "kl": kl.item(), "contrast": contrast.item()}
 
 
 def _checkpoint(path, ds, cfg, mseed, model, opt, state) -> None:
-    artifact.write(path, "checkpoint", {
-        "dataset_fingerprint": ds.fingerprint, "config": cfg.to_dict(), "member_seed": mseed,
-        "state_dict": model.state_dict(), "optimizer": opt.state_dict(), "state": state,
-    })
+    artifact.write(
+        path,
+        "checkpoint",
+        {
+            "dataset_fingerprint": ds.fingerprint,
+            "config": cfg.to_dict(),
+            "member_seed": mseed,
+            "state_dict": model.state_dict(),
+            "optimizer": opt.state_dict(),
+            "state": state,
+        },
+    )
 
 
 def _check_same_run(path, record: dict, ds, cfg, mseed) -> None:
     """Refuse a checkpoint or finished member made from other data, config or seed."""
     if record["dataset_fingerprint"] != ds.fingerprint:
-        raise ArtifactError(f"{path} was trained on dataset {record['dataset_fingerprint']}, not "
-                            f"{ds.fingerprint}; delete it or use its dataset")
+        raise ArtifactError(
+            f"{path} was trained on dataset {record['dataset_fingerprint']}, not "
+            f"{ds.fingerprint}; delete it or use its dataset"
+        )
     if record["config"] != cfg.to_dict() or record["member_seed"] != mseed:
-        raise ArtifactError(f"{path} was made with another configuration or seed; delete it "
-                            "to train again")
+        raise ArtifactError(
+            f"{path} was made with another configuration or seed; delete it to train again"
+        )
 
 
 def _check_done(path, ds, cfg, mseed) -> None:

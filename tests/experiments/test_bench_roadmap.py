@@ -9,8 +9,18 @@ import numpy as np
 from experiments.bench_roadmap import main, published_build, run_bench, synthetic_latent_map
 from worker.roadmap import RoadmapConfig, build_roadmap
 
-KEYS = {"ours_s", "published_s", "ratio", "edges_ours", "edges_published", "components_ours",
-        "cmax", "source", "points", "evaluations_published"}
+KEYS = {
+    "ours_s",
+    "published_s",
+    "ratio",
+    "edges_ours",
+    "edges_published",
+    "components_ours",
+    "cmax",
+    "source",
+    "points",
+    "evaluations_published",
+}
 
 
 def test_synthetic_map_is_deterministic_and_well_formed():

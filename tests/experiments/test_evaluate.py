@@ -59,11 +59,15 @@ def test_sample_pairs_can_use_every_ordered_pair():
     assert sorted(map(tuple, pairs.tolist())) == [(0, 1), (0, 2), (1, 0), (1, 2), (2, 0), (2, 1)]
 
 
-@pytest.mark.parametrize("task, hold, n", [
-    (STACKING, np.array([0, 1, 2]), 7),
-    (STACKING, np.array([5]), 1),
-    (HARVESTING, np.array([0, 0]), 3),
-], ids=["stacking-3-obs", "stacking-1-obs", "harvesting-2-obs"])
+@pytest.mark.parametrize(
+    "task, hold, n",
+    [
+        (STACKING, np.array([0, 1, 2]), 7),
+        (STACKING, np.array([5]), 1),
+        (HARVESTING, np.array([0, 0]), 3),
+    ],
+    ids=["stacking-3-obs", "stacking-1-obs", "harvesting-2-obs"],
+)
 def test_too_small_a_holdout_is_a_config_error(task, hold, n):
     with pytest.raises(ConfigError, match=f"{len(hold)} observations has fewer than {n}"):
         sample_pairs(task, hold, n, seed=0)
@@ -91,15 +95,24 @@ A12 = next(a for a in STACKING.actions(S1) if STACKING.apply(S1, a) != S0)
 S2 = STACKING.apply(S1, A12)
 ID0, ID1, ID2 = (STACKING.state_id(s) for s in (S0, S1, S2))
 OTHER = next(a for a in STACKING.actions(S0) if STACKING.apply(S0, a) != S1)
-ILLEGAL = next((px, py, rx, ry) for px in range(4) for py in range(4) for rx in range(4)
-               for ry in range(4) if STACKING.apply(S0, (px, py, rx, ry)) is None)
+ILLEGAL = next(
+    (px, py, rx, ry)
+    for px in range(4)
+    for py in range(4)
+    for rx in range(4)
+    for ry in range(4)
+    if STACKING.apply(S0, (px, py, rx, ry)) is None
+)
 
 
 def make_plan(nodes, actions) -> Plan:
     k = len(nodes)
-    return Plan(tuple(nodes), np.zeros((k, 12), np.float32),
-                np.asarray(actions, np.float32).reshape(-1, 4),
-                tuple(np.array([n]) for n in nodes))
+    return Plan(
+        tuple(nodes),
+        np.zeros((k, 12), np.float32),
+        np.asarray(actions, np.float32).reshape(-1, 4),
+        tuple(np.array([n]) for n in nodes),
+    )
 
 
 NS = np.array([ID0, ID1, ID2, ID0])  # node k shows state NS[k]; node 3 is a second node of S0
@@ -111,22 +124,37 @@ def test_the_fixture_states_are_a_two_step_walk():
     assert STACKING.apply(S0, ILLEGAL) is None
 
 
-@pytest.mark.parametrize("nodes, actions, start, goal, ok", [
-    ((0, 1), [A01], ID0, ID1, True),
-    ((0, 1, 2), [A01, A12], ID0, ID2, True),
-    ((1, 0), [np.r_[A01[2:], A01[:2]]], ID1, ID0, True),
-    ((0, 1), [np.asarray(A01) + 0.3], ID0, ID1, True),  # mean actions round to cells
-    ((0, 1), [A01], ID2, ID1, False),
-    ((0, 1), [A01], ID0, ID2, False),
-    ((0, 1), [ILLEGAL], ID0, ID1, False),
-    ((0, 1), [OTHER], ID0, ID1, False),
-    ((0, 1, 2), [A12, A01], ID0, ID2, False),
-    ((0,), np.zeros((0, 4)), ID0, ID0, True),
-    ((0, 3), [A01], ID0, ID0, False),
-    ((0,), np.zeros((0, 4)), ID0, ID1, False),
-], ids=["correct", "correct-2-steps", "correct-reversed", "rounded-action", "wrong-start",
-        "wrong-goal", "illegal-action", "action-to-another-state", "actions-swapped",
-        "zero-length-start-is-goal", "self-loop-action", "zero-length-start-not-goal"])
+@pytest.mark.parametrize(
+    "nodes, actions, start, goal, ok",
+    [
+        ((0, 1), [A01], ID0, ID1, True),
+        ((0, 1, 2), [A01, A12], ID0, ID2, True),
+        ((1, 0), [np.r_[A01[2:], A01[:2]]], ID1, ID0, True),
+        ((0, 1), [np.asarray(A01) + 0.3], ID0, ID1, True),  # mean actions round to cells
+        ((0, 1), [A01], ID2, ID1, False),
+        ((0, 1), [A01], ID0, ID2, False),
+        ((0, 1), [ILLEGAL], ID0, ID1, False),
+        ((0, 1), [OTHER], ID0, ID1, False),
+        ((0, 1, 2), [A12, A01], ID0, ID2, False),
+        ((0,), np.zeros((0, 4)), ID0, ID0, True),
+        ((0, 3), [A01], ID0, ID0, False),
+        ((0,), np.zeros((0, 4)), ID0, ID1, False),
+    ],
+    ids=[
+        "correct",
+        "correct-2-steps",
+        "correct-reversed",
+        "rounded-action",
+        "wrong-start",
+        "wrong-goal",
+        "illegal-action",
+        "action-to-another-state",
+        "actions-swapped",
+        "zero-length-start-is-goal",
+        "self-loop-action",
+        "zero-length-start-not-goal",
+    ],
+)
 def test_plan_correct(nodes, actions, start, goal, ok):
     assert plan_correct(STACKING, make_plan(nodes, actions), NS, start, goal) is ok
 
@@ -135,8 +163,14 @@ def test_judge_any_all_exists_including_an_empty_set():
     good = make_plan((0, 1), [A01])
     bad = make_plan((0, 1), [OTHER])
     other_member = np.array([ID2, ID1, ID2, ID0])  # good's nodes mean other states here
-    sets = [[(good, NS)], [(good, NS), (bad, NS)], [(bad, NS)], [], [(good, other_member)],
-            [(good, NS), (good, NS)]]
+    sets = [
+        [(good, NS)],
+        [(good, NS), (bad, NS)],
+        [(bad, NS)],
+        [],
+        [(good, other_member)],
+        [(good, NS), (good, NS)],
+    ]
     v = judge_plan_sets(STACKING, sets, np.full(6, ID0), np.full(6, ID1))
     assert v.any.tolist() == [True, True, False, False, False, True]
     assert v.all.tolist() == [True, False, False, False, False, True]
@@ -148,7 +182,11 @@ def test_judge_nothing_at_all():
     v = judge_plan_sets(STACKING, [], np.zeros(0, int), np.zeros(0, int))
     assert v.summary() == {"pairs": 0, "any": 0.0, "all": 0.0, "exists": 0.0}
     assert Verdicts(np.array([True]), np.array([False]), np.array([True])).summary() == {
-        "pairs": 1, "any": 100.0, "all": 0.0, "exists": 100.0}
+        "pairs": 1,
+        "any": 100.0,
+        "all": 0.0,
+        "exists": 100.0,
+    }
 
 
 def test_oracle_latent_space_plans_almost_always_correctly():
@@ -162,18 +200,21 @@ def test_oracle_latent_space_plans_almost_always_correctly():
     z_hold = code[hold_states] + rng.normal(0, 1e-3, size=(len(hold_states), 12))
     act = ds.a.astype(bool)
     pairs_obs = np.stack([ds.i[act], ds.j[act]], axis=1)
-    truth = nx.Graph(zip(obs_states[pairs_obs[:, 0]].tolist(),
-                         obs_states[pairs_obs[:, 1]].tolist(), strict=True))
+    truth = nx.Graph(
+        zip(obs_states[pairs_obs[:, 0]].tolist(), obs_states[pairs_obs[:, 1]].tolist(), strict=True)
+    )
     cmax = nx.number_connected_components(truth)  # the oracle knows how many islands
-    roadmap = build_roadmap(z, np.arange(len(z)), pairs_obs, ds.u[act], directed=False,
-                            config=RoadmapConfig(cmax=cmax))
+    roadmap = build_roadmap(
+        z, np.arange(len(z)), pairs_obs, ds.u[act], directed=False, config=RoadmapConfig(cmax=cmax)
+    )
     ns = node_states(roadmap.compositions, obs_states)
     for node, comp in enumerate(roadmap.compositions):  # pure nodes: one true state each
         assert (obs_states[comp] == ns[node]).all()
     queries = sample_pairs(STACKING, hold_states, 200, seed=0)
     sets = [[(p, ns) for p in plan_paths(roadmap, z_hold[s], z_hold[g])] for s, g in queries]
-    res = judge_plan_sets(STACKING, sets, hold_states[queries[:, 0]],
-                          hold_states[queries[:, 1]]).summary()
+    res = judge_plan_sets(
+        STACKING, sets, hold_states[queries[:, 0]], hold_states[queries[:, 1]]
+    ).summary()
     assert res["pairs"] == 200
     assert res["all"] >= 95.0 and res["exists"] >= 95.0, res
     assert res["all"] <= res["any"] <= res["exists"]

@@ -65,8 +65,7 @@ def test_same_seed_gives_identical_bytes_other_seed_differs(tmp_path):
     # on disk: every file of the two folders is byte for byte the same
     p1, p2 = D.save(one, tmp_path / "one"), D.save(two, tmp_path / "two")
     names = sorted(p.name for p in p1.iterdir())
-    assert names == ["holdout.npy", "manifest.json", "observations.npy", "states.npz",
-                     "tuples.npz"]
+    assert names == ["holdout.npy", "manifest.json", "observations.npy", "states.npz", "tuples.npz"]
     for name in names:
         assert (p1 / name).read_bytes() == (p2 / name).read_bytes(), name
 
@@ -149,8 +148,11 @@ def test_foreign_manifest_is_refused(tmp_path):
 def test_a_malformed_manifest_is_a_dataset_error(tmp_path, manifest):
     ds = small(seed=8)
     path = D.save(ds, tmp_path / "d")
-    content = ({k: v for k, v in ds.manifest.items() if k != "fingerprint"}
-               if manifest == "no-fingerprint" else [ds.manifest])
+    content = (
+        {k: v for k, v in ds.manifest.items() if k != "fingerprint"}
+        if manifest == "no-fingerprint"
+        else [ds.manifest]
+    )
     (path / "manifest.json").write_text(json.dumps(content))
     with pytest.raises(DatasetError):
         D.load(path)
@@ -164,17 +166,29 @@ def test_missing_states_file_is_a_dataset_error(tmp_path):
         ds.states()
 
 
-@pytest.mark.parametrize("kw, shown", [
-    ({"n_tuples": 0}, "--tuples must be an integer >= 1, got 0"),
-    ({"n_tuples": -3}, "got -3"),
-    ({"n_tuples": 2.5}, "--tuples must be an integer >= 1, got 2.5"),
-    ({"n_tuples": True}, "--tuples must be an integer >= 1, got True"),
-    ({"n_holdout": 1}, "--holdout must be an integer >= 2, got 1"),
-    ({"n_holdout": "10"}, "--holdout must be an integer >= 2, got '10'"),
-    ({"action_fraction": 1.5}, "action_fraction must be in [0, 1], got 1.5"),
-    ({"action_fraction": -0.1}, "got -0.1"),
-], ids=["tuples=0", "tuples=-3", "tuples=2.5", "tuples=True", "holdout=1", "holdout=str",
-        "fraction=1.5", "fraction=-0.1"])
+@pytest.mark.parametrize(
+    "kw, shown",
+    [
+        ({"n_tuples": 0}, "--tuples must be an integer >= 1, got 0"),
+        ({"n_tuples": -3}, "got -3"),
+        ({"n_tuples": 2.5}, "--tuples must be an integer >= 1, got 2.5"),
+        ({"n_tuples": True}, "--tuples must be an integer >= 1, got True"),
+        ({"n_holdout": 1}, "--holdout must be an integer >= 2, got 1"),
+        ({"n_holdout": "10"}, "--holdout must be an integer >= 2, got '10'"),
+        ({"action_fraction": 1.5}, "action_fraction must be in [0, 1], got 1.5"),
+        ({"action_fraction": -0.1}, "got -0.1"),
+    ],
+    ids=[
+        "tuples=0",
+        "tuples=-3",
+        "tuples=2.5",
+        "tuples=True",
+        "holdout=1",
+        "holdout=str",
+        "fraction=1.5",
+        "fraction=-0.1",
+    ],
+)
 def test_bad_sizes_are_config_errors_naming_the_value(kw, shown):
     with pytest.raises(ConfigError, match=re.escape(shown)):
         small(**kw)

@@ -44,8 +44,13 @@ def test_every_listed_action_is_legal_and_lands_on_a_state(name):
 def test_apply_rejects_everything_not_listed(name):
     t = get_task(name)
     cols, rows = t.grid_shape
-    grid = [(px, py, rx, ry) for px in range(cols) for py in range(rows)
-            for rx in range(cols) for ry in range(rows)]
+    grid = [
+        (px, py, rx, ry)
+        for px in range(cols)
+        for py in range(rows)
+        for rx in range(cols)
+        for ry in range(rows)
+    ]
     for s in t.states[::7]:
         legal = set(t.actions(s))
         for a in grid:

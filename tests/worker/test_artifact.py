@@ -29,10 +29,18 @@ class Payload:
 
 def payload() -> dict:
     return {
-        "state_dict": {"w": torch.arange(6, dtype=torch.float32).reshape(2, 3),
-                       "b": torch.tensor([1, 2], dtype=torch.int64)},
-        "manifest": {"member": 3, "name": "m03", "ratio": 0.25, "ok": True, "none": None,
-                     "nested": {"list": [1, 2.5, "x", [3, {"deep": "yes"}]]}},
+        "state_dict": {
+            "w": torch.arange(6, dtype=torch.float32).reshape(2, 3),
+            "b": torch.tensor([1, 2], dtype=torch.int64),
+        },
+        "manifest": {
+            "member": 3,
+            "name": "m03",
+            "ratio": 0.25,
+            "ok": True,
+            "none": None,
+            "nested": {"list": [1, 2.5, "x", [3, {"deep": "yes"}]]},
+        },
         "history": [{"epoch": 1, "loss": 1.5}, {"epoch": 2, "loss": float("inf")}],
     }
 
@@ -74,7 +82,7 @@ def test_round_trip_keeps_tensors_and_nested_dicts(tmp_path, kind):
 def test_write_is_atomic_and_starts_with_the_header(written):
     raw = written.read_bytes()
     assert raw.startswith(artifact.MAGIC)
-    digest, _, body = raw[len(artifact.MAGIC):].partition(b"\n")
+    digest, _, body = raw[len(artifact.MAGIC) :].partition(b"\n")
     assert digest == hashlib.sha256(body).hexdigest().encode()
     assert [p.name for p in written.parent.iterdir()] == ["a.pt"]  # no temp file left
 
@@ -99,8 +107,9 @@ def test_a_changed_checksum_is_corrupt(written):
         artifact.read(written, "mapping")
 
 
-@pytest.mark.parametrize("keep", [0, 5, 30, 100, -1], ids=["empty", "in-magic",
-                                                          "in-digest", "in-body", "last-byte"])
+@pytest.mark.parametrize(
+    "keep", [0, 5, 30, 100, -1], ids=["empty", "in-magic", "in-digest", "in-body", "last-byte"]
+)
 def test_a_truncated_file_is_refused(written, keep):
     raw = written.read_bytes()
     written.write_bytes(raw[:keep] if keep >= 0 else raw[:-1])
@@ -108,10 +117,14 @@ def test_a_truncated_file_is_refused(written, keep):
         artifact.read(written, "mapping")
 
 
-@pytest.mark.parametrize("content", [
-    b"hello, world\n",
-    b"\x89PNG\r\n\x1a\n" + bytes(64),
-], ids=["text", "png"])
+@pytest.mark.parametrize(
+    "content",
+    [
+        b"hello, world\n",
+        b"\x89PNG\r\n\x1a\n" + bytes(64),
+    ],
+    ids=["text", "png"],
+)
 def test_a_non_artifact_file_is_refused(tmp_path, content):
     path = tmp_path / "x.pt"
     path.write_bytes(content)
@@ -131,8 +144,9 @@ def test_a_missing_file_is_an_artifact_error(tmp_path):
         artifact.read(tmp_path / "missing.pt", "mapping")
 
 
-@pytest.mark.parametrize("wrote, asked", [("mapping", "slsr"), ("checkpoint", "mapping"),
-                                          ("slsr", "checkpoint")])
+@pytest.mark.parametrize(
+    "wrote, asked", [("mapping", "slsr"), ("checkpoint", "mapping"), ("slsr", "checkpoint")]
+)
 def test_wrong_kind_is_refused(tmp_path, wrote, asked):
     path = artifact.write(tmp_path / "a.pt", wrote, payload())
     with pytest.raises(ArtifactError, match=f"'{wrote}' artifact, expected '{asked}'"):

@@ -16,11 +16,19 @@ def toy(edges: list[tuple[int, int]], n: int, *, directed: bool = False) -> Road
     """Roadmap with node i at centroid (i, 0) and edge e carrying action (e, e+.1, e+.2, e+.3)."""
     cent = np.zeros((n, 2), dtype=np.float32)
     cent[:, 0] = np.arange(n) * 10
-    acts = np.array([[e, e + 0.1, e + 0.2, e + 0.3] for e in range(len(edges))],
-                    dtype=np.float32).reshape(-1, 4)
-    return Roadmap(directed, 1, 0.5, cent, [np.array([100 + i]) for i in range(n)],
-                   np.array(edges, dtype=np.int64).reshape(-1, 2), acts,
-                   np.ones(len(edges), dtype=np.int64))
+    acts = np.array(
+        [[e, e + 0.1, e + 0.2, e + 0.3] for e in range(len(edges))], dtype=np.float32
+    ).reshape(-1, 4)
+    return Roadmap(
+        directed,
+        1,
+        0.5,
+        cent,
+        [np.array([100 + i]) for i in range(n)],
+        np.array(edges, dtype=np.int64).reshape(-1, 2),
+        acts,
+        np.ones(len(edges), dtype=np.int64),
+    )
 
 
 def at(node: int) -> np.ndarray:
@@ -74,21 +82,30 @@ def test_max_plans_caps_and_keeps_the_first_in_order():
     everything = plan_paths(rm, at(0), at(12))
     assert len(everything) == 16
     assert [p.nodes for p in plan_paths(rm, at(0), at(12), max_plans=5)] == [
-        p.nodes for p in everything[:5]]
+        p.nodes for p in everything[:5]
+    ]
     with pytest.raises(ValueError, match="max_plans"):
         plan_paths(rm, at(0), at(12), max_plans=0)
 
 
 def test_nearest_node_is_l1():
-    rm = Roadmap(False, 1, 0.0, np.array([[3.0, 0.0], [2.0, 2.0]], dtype=np.float32),
-                 [np.array([0]), np.array([1])], np.zeros((0, 2), np.int64),
-                 np.zeros((0, 4), np.float32), np.zeros(0, np.int64))
+    rm = Roadmap(
+        False,
+        1,
+        0.0,
+        np.array([[3.0, 0.0], [2.0, 2.0]], dtype=np.float32),
+        [np.array([0]), np.array([1])],
+        np.zeros((0, 2), np.int64),
+        np.zeros((0, 4), np.float32),
+        np.zeros(0, np.int64),
+    )
     # from the origin: L1 distances 3 vs 4 pick node 0, L2 (9 vs 8) would pick node 1
     assert nearest_node(rm, np.zeros(2)) == 0
 
 
-@pytest.mark.parametrize("bad", [np.zeros(3), np.zeros((1, 2)), np.array([np.nan, 0.0]),
-                                 np.array(["a", "b"])])
+@pytest.mark.parametrize(
+    "bad", [np.zeros(3), np.zeros((1, 2)), np.array([np.nan, 0.0]), np.array(["a", "b"])]
+)
 def test_bad_latents_are_refused(bad):
     rm = toy(DIAMOND, 5)
     with pytest.raises(ValueError, match="z_start"):
@@ -101,7 +118,7 @@ def test_bad_latents_are_refused(bad):
 @given(st.integers(0, 2**32 - 1), st.integers(1, 9), st.booleans(), st.integers(1, 6))
 def test_matches_networkx_all_shortest_paths(seed, n, directed, cap):
     rng = np.random.default_rng(seed)
-    g = (nx.gnp_random_graph(n, 0.35, seed=int(seed % 1000), directed=directed))
+    g = nx.gnp_random_graph(n, 0.35, seed=int(seed % 1000), directed=directed)
     edges = sorted(g.edges()) if directed else sorted(tuple(sorted(e)) for e in g.edges())
     rm = toy(edges, n, directed=directed)
     s, t = (int(v) for v in rng.integers(0, n, size=2))

@@ -23,8 +23,16 @@ FAST = settings(max_examples=60, deadline=None)
 THOROUGH = settings(max_examples=200, deadline=None)
 
 
-def clustered_map(seed: int, k: int, sizes: list[int], *, directed: bool, sep: float = 10.0,
-                  connected: bool = True, tuples_per_edge: int = 2):
+def clustered_map(
+    seed: int,
+    k: int,
+    sizes: list[int],
+    *,
+    directed: bool,
+    sep: float = 10.0,
+    connected: bool = True,
+    tuples_per_edge: int = 2,
+):
     """k Gaussian clusters on a line (spacing sep) joined along a random state graph."""
     rng = np.random.default_rng(seed)
     d = 3
@@ -52,8 +60,15 @@ def clustered_map(seed: int, k: int, sizes: list[int], *, directed: bool, sep: f
     for s in range(k):  # tuples inside one state: self-loops, must add nothing
         pairs.append((rng.choice(rows_of[s]), rng.choice(rows_of[s])))
         actions.append(rng.integers(0, 3, size=4).astype(float))
-    return (latents, obs_ids, np.array(pairs, dtype=np.int64), np.array(actions), truth,
-            state_edges, edge_action)
+    return (
+        latents,
+        obs_ids,
+        np.array(pairs, dtype=np.int64),
+        np.array(actions),
+        truth,
+        state_edges,
+        edge_action,
+    )
 
 
 def brute_best(z, pairs, *, directed, min_node_size, cmax):
@@ -66,8 +81,14 @@ def brute_best(z, pairs, *, directed, min_node_size, cmax):
     return best
 
 
-random_maps = st.tuples(st.integers(0, 2**32 - 1), st.integers(2, 30), st.integers(1, 3),
-                        st.integers(0, 2), st.booleans(), st.integers(1, 4))
+random_maps = st.tuples(
+    st.integers(0, 2**32 - 1),
+    st.integers(2, 30),
+    st.integers(1, 3),
+    st.integers(0, 2),
+    st.booleans(),
+    st.integers(1, 4),
+)
 
 
 @THOROUGH
@@ -84,8 +105,14 @@ def test_sweep_equals_brute_force_at_every_cut(params):
         assert (e, c) == evaluate_cut(z, pairs, t, directed=directed, min_node_size=m)
 
 
-clustered_params = st.tuples(st.integers(0, 2**32 - 1), st.integers(2, 7), st.booleans(),
-                             st.integers(1, 3), st.integers(1, 4), st.booleans())
+clustered_params = st.tuples(
+    st.integers(0, 2**32 - 1),
+    st.integers(2, 7),
+    st.booleans(),
+    st.integers(1, 3),
+    st.integers(1, 4),
+    st.booleans(),
+)
 
 
 @THOROUGH
@@ -93,21 +120,31 @@ clustered_params = st.tuples(st.integers(0, 2**32 - 1), st.integers(2, 7), st.bo
 def test_build_is_exact_optimum_and_well_formed(params, data):
     seed, k, directed, m, cmax, connected = params
     sizes = data.draw(st.lists(st.integers(1, 5), min_size=k, max_size=k))
-    lat, ids, pairs, acts, *_ = clustered_map(seed, k, sizes, directed=directed,
-                                              sep=data.draw(st.sampled_from([0.3, 1.0, 10.0])),
-                                              connected=connected)
-    rm = build_roadmap(lat, ids, pairs, acts, directed=directed,
-                       config=RoadmapConfig(cmax=cmax, min_node_size=m))
+    lat, ids, pairs, acts, *_ = clustered_map(
+        seed,
+        k,
+        sizes,
+        directed=directed,
+        sep=data.draw(st.sampled_from([0.3, 1.0, 10.0])),
+        connected=connected,
+    )
+    rm = build_roadmap(
+        lat, ids, pairs, acts, directed=directed, config=RoadmapConfig(cmax=cmax, min_node_size=m)
+    )
     z = compute_linkage(lat)
     best = brute_best(z, pairs, directed=directed, min_node_size=m, cmax=cmax)
     assert (len(rm.edges), rm.n_components(), rm.threshold) == best
     assert rm.n_components() <= cmax
     # rebuilt from scratch at the chosen threshold: same count as the sweep
     assert evaluate_cut(z, pairs, rm.threshold, directed=directed, min_node_size=m)[0] == len(
-        rm.edges)
+        rm.edges
+    )
     assert not np.any(rm.edges[:, 0] == rm.edges[:, 1])  # no self-loops
-    keys = [tuple(e) for e in rm.edges.tolist()] if directed else [
-        tuple(sorted(e)) for e in rm.edges.tolist()]
+    keys = (
+        [tuple(e) for e in rm.edges.tolist()]
+        if directed
+        else [tuple(sorted(e)) for e in rm.edges.tolist()]
+    )
     assert len(set(keys)) == len(keys)  # one edge per (ordered/unordered) pair
     # pruning: every node has >= min_node_size observations and at least one edge
     assert all(len(c) >= m for c in rm.compositions)
@@ -128,8 +165,7 @@ def test_undirected_actions_are_oriented(params, data):
     """Giving any tuple backwards (reversed action) changes nothing in an undirected map."""
     seed, k, _, m, cmax, connected = params
     sizes = data.draw(st.lists(st.integers(1, 4), min_size=k, max_size=k))
-    lat, ids, pairs, acts, *_ = clustered_map(seed, k, sizes, directed=False,
-                                              connected=connected)
+    lat, ids, pairs, acts, *_ = clustered_map(seed, k, sizes, directed=False, connected=connected)
     flip = np.random.default_rng(seed + 1).random(len(pairs)) < 0.5
     pairs2 = np.where(flip[:, None], pairs[:, ::-1], pairs)
     acts2 = np.where(flip[:, None], reverse_action(acts), acts)
@@ -146,9 +182,11 @@ def test_undirected_actions_are_oriented(params, data):
 @given(st.integers(0, 2**32 - 1), st.integers(2, 8), st.integers(1, 5), st.booleans())
 def test_well_separated_clusters_recovered_exactly(seed, k, m, directed):
     lat, ids, pairs, acts, truth, state_edges, edge_action = clustered_map(
-        seed, k, [m] * k, directed=directed, tuples_per_edge=1)
-    rm = build_roadmap(lat, ids, pairs, acts, directed=directed,
-                       config=RoadmapConfig(cmax=1, min_node_size=m))
+        seed, k, [m] * k, directed=directed, tuples_per_edge=1
+    )
+    rm = build_roadmap(
+        lat, ids, pairs, acts, directed=directed, config=RoadmapConfig(cmax=1, min_node_size=m)
+    )
     want = sorted(tuple(np.sort(ids[truth == s]).tolist()) for s in range(k))
     assert sorted(tuple(c.tolist()) for c in rm.compositions) == want
     state_of = {int(i): int(truth[r]) for r, i in enumerate(ids)}
@@ -183,8 +221,14 @@ def test_pruning_drops_small_and_isolated_nodes():
     lat = np.array([[0.0], [0.1], [10.0], [10.1], [20.0], [40.0], [40.1]])
     pairs = np.array([[0, 2], [3, 1], [1, 4], [5, 6]])
     acts = np.ones((4, 4))
-    rm = build_roadmap(lat, np.arange(7), pairs, acts, directed=False,
-                       config=RoadmapConfig(cmax=1, min_node_size=2))
+    rm = build_roadmap(
+        lat,
+        np.arange(7),
+        pairs,
+        acts,
+        directed=False,
+        config=RoadmapConfig(cmax=1, min_node_size=2),
+    )
     assert [c.tolist() for c in rm.compositions] == [[0, 1], [2, 3]]
     assert rm.edge_counts.tolist() == [2]
     assert rm.edges.tolist() == [[0, 1]]
@@ -192,8 +236,7 @@ def test_pruning_drops_small_and_isolated_nodes():
 
 def test_no_action_tuples_give_an_empty_roadmap():
     lat = np.random.default_rng(0).normal(size=(6, 2))
-    rm = build_roadmap(lat, np.arange(6), np.zeros((0, 2), int), np.zeros((0, 4)),
-                       directed=False)
+    rm = build_roadmap(lat, np.arange(6), np.zeros((0, 2), int), np.zeros((0, 4)), directed=False)
     assert rm.centroids.shape == (0, 2) and len(rm.edges) == 0 and rm.n_components() == 0
 
 
@@ -203,9 +246,15 @@ def test_select_cut_tie_breaks_and_raises_when_nothing_fits():
         select_cut(np.array([1, 2]), np.array([3, 4]), 1)
 
 
-@pytest.mark.parametrize("kw, word", [({"cmax": 0}, "cmax"), ({"min_node_size": 0},
-                                      "min_node_size"), ({"cmax": 2.5}, "cmax"),
-                                      ({"metric": ""}, "metric")])
+@pytest.mark.parametrize(
+    "kw, word",
+    [
+        ({"cmax": 0}, "cmax"),
+        ({"min_node_size": 0}, "min_node_size"),
+        ({"cmax": 2.5}, "cmax"),
+        ({"metric": ""}, "metric"),
+    ],
+)
 def test_config_validation(kw, word):
     with pytest.raises(ValueError, match=word):
         RoadmapConfig(**kw)
@@ -232,8 +281,9 @@ def test_input_validation_names_the_bad_value():
 
 def _sample_roadmap(directed: bool = False) -> Roadmap:
     lat, ids, pairs, acts, *_ = clustered_map(3, 5, [3, 2, 4, 3, 2], directed=directed)
-    return build_roadmap(lat, ids, pairs, acts, directed=directed,
-                         config=RoadmapConfig(cmax=2, min_node_size=2))
+    return build_roadmap(
+        lat, ids, pairs, acts, directed=directed, config=RoadmapConfig(cmax=2, min_node_size=2)
+    )
 
 
 @pytest.mark.parametrize("directed", [False, True])
@@ -248,12 +298,20 @@ def test_arrays_round_trip(directed):
     assert Roadmap.from_arrays(npz).edges.tolist() == rm.edges.tolist()
 
 
-@pytest.mark.parametrize("field, value", [
-    ("edges", None), ("edges", np.array([[0, 99]])), ("edges", np.zeros((1, 3), int)),
-    ("centroids", np.zeros((2, 2), int)), ("comp_ptr", np.array([0, 1])),
-    ("edge_counts", np.zeros(1, int)), ("cmax", 0), ("directed", 1.5),
-    ("edge_actions", np.zeros((0, 4))),
-])
+@pytest.mark.parametrize(
+    "field, value",
+    [
+        ("edges", None),
+        ("edges", np.array([[0, 99]])),
+        ("edges", np.zeros((1, 3), int)),
+        ("centroids", np.zeros((2, 2), int)),
+        ("comp_ptr", np.array([0, 1])),
+        ("edge_counts", np.zeros(1, int)),
+        ("cmax", 0),
+        ("directed", 1.5),
+        ("edge_actions", np.zeros((0, 4))),
+    ],
+)
 def test_from_arrays_refuses_malformed(field, value):
     d = _sample_roadmap().to_arrays()
     if value is None:

@@ -27,8 +27,9 @@ def ds(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def mapping(ds, tmp_path_factory):
-    return train_member(ds, tmp_path_factory.mktemp("m") / "member-00", member=0, seed=0,
-                        cfg=CFG, progress=False)
+    return train_member(
+        ds, tmp_path_factory.mktemp("m") / "member-00", member=0, seed=0, cfg=CFG, progress=False
+    )
 
 
 @pytest.fixture(scope="module")
@@ -105,13 +106,17 @@ def test_build_on_another_dataset_is_refused(mapping):
 
 
 @pytest.mark.parametrize("which", ["start", "goal"])
-@pytest.mark.parametrize("bad, shown", [
-    (np.zeros((16, 16, 3), np.uint8), "must have shape (32, 32, 3), got (16, 16, 3)"),
-    (np.zeros((32, 32, 4), np.uint8), "got (32, 32, 4)"),
-    (np.zeros((32, 32, 3), np.float64), "must be uint8 RGB, got dtype float64"),
-    (np.zeros((32, 32, 3), np.float32), "got dtype float32"),
-    (np.zeros((32, 32, 3), np.int64), "got dtype int64"),
-], ids=["16px", "rgba", "float64", "float32", "int64"])
+@pytest.mark.parametrize(
+    "bad, shown",
+    [
+        (np.zeros((16, 16, 3), np.uint8), "must have shape (32, 32, 3), got (16, 16, 3)"),
+        (np.zeros((32, 32, 4), np.uint8), "got (32, 32, 4)"),
+        (np.zeros((32, 32, 3), np.float64), "must be uint8 RGB, got dtype float64"),
+        (np.zeros((32, 32, 3), np.float32), "got dtype float32"),
+        (np.zeros((32, 32, 3), np.int64), "got dtype int64"),
+    ],
+    ids=["16px", "rgba", "float64", "float32", "int64"],
+)
 def test_plan_validates_its_images(member, ds, which, bad, shown):
     good = ds.holdout[0]
     start, goal = (bad, good) if which == "start" else (good, bad)
@@ -161,9 +166,16 @@ def two_islands(member, ds):
     d = np.abs(z[:, None] - z[None]).sum(-1)
     assert (d[~np.eye(4, dtype=bool)] > 0).all()  # four distinct codes
     u01, u23 = np.array([0, 1, 2, 3], np.float32), np.array([3, 0, 1, 1], np.float32)
-    roadmap = Roadmap(False, 2, 1.0, z.astype(np.float32),
-                      [np.array([k]) for k in range(4)], np.array([[0, 1], [2, 3]]),
-                      np.stack([u01, u23]), np.array([1, 1]))
+    roadmap = Roadmap(
+        False,
+        2,
+        1.0,
+        z.astype(np.float32),
+        [np.array([k]) for k in range(4)],
+        np.array([[0, 1], [2, 3]]),
+        np.stack([u01, u23]),
+        np.array([1, 1]),
+    )
     assert roadmap.n_components() == 2
     return SLSR(member.model, roadmap, dict(member.manifest)), u01, u23
 

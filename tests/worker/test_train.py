@@ -97,8 +97,9 @@ def test_member_seed_is_stable_and_distinct():
     assert member_seed(7, 2) == member_seed(7, 2)
 
 
-@pytest.mark.parametrize("n, subset", [(20, 0.85), (40, 0.85), (81, 0.85), (33, 0.5), (10, 1.0)],
-                         ids=lambda v: str(v))
+@pytest.mark.parametrize(
+    "n, subset", [(20, 0.85), (40, 0.85), (81, 0.85), (33, 0.5), (10, 1.0)], ids=lambda v: str(v)
+)
 def test_split_sizes_disjoint_and_complete(n, subset):
     train_idx, val_idx = split_tuples(n, subset, seed=11)
     assert len(train_idx) == max(1, round(subset * n))
@@ -138,12 +139,16 @@ def test_a_checkpoint_of_another_dataset_is_refused(ds, other_ds, checkpoint_dir
     assert not (checkpoint_dir / "mapping.pt").exists()
 
 
-@pytest.mark.parametrize("kw", [
-    {"cfg": TrainConfig(epochs=2, batch_size=16, lr=5e-4, model=MODEL)},
-    {"cfg": TrainConfig(epochs=3, batch_size=16, model=MODEL)},
-    {"seed": 1},
-    {"member": 1},
-], ids=["other-lr", "other-epochs", "other-seed", "other-member"])
+@pytest.mark.parametrize(
+    "kw",
+    [
+        {"cfg": TrainConfig(epochs=2, batch_size=16, lr=5e-4, model=MODEL)},
+        {"cfg": TrainConfig(epochs=3, batch_size=16, model=MODEL)},
+        {"seed": 1},
+        {"member": 1},
+    ],
+    ids=["other-lr", "other-epochs", "other-seed", "other-member"],
+)
 def test_a_checkpoint_of_another_config_or_seed_is_refused(ds, checkpoint_dir, kw):
     with pytest.raises(ArtifactError, match="another configuration or seed"):
         train(ds, checkpoint_dir, **kw)
@@ -164,29 +169,45 @@ def test_image_size_mismatch_is_named(ds, tmp_path):
         train(ds, tmp_path / "m", cfg=cfg)
 
 
-@pytest.mark.parametrize("kw, shown", [
-    ({"epochs": 0}, "epochs must be >= 1, got 0"),
-    ({"batch_size": 1}, "batch_size must be >= 2, got 1"),
-    ({"dm_every": 0}, "dm_every must be >= 1, got 0"),
-    ({"subset": 0.0}, "got 0.0"),
-    ({"subset": 1.5}, "got 1.5"),
-    ({"lr": 0.0}, "lr=0.0"),
-    ({"gamma": -1.0}, "gamma=-1.0"),
-    ({"beta_max": -2.0}, "beta_max=-2.0"),
-], ids=["epochs=0", "batch_size=1", "dm_every=0", "subset=0", "subset=1.5", "lr=0", "gamma=-1",
-        "beta_max=-2"])
+@pytest.mark.parametrize(
+    "kw, shown",
+    [
+        ({"epochs": 0}, "epochs must be >= 1, got 0"),
+        ({"batch_size": 1}, "batch_size must be >= 2, got 1"),
+        ({"dm_every": 0}, "dm_every must be >= 1, got 0"),
+        ({"subset": 0.0}, "got 0.0"),
+        ({"subset": 1.5}, "got 1.5"),
+        ({"lr": 0.0}, "lr=0.0"),
+        ({"gamma": -1.0}, "gamma=-1.0"),
+        ({"beta_max": -2.0}, "beta_max=-2.0"),
+    ],
+    ids=[
+        "epochs=0",
+        "batch_size=1",
+        "dm_every=0",
+        "subset=0",
+        "subset=1.5",
+        "lr=0",
+        "gamma=-1",
+        "beta_max=-2",
+    ],
+)
 def test_train_config_errors_name_the_bad_value(kw, shown):
     with pytest.raises(ConfigError, match=re.escape(shown)):
         TrainConfig(**kw)
 
 
-@pytest.mark.parametrize("kw, pattern", [
-    ({"image_size": 24}, r"image_size\b.*\b24\b"),
-    ({"image_size": 0}, r"image_size\b.*\b0\b"),
-    ({"latent_dim": 0}, re.escape("latent_dim must be >= 1, got 0")),
-    ({"width": 0}, re.escape("width must be >= 1, got 0")),
-    ({"hidden": -1}, re.escape("hidden must be >= 1, got -1")),
-], ids=["size=24", "size=0", "latent=0", "width=0", "hidden=-1"])
+@pytest.mark.parametrize(
+    "kw, pattern",
+    [
+        ({"image_size": 24}, r"image_size\b.*\b24\b"),
+        ({"image_size": 0}, r"image_size\b.*\b0\b"),
+        ({"latent_dim": 0}, re.escape("latent_dim must be >= 1, got 0")),
+        ({"width": 0}, re.escape("width must be >= 1, got 0")),
+        ({"hidden": -1}, re.escape("hidden must be >= 1, got -1")),
+    ],
+    ids=["size=24", "size=0", "latent=0", "width=0", "hidden=-1"],
+)
 def test_model_config_errors_name_the_bad_value(kw, pattern):
     with pytest.raises(ConfigError, match=pattern):
         ModelConfig(**kw)
@@ -214,8 +235,7 @@ def pair_batch():
 @torch.no_grad()
 def test_contrastive_term_is_the_l1_distance_for_no_action_pairs(pair_batch):
     model, x1, x2, l1 = pair_batch
-    _, _, contrast, dist, act = loss_terms(model, x1, x2, torch.zeros(3, dtype=torch.uint8),
-                                           dm=5.0)
+    _, _, contrast, dist, act = loss_terms(model, x1, x2, torch.zeros(3, dtype=torch.uint8), dm=5.0)
     torch.testing.assert_close(dist, l1)
     torch.testing.assert_close(contrast, l1.mean())
     assert not act.any()
@@ -236,8 +256,9 @@ def test_contrastive_term_is_zero_for_action_pairs_beyond_dm(pair_batch):
 def test_contrastive_term_mixes_both_kinds(pair_batch):
     model, x1, x2, l1 = pair_batch
     dm = float(l1[0]) + 2.0
-    _, _, contrast, _, _ = loss_terms(model, x1, x2, torch.tensor([1, 0, 1], dtype=torch.uint8),
-                                      dm=dm)
+    _, _, contrast, _, _ = loss_terms(
+        model, x1, x2, torch.tensor([1, 0, 1], dtype=torch.uint8), dm=dm
+    )
     want = (torch.relu(dm - l1[0]) + l1[1] + torch.relu(dm - l1[2])) / 3
     torch.testing.assert_close(contrast, want)
 
