@@ -103,20 +103,17 @@ def member_plan_sets(
     slsr, holdout: np.ndarray, pairs: np.ndarray, *, max_plans: int = 100
 ) -> list[list[Plan]]:
     """Every query's plans from one member; the holdout is encoded once, not per query."""
-    z = slsr.encode(holdout)
-    cache: dict[tuple[int, int], list[Plan]] = {}
-    from worker.planner import nearest_node
+    from worker.planner import nearest_node, plan_between_nodes
 
-    nodes = (
-        np.array([nearest_node(slsr.roadmap, zz) for zz in z])
-        if len(slsr.roadmap.centroids)
-        else np.full(len(z), -1)
-    )
+    if len(slsr.roadmap.centroids) == 0:
+        return [[] for _ in pairs]
+    nodes = [nearest_node(slsr.roadmap, zz) for zz in slsr.encode(holdout)]
+    cache: dict[tuple[int, int], list[Plan]] = {}
     out = []
     for s, g in pairs:
-        key = (int(nodes[s]), int(nodes[g]))
+        key = (nodes[s], nodes[g])
         if key not in cache:
-            cache[key] = slsr.plan_latent(z[s], z[g], max_plans=max_plans)
+            cache[key] = plan_between_nodes(slsr.roadmap, *key, max_plans=max_plans)
         out.append(cache[key])
     return out
 

@@ -85,9 +85,14 @@ def plan_paths(
     if len(roadmap.centroids) == 0:
         return []
     start, goal = nearest_node(roadmap, z_start), nearest_node(roadmap, z_goal)
+    return plan_between_nodes(roadmap, start, goal, max_plans=int(max_plans))
+
+
+def plan_between_nodes(roadmap: Roadmap, start: int, goal: int, *, max_plans: int) -> list[Plan]:
+    """All shortest plans from node ``start`` to node ``goal`` (at most max_plans)."""
     g = roadmap.graph()
     plans = []
-    for path in _shortest_paths(g, start, goal, int(max_plans)):
+    for path in _shortest_paths(g, start, goal, max_plans):
         acts = np.zeros((len(path) - 1, 4), dtype=np.float32)
         for i, (u, v) in enumerate(zip(path, path[1:], strict=False)):
             data = g.edges[u, v]
