@@ -221,15 +221,15 @@ def _floor(sim: np.ndarray, measure: str) -> float:
     return 0.0
 
 
-def cumulative_scores(c: Candidates, measure: str = "s") -> np.ndarray:
-    """c_ij of Algorithm 1 for every candidate, in candidate order."""
-    n = len(c)
+def scores_from_similarity(sim: np.ndarray, member: np.ndarray, measure: str = "s") -> np.ndarray:
+    """c_ij of Algorithm 1 from a precomputed (P, P) similarity matrix (NaN = undefined) and
+    each candidate's member; experiments reuse one matrix for every sub-ensemble."""
+    n = len(member)
     if n == 0:
         return np.zeros(0)
-    sim = similarity_matrix(c, measure)
-    order = np.argsort(c.member, kind="stable")  # candidates already come grouped; be sure
+    order = np.argsort(member, kind="stable")  # candidates usually come grouped; be sure
     sim = sim[np.ix_(order, order)]
-    members = c.member[order]
+    members = member[order]
     starts = np.flatnonzero(np.r_[True, members[1:] != members[:-1]])
     # per (plan, other member): max over that member's plans, NaN (undefined) ignored
     filled = np.where(np.isnan(sim), -np.inf, sim)
@@ -242,6 +242,18 @@ def cumulative_scores(c: Candidates, measure: str = "s") -> np.ndarray:
     return out
 
 
+def cumulative_scores(c: Candidates, measure: str = "s") -> np.ndarray:
+    """c_ij of Algorithm 1 for every candidate, in candidate order."""
+    return scores_from_similarity(similarity_matrix(c, measure), c.member, measure)
+
+
+def argmax_set(scores: np.ndarray) -> np.ndarray:
+    """Positions of the highest scores, ties (within TIE_TOL) kept."""
+    if len(scores) == 0:
+        return np.zeros(0, dtype=np.int64)
+    return np.flatnonzero(scores >= float(scores.max()) - TIE_TOL)
+
+
 def select(plan_sets: Sequence[Sequence], measure: str = "s") -> Selection:
     """Algorithm 1: the plans with the highest cumulative comparison score (ties kept)."""
     c = Candidates.from_plans(plan_sets)
@@ -249,9 +261,10 @@ def select(plan_sets: Sequence[Sequence], measure: str = "s") -> Selection:
     per_member = [scores[c.member == i] for i in range(len(plan_sets))]
     if len(c) == 0:
         return Selection([], per_member, None)
-    top = float(scores.max())
-    keep = np.flatnonzero(scores >= top - TIE_TOL)
-    return Selection([(int(c.member[p]), int(c.index[p])) for p in keep], per_member, top)
+    keep = argmax_set(scores)
+    return Selection(
+        [(int(c.member[p]), int(c.index[p])) for p in keep], per_member, float(scores.max())
+    )
 
 
 def naive(plan_sets: Sequence[Sequence]) -> list[tuple[int, int]]:

@@ -148,27 +148,52 @@ def _cmd_plan(args) -> int:
     return 0
 
 
+def _print_result(res: dict, as_json: bool) -> None:
+    if as_json:
+        print(json.dumps(res))
+    else:
+        print(
+            f"{res['task']:<11} {res['method']:<8} {res['member']:<10} pairs={res['pairs']} "
+            f"any={res['any']:.1f}% all={res['all']:.1f}% exists={res['exists']:.1f}%"
+        )
+
+
 def _cmd_evaluate(args) -> int:
     import torch
 
-    from experiments.evaluate import evaluate_single, sample_pairs
+    from aggregator.selection import MEASURES
+    from experiments.evaluate import evaluate_ensemble, evaluate_single, sample_pairs
     from tasks import dataset as D
     from worker.slsr import SLSR
 
+    if args.similarity not in MEASURES:
+        raise ConfigError(
+            f"unknown --similarity {args.similarity!r}; choose one of {', '.join(MEASURES)}"
+        )
+    if args.method == "single" and args.similarity != "s":
+        raise ConfigError("--similarity applies to --method ensemble only")
     torch.set_num_threads(args.threads)
     ds = D.load(args.data)
     _, hold_states = ds.states()
     pairs = sample_pairs(ds.task, hold_states, args.pairs, seed=args.seed)
-    for path in args.slsr:
-        slsr = SLSR.load(path, dataset_fingerprint=ds.fingerprint)
-        res = evaluate_single(slsr, ds, pairs)
-        if args.json:
-            print(json.dumps(res))
-        else:
-            print(
-                f"{res['task']:<11} {res['member']:<10} pairs={res['pairs']} "
-                f"any={res['any']:.1f}% all={res['all']:.1f}% exists={res['exists']:.1f}%"
-            )
+    if args.method == "single":
+        for path in args.slsr:
+            slsr = SLSR.load(path, dataset_fingerprint=ds.fingerprint)
+            _print_result(evaluate_single(slsr, ds, pairs), args.json)
+        return 0
+    slsrs = [SLSR.load(path, dataset_fingerprint=ds.fingerprint) for path in args.slsr]
+    res = evaluate_ensemble(slsrs, ds, pairs, method=args.method, measure=args.similarity)
+    _print_result(res, args.json)
+    return 0
+
+
+def _cmd_bench_select(args) -> int:
+    from experiments.bench_select import run_bench
+
+    if args.members < 1 or args.plans < 1 or args.repeats < 1:
+        raise ConfigError("--members, --plans and --repeats must be >= 1")
+    res = run_bench(members=args.members, plans=args.plans, repeats=args.repeats, seed=args.seed)
+    print(json.dumps(res) if args.json else "\n".join(f"{k:>20}: {v}" for k, v in res.items()))
     return 0
 
 
@@ -239,7 +264,12 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--slsr", nargs="+", required=True)
     e.add_argument("--pairs", type=int, default=1000)
     e.add_argument("--seed", type=int, default=0)
-    e.add_argument("--method", choices=["single"], default="single")
+    e.add_argument("--method", choices=["single", "naive", "ensemble"], default="single")
+    e.add_argument(
+        "--similarity",
+        default="s",
+        help="ENS-LSR similarity: s (= s^u + s^n), su, sn, su_eucl, su_edit, sn_indiv",
+    )
     e.add_argument("--json", action="store_true")
     e.add_argument("--threads", type=int, default=2)
     e.set_defaults(fn=_cmd_evaluate)
@@ -257,6 +287,13 @@ def build_parser() -> argparse.ArgumentParser:
     br.add_argument("--cmax", type=int, default=20)
     br.add_argument("--seed", type=int, default=0)
     br.set_defaults(fn=_cmd_bench)
+    bs = bsub.add_parser("select", help="vectorised Algorithm 1 against a loop transcription")
+    bs.add_argument("--json", action="store_true")
+    bs.add_argument("--members", type=int, default=10)
+    bs.add_argument("--plans", type=int, default=50, help="candidate plans per member")
+    bs.add_argument("--repeats", type=int, default=5)
+    bs.add_argument("--seed", type=int, default=0)
+    bs.set_defaults(fn=_cmd_bench_select)
     return p
 
 

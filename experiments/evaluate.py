@@ -11,7 +11,7 @@ correct), ``exists`` (plans returned). True states are read here and nowhere els
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -139,3 +139,124 @@ def evaluate_single(slsr, ds, pairs: np.ndarray, *, max_plans: int = 100) -> dic
         "edges": int(len(slsr.roadmap.edges)),
         "training_time_s": slsr.manifest.get("training_time_s"),
     }
+
+
+def member_node_states(slsrs: Sequence, obs_states: np.ndarray) -> list[np.ndarray]:
+    """Each member's node states (majority true state of each node's composition)."""
+    return [node_states(s.roadmap.compositions, obs_states) for s in slsrs]
+
+
+@dataclass
+class Grid:
+    """Verdicts of many methods on the same queries, filled query by query."""
+
+    n: int
+    verdicts: dict = field(default_factory=dict)
+
+    def record(self, key, q: int, ok: np.ndarray) -> None:
+        if key not in self.verdicts:
+            self.verdicts[key] = tuple(np.zeros(self.n, dtype=bool) for _ in range(3))
+        v_any, v_all, v_exists = self.verdicts[key]
+        v_exists[q] = len(ok) > 0
+        v_any[q] = bool(np.any(ok))
+        v_all[q] = len(ok) > 0 and bool(np.all(ok))
+
+    def summary(self, key) -> dict:
+        return Verdicts(*self.verdicts[key]).summary()
+
+
+def evaluate_grid(
+    slsrs: Sequence,
+    ds,
+    pairs: np.ndarray,
+    *,
+    subsets: Sequence[Sequence[int]],
+    measures: Sequence[str] = ("s",),
+    naive: bool = True,
+    max_plans: int = 100,
+    progress: bool = False,
+) -> Grid:
+    """Single members, the naive ensemble and ENS-LSR (per similarity measure) over member
+    ``subsets`` on the same queries, from one planning pass per member.
+
+    Keys: ``("single", i)``, ``("naive", subset)``, ``("ensemble", measure, subset)`` with
+    ``subset`` a tuple of member positions. Per query every candidate plan is judged once
+    and each measure's similarity matrix computed once for all subsets; the scores of a
+    subset are Algorithm 1 on its rows and columns (the same function the aggregator runs).
+    """
+    from aggregator.selection import (
+        Candidates,
+        argmax_set,
+        scores_from_similarity,
+        similarity_matrix,
+    )
+
+    obs_states, hold_states = ds.states()
+    ns = member_node_states(slsrs, obs_states)
+    sets = [member_plan_sets(s, ds.holdout, pairs, max_plans=max_plans) for s in slsrs]
+    starts, goals = hold_states[pairs[:, 0]], hold_states[pairs[:, 1]]
+    subsets = [tuple(int(i) for i in sub) for sub in subsets]
+    grid = Grid(len(pairs))
+    queries = range(len(pairs))
+    if progress:
+        from tqdm import tqdm
+
+        queries = tqdm(queries, desc="queries", unit="q")
+    for q in queries:
+        plan_sets = [sets[i][q] for i in range(len(slsrs))]
+        cands = Candidates.from_plans(plan_sets)
+        ok = np.array(
+            [
+                plan_correct(ds.task, plan_sets[i][j], ns[i], int(starts[q]), int(goals[q]))
+                for i, j in zip(cands.member.tolist(), cands.index.tolist(), strict=True)
+            ],
+            dtype=bool,
+        )
+        for i in range(len(slsrs)):
+            grid.record(("single", i), q, ok[cands.member == i])
+        masks = {sub: np.isin(cands.member, sub) for sub in subsets}
+        if naive:
+            for sub, mask in masks.items():
+                grid.record(("naive", sub), q, ok[mask])
+        for measure in measures:
+            sim = similarity_matrix(cands, measure) if len(cands) else np.zeros((0, 0))
+            for sub, mask in masks.items():
+                idx = np.flatnonzero(mask)
+                scores = scores_from_similarity(sim[np.ix_(idx, idx)], cands.member[idx], measure)
+                grid.record(("ensemble", measure, sub), q, ok[idx[argmax_set(scores)]])
+    return grid
+
+
+def evaluate_ensemble(
+    slsrs: Sequence,
+    ds,
+    pairs: np.ndarray,
+    *,
+    method: str = "ensemble",
+    measure: str = "s",
+    max_plans: int = 100,
+) -> dict:
+    """The paper's figures for the naive ensemble or ENS-LSR over all of ``slsrs``."""
+    if method not in ("ensemble", "naive"):
+        raise ConfigError(f"unknown method {method!r}; choose ensemble or naive")
+    sub = tuple(range(len(slsrs)))
+    grid = evaluate_grid(
+        slsrs,
+        ds,
+        pairs,
+        subsets=[sub],
+        measures=[measure] if method == "ensemble" else [],
+        naive=method == "naive",
+        max_plans=max_plans,
+    )
+    key = ("ensemble", measure, sub) if method == "ensemble" else ("naive", sub)
+    out = {
+        "task": ds.task.name,
+        "method": method,
+        "member": "+".join(s.name for s in slsrs),
+        **grid.summary(key),
+        "members": len(slsrs),
+    }
+    if method == "ensemble":
+        out["similarity"] = measure
+    return out

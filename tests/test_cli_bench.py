@@ -19,3 +19,14 @@ def test_bench_roadmap_on_a_member_map(monkeypatch, capsys):
 def test_bench_roadmap_refuses_a_folder_without_members(tmp_path, capsys):
     assert main(["bench", "roadmap", "--json", "--models", str(tmp_path)]) == 2
     assert "no trained 2500-tuple stacking member" in capsys.readouterr().err
+
+
+def test_bench_select_prints_json(capsys):
+    from enslsr.cli import main
+
+    assert (
+        main(["bench", "select", "--json", "--members", "3", "--plans", "5", "--repeats", "1"]) == 0
+    )
+    res = json.loads(capsys.readouterr().out)
+    assert {"ours_ms", "loop_ms", "ratio", "identical"} <= set(res)
+    assert res["identical"] is True and res["members"] == 3

@@ -124,3 +124,12 @@ def test_cli_end_to_end(tmp_path, capsys):
         assert r["task"] == "stacking" and r["method"] == "single" and r["pairs"] == 20
         assert 0.0 <= r["all"] <= r["any"] <= r["exists"] <= 100.0
     assert run(capsys, *argv) == rows  # the same query pairs and plans again
+    for method in ("naive", "ensemble"):
+        [ens] = run(capsys, *argv, "--method", method)
+        assert KEYS <= set(ens) and ens["method"] == method
+        assert ens["member"] == "m00-c20+m01-c20" and ens["pairs"] == 20
+        assert 0.0 <= ens["all"] <= ens["any"] <= ens["exists"] <= 100.0
+    [edit] = run(capsys, *argv, "--method", "ensemble", "--similarity", "su_edit")
+    assert edit["similarity"] == "su_edit"
+    assert main([str(a) for a in argv] + ["--method", "ensemble", "--similarity", "nope"]) == 2
+    assert "nope" in capsys.readouterr().err
