@@ -35,14 +35,14 @@ class TrainConfig:
     batch_size: int = 64  # tuples per step (two images each)
     lr: float = 1e-3  # Adam learning rate
     lr_drop_at: float = 0.75  # fraction of training after which the rate is divided by 10
-    beta_max: float = 0.5  # final KL weight
+    beta_max: float = 0.05  # final KL weight (0.5 let the KL squeeze states together)
     beta_warmup: float = 0.4  # fraction of training over which beta rises from 0
     gamma: float = 25.0  # weight of the contrastive action term
     recon_scale: float = 1.0  # weight of the reconstruction term
     dm_step: float = 0.1  # growth of the minimum action distance d_m
     dm_every: int = 1  # epochs between d_m updates
     subset: float = 0.85  # fraction of tuples this member trains on
-    contrast_on: str = "mu"  # latent means ("mu") or samples ("z") in the contrastive term
+    contrast_on: str = "z"  # latent samples ("z", as the LSR code) or means ("mu") contrasted
     model: ModelConfig = field(default_factory=ModelConfig)
 
     def __post_init__(self) -> None:
