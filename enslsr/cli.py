@@ -187,6 +187,26 @@ def _cmd_evaluate(args) -> int:
     return 0
 
 
+def _cmd_experiment(args) -> int:
+    import torch
+
+    from experiments.questions import run, table
+
+    torch.set_num_threads(args.threads)
+    res = run(
+        args.experiment,
+        args.task,
+        runs=args.runs,
+        out=args.out,
+        members=args.members,
+        seed=args.seed,
+        pairs=args.pairs,
+        progress=not args.quiet,
+    )
+    print(json.dumps(res) if args.json else table(res))
+    return 0
+
+
 def _cmd_bench_select(args) -> int:
     from experiments.bench_select import run_bench
 
@@ -273,6 +293,19 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--json", action="store_true")
     e.add_argument("--threads", type=int, default=2)
     e.set_defaults(fn=_cmd_evaluate)
+
+    x = sub.add_parser("experiment", help="the paper's experiments q1, q2, q3 (resumable)")
+    x.add_argument("experiment", choices=["q1", "q2", "q3"])
+    x.add_argument("--task", choices=["stacking", "harvesting"], required=True)
+    x.add_argument("--runs", default="runs", help="cache of data, members and S-LSRs")
+    x.add_argument("--out", default="results", help="where JSON, table and plot go")
+    x.add_argument("--members", type=int, default=10)
+    x.add_argument("--pairs", type=int, default=1000)
+    x.add_argument("--seed", type=int, default=0)
+    x.add_argument("--threads", type=int, default=2)
+    x.add_argument("--json", action="store_true")
+    x.add_argument("--quiet", action="store_true")
+    x.set_defaults(fn=_cmd_experiment)
 
     be = sub.add_parser("bench", help="benchmarks that print JSON")
     bsub = be.add_subparsers(dest="bench", required=True)

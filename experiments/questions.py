@@ -1,0 +1,316 @@
+"""The paper's three experiments on one task, each resumable, writing JSON + Markdown + PNG.
+
+* ``q1``: ten mapping modules (own seed, own 85 % of the tuples), c_max 20; for m = 3..10
+  (the first m members): % all of ENS-LSR, the naive ensemble and the single members
+  (mean, min, max).
+* ``q2``: one mapping module (member 0) at c_max in {1, 10, 20, ..., 90}: % all and
+  % exists of each S-LSR and of ENS-LSR over all ten.
+* ``q3``: the similarity ablation (s^u, s^u_eucl, s^u_edit, s^n, s^n_indiv, s^n + s^u)
+  over m = 3..10 with the q1 members.
+
+Every step caches its output under ``runs/<task>/`` (dataset, trained members with
+per-epoch checkpoints, S-LSR artifacts), so an interrupted run continues where it stopped.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from enslsr.errors import ConfigError
+
+CMAX = 20
+Q2_CMAX = (1, 10, 20, 30, 40, 50, 60, 70, 80, 90)
+Q3_MEASURES = ("su", "su_eucl", "su_edit", "sn", "sn_indiv", "s")
+LABELS = {
+    "s": "s^n + s^u (ENS-LSR)",
+    "su": "s^u",
+    "su_eucl": "s^u_eucl",
+    "su_edit": "s^u_edit",
+    "sn": "s^n",
+    "sn_indiv": "s^n_indiv",
+}
+DATA_SEED = 1  # the dataset seed of results/run_single.sh
+
+
+SCALE = {"tuples": None, "holdout": 1000, "size": 64, "epochs": None, "width": 32}
+
+
+def prepare(task: str, runs: Path, members: int, seed: int, progress: bool = True, scale=None):
+    """The task's dataset and its trained members (made or resumed), as (ds, mapping paths).
+
+    ``scale`` overrides the paper-sized defaults (tuples, holdout, size, epochs, width) for
+    quick runs and tests."""
+    sc = {**SCALE, **(scale or {})}
+    from tasks import dataset as D
+    from worker.model import ModelConfig
+    from worker.train import TrainConfig, train_member
+
+    data = runs / task / "data"
+    if (data / "manifest.json").is_file():
+        ds = D.load(data)
+    else:
+        ds = D.generate(
+            task, sc["tuples"], sc["holdout"], seed=DATA_SEED, size=sc["size"], progress=progress
+        )
+        D.save(ds, data)
+    cfg = TrainConfig(
+        model=ModelConfig(image_size=ds.manifest["size"], width=sc["width"]),
+        **({"epochs": sc["epochs"]} if sc["epochs"] else {}),
+    )
+    ens = runs / task / "ens"
+    paths = []
+    for m in range(members):
+        paths.append(
+            train_member(
+                ds, ens / f"member-{m:02d}", member=m, seed=seed, cfg=cfg, progress=progress
+            )
+        )
+    info = {
+        "dataset_fingerprint": ds.fingerprint,
+        "task": task,
+        "seed": seed,
+        "data": str(data.resolve()),
+    }
+    (ens / "train.json").write_text(json.dumps(info, indent=2) + "\n")
+    return ds, paths
+
+
+def slsr_at(mapping: Path, ds, cmax: int):
+    """The S-LSR of one mapping module at ``cmax``, built once and cached beside it."""
+    from worker.slsr import SLSR, build_slsr
+
+    path = mapping.parent.parent / "slsr" / f"m{int(mapping.parent.name[-2:]):02d}-c{cmax}.slsr"
+    if path.is_file():
+        return SLSR.load(path, dataset_fingerprint=ds.fingerprint)
+    slsr = build_slsr(mapping, ds, cmax=cmax)
+    slsr.save(path)
+    return slsr
+
+
+def _pairs(ds, n_pairs: int, seed: int) -> np.ndarray:
+    from experiments.evaluate import sample_pairs
+
+    _, hold = ds.states()
+    return sample_pairs(ds.task, hold, n_pairs, seed=seed)
+
+
+def run_q1(task, runs, members, seed, n_pairs, progress=True, scale=None) -> dict:
+    from experiments.evaluate import evaluate_grid
+
+    ds, maps = prepare(task, runs, members, seed, progress, scale)
+    slsrs = [slsr_at(mp, ds, CMAX) for mp in maps]
+    ms = list(range(3, members + 1))
+    t0 = time.perf_counter()
+    grid = evaluate_grid(
+        slsrs,
+        ds,
+        _pairs(ds, n_pairs, seed),
+        subsets=[tuple(range(m)) for m in ms],
+        measures=["s"],
+        progress=progress,
+    )
+    single = [grid.summary(("single", i)) for i in range(members)]
+    all_single = np.array([s["all"] for s in single])
+    out = {
+        "task": task,
+        "experiment": "q1",
+        "cmax": CMAX,
+        "pairs": n_pairs,
+        "seed": seed,
+        "m": ms,
+        "ensemble_all": [grid.summary(("ensemble", "s", tuple(range(m))))["all"] for m in ms],
+        "ensemble_any": [grid.summary(("ensemble", "s", tuple(range(m))))["any"] for m in ms],
+        "ensemble_exists": [grid.summary(("ensemble", "s", tuple(range(m))))["exists"] for m in ms],
+        "naive_all": [grid.summary(("naive", tuple(range(m))))["all"] for m in ms],
+        "single_mean_all": [round(float(all_single[:m].mean()), 2) for m in ms],
+        "single_min_all": [float(all_single[:m].min()) for m in ms],
+        "single_best_all": [float(all_single[:m].max()) for m in ms],
+        "single": [
+            {"member": s.name, **r, "training_time_s": s.manifest.get("training_time_s")}
+            for s, r in zip(slsrs, single, strict=True)
+        ],
+        "eval_s": round(time.perf_counter() - t0, 1),
+    }
+    return out
+
+
+def run_q2(task, runs, members, seed, n_pairs, progress=True, scale=None) -> dict:
+    from experiments.evaluate import evaluate_grid
+
+    ds, maps = prepare(task, runs, 1, seed, progress, scale)
+    slsrs = [slsr_at(maps[0], ds, c) for c in Q2_CMAX]
+    everyone = tuple(range(len(slsrs)))
+    t0 = time.perf_counter()
+    grid = evaluate_grid(
+        slsrs, ds, _pairs(ds, n_pairs, seed), subsets=[everyone], progress=progress
+    )
+    ens = grid.summary(("ensemble", "s", everyone))
+    single = [grid.summary(("single", i)) for i in everyone]
+    return {
+        "task": task,
+        "experiment": "q2",
+        "pairs": n_pairs,
+        "seed": seed,
+        "member": 0,
+        "cmax": list(Q2_CMAX),
+        "single_all": [s["all"] for s in single],
+        "single_exists": [s["exists"] for s in single],
+        "single_any": [s["any"] for s in single],
+        "ensemble_all": ens["all"],
+        "ensemble_exists": ens["exists"],
+        "ensemble_any": ens["any"],
+        "naive_all": grid.summary(("naive", everyone))["all"],
+        "nodes": [int(len(s.roadmap.centroids)) for s in slsrs],
+        "edges": [int(len(s.roadmap.edges)) for s in slsrs],
+        "eval_s": round(time.perf_counter() - t0, 1),
+    }
+
+
+def run_q3(task, runs, members, seed, n_pairs, progress=True, scale=None) -> dict:
+    from experiments.evaluate import evaluate_grid
+
+    ds, maps = prepare(task, runs, members, seed, progress, scale)
+    slsrs = [slsr_at(mp, ds, CMAX) for mp in maps]
+    ms = list(range(3, members + 1))
+    t0 = time.perf_counter()
+    grid = evaluate_grid(
+        slsrs,
+        ds,
+        _pairs(ds, n_pairs, seed),
+        subsets=[tuple(range(m)) for m in ms],
+        measures=list(Q3_MEASURES),
+        naive=False,
+        progress=progress,
+    )
+    return {
+        "task": task,
+        "experiment": "q3",
+        "cmax": CMAX,
+        "pairs": n_pairs,
+        "seed": seed,
+        "m": ms,
+        **{
+            f"{k}_all": [grid.summary(("ensemble", k, tuple(range(m))))["all"] for m in ms]
+            for k in Q3_MEASURES
+        },
+        "eval_s": round(time.perf_counter() - t0, 1),
+    }
+
+
+RUNNERS = {"q1": run_q1, "q2": run_q2, "q3": run_q3}
+
+
+def table(res: dict) -> str:
+    """The result as a Markdown table."""
+    exp = res["experiment"]
+    if exp == "q1":
+        head = "| m | ENS-LSR % all | naive % all | single mean | single min | single max |"
+        rows = [
+            f"| {m} | {e:.1f} | {n:.1f} | {a:.1f} | {lo:.1f} | {hi:.1f} |"
+            for m, e, n, a, lo, hi in zip(
+                res["m"],
+                res["ensemble_all"],
+                res["naive_all"],
+                res["single_mean_all"],
+                res["single_min_all"],
+                res["single_best_all"],
+                strict=True,
+            )
+        ]
+        return "\n".join([head, "|---|---|---|---|---|---|", *rows])
+    if exp == "q2":
+        cols = ["ENS-LSR", *(f"c_max={c}" for c in res["cmax"])]
+        return "\n".join(
+            [
+                "| " + res["task"] + " | " + " | ".join(cols) + " |",
+                "|---" * (len(cols) + 1) + "|",
+                "| % all | "
+                + " | ".join(f"{v:.1f}" for v in [res["ensemble_all"], *res["single_all"]])
+                + " |",
+                "| % exists | "
+                + " | ".join(f"{v:.1f}" for v in [res["ensemble_exists"], *res["single_exists"]])
+                + " |",
+            ]
+        )
+    head = "| m | " + " | ".join(LABELS[k] for k in Q3_MEASURES) + " |"
+    rows = [
+        f"| {m} | " + " | ".join(f"{res[k + '_all'][t]:.1f}" for k in Q3_MEASURES) + " |"
+        for t, m in enumerate(res["m"])
+    ]
+    return "\n".join([head, "|---" * (len(Q3_MEASURES) + 1) + "|", *rows])
+
+
+def plot(res: dict, path: Path) -> None:
+    """A PNG in the style of the paper's figures."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5.5, 3.6), dpi=120)
+    exp = res["experiment"]
+    if exp == "q1":
+        m = res["m"]
+        ax.plot(m, res["ensemble_all"], "o-", color="tab:blue", label="ENS-LSR")
+        ax.plot(m, res["naive_all"], "s-", color="tab:orange", label="naive ensemble")
+        ax.plot(m, res["single_mean_all"], "o", color="tab:red", label="single S-LSRs (mean)")
+        ax.fill_between(
+            m,
+            res["single_min_all"],
+            res["single_best_all"],
+            color="tab:red",
+            alpha=0.2,
+            label="single S-LSRs (min-max)",
+        )
+        ax.set_xlabel("number of S-LSRs m")
+    elif exp == "q2":
+        x = np.arange(len(res["cmax"]))
+        ax.bar(x - 0.2, res["single_all"], 0.4, color="tab:red", label="S-LSR % all")
+        ax.bar(x + 0.2, res["single_exists"], 0.4, color="tab:gray", label="S-LSR % exists")
+        ax.axhline(res["ensemble_all"], color="tab:blue", label="ENS-LSR % all")
+        ax.axhline(res["ensemble_exists"], color="tab:blue", ls="--", label="ENS-LSR % exists")
+        ax.set_xticks(x, [str(c) for c in res["cmax"]])
+        ax.set_xlabel("c_max")
+    else:
+        for k, style in zip(Q3_MEASURES, ["o-", "s-", "^-", "v-", "D-", "o-"], strict=True):
+            ax.plot(res["m"], res[k + "_all"], style, label=LABELS[k], lw=2.5 if k == "s" else 1.2)
+        ax.set_xlabel("number of S-LSRs m")
+    ax.set_ylabel("%")
+    ax.set_title(f"{exp} {res['task']}")
+    ax.set_ylim(0, 101)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="lower left")
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def run(
+    experiment: str,
+    task: str,
+    *,
+    runs="runs",
+    out="results",
+    members: int = 10,
+    seed: int = 0,
+    pairs: int = 1000,
+    progress: bool = True,
+    scale: dict | None = None,
+) -> dict:
+    """Run one experiment (resuming cached steps) and write its JSON, table and plot."""
+    if experiment not in RUNNERS:
+        raise ConfigError(f"unknown experiment {experiment!r}; choose q1, q2 or q3")
+    if members < 3:
+        raise ConfigError(f"--members must be >= 3 (m runs from 3), got {members}")
+    res = RUNNERS[experiment](task, Path(runs), members, seed, pairs, progress, scale)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    stem = out / f"{experiment}-{task}"
+    stem.with_suffix(".json").write_text(json.dumps(res, indent=1) + "\n")
+    stem.with_suffix(".md").write_text(table(res) + "\n")
+    plot(res, stem.with_suffix(".png"))
+    return res

@@ -1,0 +1,73 @@
+"""The experiment runner on a tiny scale: outputs, keys, resumption from the cache."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from enslsr.errors import ConfigError
+from experiments import questions as Q
+
+TINY = {"tuples": 80, "holdout": 40, "size": 32, "epochs": 1, "width": 4}
+
+
+@pytest.fixture(scope="module")
+def ran(tmp_path_factory):
+    root = tmp_path_factory.mktemp("q")
+    runs, out = root / "runs", root / "results"
+    res = {
+        q: Q.run(q, "stacking", runs=runs, out=out, members=3, pairs=15, progress=False, scale=TINY)
+        for q in ("q1", "q2", "q3")
+    }
+    return runs, out, res
+
+
+def test_q1_keys_and_files(ran):
+    runs, out, res = ran
+    q1 = json.loads((out / "q1-stacking.json").read_text())
+    assert q1 == res["q1"]
+    assert q1["m"] == [3]
+    for key in ("ensemble_all", "naive_all", "single_mean_all", "single_best_all"):
+        assert len(q1[key]) == 1 and 0.0 <= q1[key][0] <= 100.0
+    assert q1["single_min_all"][0] <= q1["single_mean_all"][0] <= q1["single_best_all"][0]
+    assert len(q1["single"]) == 3
+    assert (out / "q1-stacking.md").read_text().startswith("| m |")
+    assert (out / "q1-stacking.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_q2_has_every_cmax(ran):
+    _, out, res = ran
+    q2 = res["q2"]
+    assert q2["cmax"] == list(Q.Q2_CMAX)
+    assert len(q2["single_all"]) == len(q2["single_exists"]) == len(Q.Q2_CMAX)
+    assert (out / "q2-stacking.png").is_file() and "% exists" in (
+        out / "q2-stacking.md"
+    ).read_text()
+
+
+def test_q3_has_every_measure(ran):
+    _, _, res = ran
+    for k in Q.Q3_MEASURES:
+        assert len(res["q3"][f"{k}_all"]) == 1
+    # the default measure of q3 is the one q1 reports
+    assert res["q3"]["s_all"] == res["q1"]["ensemble_all"]
+
+
+def test_rerun_reuses_the_cache_and_gives_the_same_result(ran):
+    runs, out, res = ran
+    mtimes = {p: p.stat().st_mtime for p in runs.rglob("*.pt")}
+    again = Q.run(
+        "q1", "stacking", runs=runs, out=out, members=3, pairs=15, progress=False, scale=TINY
+    )
+    assert {k: v for k, v in again.items() if k != "eval_s"} == {
+        k: v for k, v in res["q1"].items() if k != "eval_s"
+    }
+    assert mtimes == {p: p.stat().st_mtime for p in runs.rglob("*.pt")}
+
+
+def test_bad_arguments_are_named():
+    with pytest.raises(ConfigError, match="q9"):
+        Q.run("q9", "stacking")
+    with pytest.raises(ConfigError, match="members"):
+        Q.run("q1", "stacking", members=2)
