@@ -82,6 +82,26 @@ def plan_correct(
     )
 
 
+FAILURES = ("no plan", "wrong start node", "wrong goal node", "illegal edge", "wrong action")
+
+
+def plan_failure(
+    task: Task, plan: Plan, states_of_nodes: np.ndarray, start: int, goal: int
+) -> str | None:
+    """Why a plan is wrong (None when it is correct): its first or last node has the wrong
+    state, an edge joins states no single legal action connects (a spurious edge from a
+    mixed node), or an edge joins neighbouring states but its action does something else."""
+    seq = states_of_nodes[list(plan.nodes)]
+    if seq[0] != start:
+        return "wrong start node"
+    if seq[-1] != goal:
+        return "wrong goal node"
+    for s, t, u in zip(seq[:-1], seq[1:], plan.actions, strict=False):
+        if task.apply_id(int(s), u) != int(t):
+            return "illegal edge" if int(t) not in task.successors[int(s)] else "wrong action"
+    return None
+
+
 def judge_plan_sets(
     task: Task,
     plan_sets: Sequence[Sequence[tuple[Plan, np.ndarray]]],
@@ -152,6 +172,7 @@ class Grid:
 
     n: int
     verdicts: dict = field(default_factory=dict)
+    failures: dict = field(default_factory=dict)  # key -> {reason: failed queries}
 
     def record(self, key, q: int, ok: np.ndarray) -> None:
         if key not in self.verdicts:
@@ -164,6 +185,15 @@ class Grid:
     def summary(self, key) -> dict:
         return Verdicts(*self.verdicts[key]).summary()
 
+    def explain(self, key, reasons: Sequence[str | None]) -> None:
+        """Count a failed query under the commonest reason among its wrong plans."""
+        counts = self.failures.setdefault(key, dict.fromkeys(FAILURES, 0))
+        wrong = [r for r in reasons if r is not None]
+        if not reasons:
+            counts["no plan"] += 1
+        elif wrong:
+            counts[max(FAILURES[1:], key=wrong.count)] += 1
+
 
 def evaluate_grid(
     slsrs: Sequence,
@@ -175,9 +205,13 @@ def evaluate_grid(
     naive: bool = True,
     max_plans: int = 100,
     progress: bool = False,
+    explain: Sequence[Sequence[int]] = (),
 ) -> Grid:
     """Single members, the naive ensemble and ENS-LSR (per similarity measure) over member
     ``subsets`` on the same queries, from one planning pass per member.
+
+    For the subsets in ``explain``, ENS-LSR's failed queries are also counted by reason
+    (:func:`plan_failure`, or "no plan") in ``grid.failures``.
 
     Keys: ``("single", i)``, ``("naive", subset)``, ``("ensemble", measure, subset)`` with
     ``subset`` a tuple of member positions. Per query every candidate plan is judged once
@@ -196,6 +230,7 @@ def evaluate_grid(
     sets = [member_plan_sets(s, ds.holdout, pairs, max_plans=max_plans) for s in slsrs]
     starts, goals = hold_states[pairs[:, 0]], hold_states[pairs[:, 1]]
     subsets = [tuple(int(i) for i in sub) for sub in subsets]
+    explain = {tuple(int(i) for i in sub) for sub in explain}
     grid = Grid(len(pairs))
     queries = range(len(pairs))
     if progress:
@@ -205,13 +240,11 @@ def evaluate_grid(
     for q in queries:
         plan_sets = [sets[i][q] for i in range(len(slsrs))]
         cands = Candidates.from_plans(plan_sets)
-        ok = np.array(
-            [
-                plan_correct(ds.task, plan_sets[i][j], ns[i], int(starts[q]), int(goals[q]))
-                for i, j in zip(cands.member.tolist(), cands.index.tolist(), strict=True)
-            ],
-            dtype=bool,
-        )
+        why = [
+            plan_failure(ds.task, plan_sets[i][j], ns[i], int(starts[q]), int(goals[q]))
+            for i, j in zip(cands.member.tolist(), cands.index.tolist(), strict=True)
+        ]
+        ok = np.array([w is None for w in why], dtype=bool)
         for i in range(len(slsrs)):
             grid.record(("single", i), q, ok[cands.member == i])
         masks = {sub: np.isin(cands.member, sub) for sub in subsets}
@@ -223,7 +256,10 @@ def evaluate_grid(
             for sub, mask in masks.items():
                 idx = np.flatnonzero(mask)
                 scores = scores_from_similarity(sim[np.ix_(idx, idx)], cands.member[idx], measure)
-                grid.record(("ensemble", measure, sub), q, ok[idx[argmax_set(scores)]])
+                chosen = idx[argmax_set(scores)]
+                grid.record(("ensemble", measure, sub), q, ok[chosen])
+                if sub in explain and measure == "s":
+                    grid.explain(("ensemble", measure, sub), [why[p] for p in chosen])
     return grid
 
 

@@ -112,6 +112,7 @@ def run_q1(task, runs, members, seed, n_pairs, progress=True, scale=None) -> dic
         subsets=[tuple(range(m)) for m in ms],
         measures=["s"],
         progress=progress,
+        explain=[tuple(range(members))],
     )
     single = [grid.summary(("single", i)) for i in range(members)]
     all_single = np.array([s["all"] for s in single])
@@ -129,6 +130,7 @@ def run_q1(task, runs, members, seed, n_pairs, progress=True, scale=None) -> dic
         "single_mean_all": [round(float(all_single[:m].mean()), 2) for m in ms],
         "single_min_all": [float(all_single[:m].min()) for m in ms],
         "single_best_all": [float(all_single[:m].max()) for m in ms],
+        "ensemble_failures": grid.failures.get(("ensemble", "s", tuple(range(members))), {}),
         "single": [
             {"member": s.name, **r, "training_time_s": s.manifest.get("training_time_s")}
             for s, r in zip(slsrs, single, strict=True)

@@ -98,3 +98,12 @@ def test_evaluate_ensemble_keys_and_methods(setup):
     assert naive["method"] == "naive" and naive["exists"] >= res["exists"]
     with pytest.raises(ConfigError, match="bogus"):
         evaluate_ensemble(members, ds, pairs, method="bogus")
+
+
+def test_failures_are_explained_per_query(setup):
+    ds, members, pairs = setup
+    everyone = (0, 1, 2, 3)
+    grid = evaluate_grid(members, ds, pairs, subsets=[everyone], explain=[everyone])
+    counts = grid.failures[("ensemble", "s", everyone)]
+    failed = round(len(pairs) * (1 - grid.summary(("ensemble", "s", everyone))["all"] / 100))
+    assert sum(counts.values()) == failed

@@ -218,3 +218,29 @@ def test_oracle_latent_space_plans_almost_always_correctly():
     assert res["pairs"] == 200
     assert res["all"] >= 95.0 and res["exists"] >= 95.0, res
     assert res["all"] <= res["any"] <= res["exists"]
+
+
+def test_plan_failure_reasons():
+    from experiments.evaluate import plan_failure
+
+    task = STACKING
+    s0 = 0
+    s1 = task.successors[s0][0]
+    act = next(
+        a
+        for a in task.actions(task.states[s0])
+        if task._index[task.apply(task.states[s0], a)] == s1
+    )
+    far = next(t for t in range(task.n_states) if t != s0 and t not in task.successors[s0])
+    ns = np.array([s0, s1, far])
+    good = make_plan([0, 1], [act])
+    assert plan_failure(task, good, ns, s0, s1) is None
+    assert plan_failure(task, good, ns, s1, s1) == "wrong start node"
+    assert plan_failure(task, good, ns, s0, far) == "wrong goal node"
+    assert plan_failure(task, make_plan([0, 2], [act]), ns, s0, far) == "illegal edge"
+    other = next(
+        a
+        for a in task.actions(task.states[s0])
+        if task._index[task.apply(task.states[s0], a)] != s1
+    )
+    assert plan_failure(task, make_plan([0, 1], [other]), ns, s0, s1) == "wrong action"
