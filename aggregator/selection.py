@@ -70,7 +70,9 @@ class Candidates:
     lengths: np.ndarray  # (P,) number of actions
     actions: np.ndarray  # (P, 4 * L) flattened, zero-padded action plans
     node_sets: np.ndarray  # (P, N) bool: union of the plan's node compositions
-    node_bits: list[np.ndarray]  # per plan, (k + 1, N) bool: each node's composition
+    node_ids: np.ndarray  # (M,) renumbered observation id of each (node, observation) entry
+    node_of: np.ndarray  # (M,) global node number t of each entry (plans' nodes in order)
+    node_start: np.ndarray  # (P + 1,) plan p's nodes are node numbers node_start[p]..[p+1]-1
     n_members: int
 
     @classmethod
@@ -84,32 +86,42 @@ class Candidates:
                     raise ValueError(
                         f"plan {j} of member {i} has {len(a)} actions but {len(c)} nodes"
                     )
-                member.append(i), index.append(j), acts.append(a), comps.append(c)
+                member.append(i), index.append(j), acts.append(a), comps.extend(c)
         n = len(member)
         lengths = np.array([len(a) for a in acts], dtype=np.int64)
         width = 4 * int(lengths.max()) if n else 0
         flat = np.zeros((n, width))
         for p, a in enumerate(acts):
             flat[p, : a.size] = a.ravel()
+        node_start = np.concatenate([[0], np.cumsum(lengths + 1)]).astype(np.int64)
+        sizes = np.array([len(x) for x in comps], dtype=np.int64)
+        raw = np.concatenate(comps) if comps else np.zeros(0, dtype=np.int64)
         # observation ids that occur anywhere, renumbered 0..N-1 so bit sets stay small
-        ids = np.unique(np.concatenate([x for c in comps for x in c])) if n else np.zeros(0)
-        node_bits = []
+        ids, node_ids = np.unique(raw, return_inverse=True)
+        node_of = np.repeat(np.arange(len(comps), dtype=np.int64), sizes)
+        plan_of_node = np.repeat(np.arange(n, dtype=np.int64), lengths + 1)
         sets = np.zeros((n, len(ids)), dtype=bool)
-        for p, c in enumerate(comps):
-            bits = np.zeros((len(c), len(ids)), dtype=bool)
-            for t, x in enumerate(c):
-                bits[t, np.searchsorted(ids, x)] = True
-            node_bits.append(bits)
-            sets[p] = bits.any(axis=0)
+        sets[plan_of_node[node_of], node_ids] = True
         return cls(
             np.array(member, dtype=np.int64),
             np.array(index, dtype=np.int64),
             lengths,
             flat,
             sets,
-            node_bits,
+            node_ids.astype(np.int64),
+            node_of,
+            node_start,
             len(plan_sets),
         )
+
+    def node_bits(self, nodes: np.ndarray) -> np.ndarray:
+        """(len(nodes), N) bool: the composition of each given global node number."""
+        out = np.zeros((len(nodes), self.node_sets.shape[1]), dtype=bool)
+        row = np.full(int(self.node_start[-1]), -1, dtype=np.int64)
+        row[nodes] = np.arange(len(nodes))
+        hit = row[self.node_of] >= 0
+        out[row[self.node_of[hit]], self.node_ids[hit]] = True
+        return out
 
     def __len__(self) -> int:
         return len(self.member)
@@ -190,7 +202,7 @@ def _indiv(c: Candidates) -> np.ndarray:
         group = np.flatnonzero(c.lengths == length)
         total = np.zeros((len(group), len(group)))
         for t in range(length + 1):
-            total += _jaccard(np.stack([c.node_bits[p][t] for p in group]))
+            total += _jaccard(c.node_bits(c.node_start[group] + t))
         out[np.ix_(group, group)] = total
     return out
 
