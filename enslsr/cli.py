@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from enslsr import cli_runtime
 from enslsr.errors import ConfigError, EnslsrError, InputError
 
 TRAIN_INFO = "train.json"
@@ -123,6 +124,10 @@ def read_png(path: str) -> np.ndarray:
 
 
 def _cmd_plan(args) -> int:
+    if args.slsr is None:  # ask the running ensemble over Zenoh
+        from enslsr.cli_runtime import plan_remote
+
+        return plan_remote(args)
     from client.strip import render_plans
     from tasks import get_task
     from worker.slsr import SLSR
@@ -272,7 +277,10 @@ def build_parser() -> argparse.ArgumentParser:
     b.set_defaults(fn=_cmd_build)
 
     pl = sub.add_parser("plan", help="plan from a start to a goal image")
-    pl.add_argument("--slsr", required=True)
+    pl.add_argument("--slsr", default=None, help="plan with this S-LSR here (default: over Zenoh)")
+    pl.add_argument("--connect", default=None, help="router endpoint (tcp/127.0.0.1:7447)")
+    pl.add_argument("--ensemble", default="default", help="ensemble name (over Zenoh)")
+    pl.add_argument("--deadline", type=float, default=2.0, help="seconds (over Zenoh)")
     pl.add_argument("--start", required=True)
     pl.add_argument("--goal", required=True)
     pl.add_argument("--out", required=True)
@@ -327,6 +335,7 @@ def build_parser() -> argparse.ArgumentParser:
     bs.add_argument("--repeats", type=int, default=5)
     bs.add_argument("--seed", type=int, default=0)
     bs.set_defaults(fn=_cmd_bench_select)
+    cli_runtime.register(sub, bsub)
     return p
 
 

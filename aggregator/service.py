@@ -1,0 +1,394 @@
+"""The aggregator process: tracks live members, fans each query out, selects, answers.
+
+Members are learnt from liveliness tokens (with history, so an aggregator started late
+sees everyone). A client query is answered by: validate, fan the request out to every
+member of the ensemble with one get (target ALL, no consolidation, timeout = what is left
+of the deadline), gather until every member expected at the start has answered, failed or
+left, or the deadline passes, then :func:`aggregator.ensemble.select_plans` (the function
+the experiments use), reply with the plans, who answered and who was missing, and publish
+the same reply on the result key. A bounded work queue and a pool of threads keep many
+queries in flight; Zenoh callbacks only put into Python queues.
+
+:class:`Roster` and :func:`combine` are pure and tested without Zenoh.
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import signal
+import threading
+import time
+from dataclasses import dataclass, field
+
+from aggregator.ensemble import select_plans
+from enslsr import wire
+from enslsr.wire import (
+    Code,
+    MemberInfo,
+    MemberReply,
+    PlanReply,
+    PlanRequest,
+    RemoteError,
+    SelectedPlan,
+    WireError,
+)
+
+log = logging.getLogger("enslsr.aggregator")
+RESERVE_MS = 30  # of each deadline kept for selection and the reply
+
+
+@dataclass
+class AggregatorConfig:
+    """Settings of the aggregator process; every value has a default."""
+
+    ensemble: str = wire.DEFAULT_ENSEMBLE
+    connect: list[str] = field(default_factory=lambda: ["tcp/127.0.0.1:7447"])
+    config_file: str | None = None
+    fingerprint: str | None = None  # default: that of the first member to join
+    workers: int = 8  # queries handled at once
+    queue_size: int = 64  # queries waiting before OVERLOADED
+    lease_ms: int = 2000
+
+    def __post_init__(self) -> None:
+        wire.check_name(self.ensemble, "ensemble")
+        if self.workers < 1 or self.queue_size < 1:
+            raise wire.WireError(Code.BAD_MESSAGE, "workers and queue_size must be >= 1")
+
+
+class Roster:
+    """The live members and what they said about themselves (thread-safe).
+
+    The ensemble's dataset fingerprint is the configured one, else the first known
+    member's; members built on other data are live but excluded from every query.
+    """
+
+    def __init__(self, fingerprint: str | None = None) -> None:
+        self._lock = threading.Lock()
+        self._live: dict[str, MemberInfo | None] = {}
+        self._fixed = fingerprint
+        self._first: str | None = fingerprint
+        self.version = 0  # bumped on every change, so waiters can notice
+
+    def join(self, member: str) -> None:
+        with self._lock:
+            self._live.setdefault(member, None)
+            self.version += 1
+
+    def leave(self, member: str) -> None:
+        with self._lock:
+            self._live.pop(member, None)
+            self.version += 1
+
+    def set_info(self, info: MemberInfo) -> None:
+        with self._lock:
+            if info.member in self._live:
+                self._live[info.member] = info
+            if self._first is None:
+                self._first = info.dataset_fingerprint
+
+    @property
+    def fingerprint(self) -> str | None:
+        with self._lock:
+            return self._first
+
+    def live(self) -> list[str]:
+        with self._lock:
+            return sorted(self._live)
+
+    def infos(self) -> list[MemberInfo]:
+        with self._lock:
+            return [i for _, i in sorted(self._live.items()) if i is not None]
+
+    def matches(self, info: MemberInfo) -> bool:
+        fp = self.fingerprint
+        return fp is None or info.dataset_fingerprint == fp
+
+    def split(self) -> tuple[list[str], list[str]]:
+        """(expected, excluded): live members of the ensemble's data (or not yet known)
+        and live members built on other data."""
+        with self._lock:
+            fp = self._first
+            items = sorted(self._live.items())
+        bad = [m for m, i in items if i and fp and i.dataset_fingerprint != fp]
+        return [m for m, _ in items if m not in bad], bad
+
+    def image_size(self) -> int | None:
+        sizes = {i.image_size for i in self.infos() if self.matches(i)}
+        return sizes.pop() if len(sizes) == 1 else None
+
+
+def combine(
+    req: PlanRequest,
+    ensemble: str,
+    expected: list[str],
+    replies: dict[str, MemberReply],
+    failed: dict[str, RemoteError],
+    excluded: list[str],
+    left: frozenset[str] = frozenset(),
+) -> PlanReply:
+    """The reply to one query from what the members sent; raises RemoteError when there is
+    nothing to select from (no members, all left, quorum not met, every member failed).
+    ``left``: expected members whose liveliness ended during the query."""
+    if not replies and not failed and set(expected) <= left:
+        why = f" ({len(excluded)} live members of other data excluded)" if excluded else ""
+        gone = " (all left during the query)" if expected else ""
+        raise RemoteError(Code.NO_MEMBERS, f"no members in ensemble {ensemble}{why}{gone}")
+    order = sorted(replies)
+    if len(order) < max(req.min_members, 1):
+        if not order and failed:
+            codes = {e.code for e in failed.values()}
+            code = codes.pop() if len(codes) == 1 else Code.INTERNAL
+            first = next(iter(failed.values()))
+            raise RemoteError(code, f"every member failed, e.g. {first.member}: {first.message}")
+        code = Code.DEADLINE if not order else Code.QUORUM
+        missing = sorted(set(expected) - set(order) - set(failed))
+        raise RemoteError(
+            code,
+            f"{len(order)} of {len(expected)} members answered within {req.deadline_ms} ms "
+            f"(min_members {req.min_members}); missing: {', '.join(missing) or 'none'}",
+        )
+    chosen = select_plans([replies[m].plans for m in order], method=req.method)
+    return PlanReply(
+        ensemble=ensemble,
+        method=req.method,
+        plans=[SelectedPlan(order[c.member], c.index, c.score, c.plan) for c in chosen],
+        answered=order,
+        missing=sorted(set(expected) - set(order) - set(failed)),
+        excluded=sorted(excluded),
+        failed={m: f"{e.code}: {e.message}" for m, e in sorted(failed.items())},
+        query_id=req.query_id,
+    )
+
+
+_DONE = object()
+
+
+class Aggregator:
+    """The running service on an open session (see :func:`serve`)."""
+
+    def __init__(self, session, cfg: AggregatorConfig) -> None:
+        import zenoh
+
+        self.z, self.session, self.cfg = zenoh, session, cfg
+        self.ens = cfg.ensemble
+        self.roster = Roster(cfg.fingerprint)
+        self.counters = {"queries": 0, "answered": 0, "errors": 0, "overloaded": 0}
+        self._lock = threading.Lock()
+        self.work: queue.Queue = queue.Queue(cfg.queue_size)
+        self.info_todo: queue.Queue = queue.Queue()
+        fifo = zenoh.handlers.FifoChannel
+        self.live_sub = session.liveliness().declare_subscriber(
+            wire.member_token_pattern(self.ens), fifo(1024), history=True
+        )
+        self.plan_q = session.declare_queryable(wire.PLAN_KEY_ANY, fifo(1024))
+        self.status_q = session.declare_queryable(wire.status_key(self.ens), fifo(64))
+        self.result_pub = session.declare_publisher(
+            wire.result_key(self.ens), congestion_control=zenoh.CongestionControl.BLOCK
+        )
+        self.threads = [
+            threading.Thread(target=self._roster_loop, daemon=True),
+            threading.Thread(target=self._info_loop, daemon=True),
+            threading.Thread(target=self._receive_loop, daemon=True),
+            threading.Thread(target=self._status_loop, daemon=True),
+        ] + [threading.Thread(target=self._work_loop, daemon=True) for _ in range(cfg.workers)]
+        for t in self.threads:
+            t.start()
+        self.token = session.liveliness().declare_token(wire.aggregator_token_key(self.ens))
+
+    def _count(self, key: str) -> None:
+        with self._lock:
+            self.counters[key] += 1
+
+    # -- roster ------------------------------------------------------------------------------
+    def _roster_loop(self) -> None:
+        for sample in self.live_sub.handler:
+            member = wire.key_chunk(sample.key_expr, 4)
+            if sample.kind == self.z.SampleKind.PUT:
+                log.info("member %s joined", member)
+                self.roster.join(member)
+                self.info_todo.put(member)
+            else:
+                log.info("member %s left", member)
+                self.roster.leave(member)
+        self.info_todo.put(None)
+
+    def _info_loop(self) -> None:
+        while (member := self.info_todo.get()) is not None:
+            try:
+                for r in self.session.get(wire.member_info_key(self.ens, member), timeout=2.0):
+                    if r.ok is not None:
+                        self.roster.set_info(MemberInfo.decode(r.ok.payload.to_bytes()))
+            except Exception as e:  # an info failure only delays exclusion checks
+                log.warning("no info from member %s: %s", member, e)
+
+    # -- client queries ----------------------------------------------------------------------
+    def _receive_loop(self) -> None:
+        for query in self.plan_q.handler:
+            ens = wire.key_chunk(query.key_expr, 1)
+            if ens != self.ens:
+                with query:
+                    msg = f"no ensemble {ens!r} here; this aggregator serves {self.ens!r}"
+                    query.reply_err(wire.error_reply(Code.UNKNOWN_ENSEMBLE, msg))
+                continue
+            try:
+                self.work.put_nowait((query, time.perf_counter()))
+            except queue.Full:
+                self._count("overloaded")
+                with query:
+                    msg = f"{self.work.maxsize} queries already waiting; retry later"
+                    query.reply_err(wire.error_reply(Code.OVERLOADED, msg))
+        for _ in range(self.cfg.workers):
+            self.work.put(None)
+
+    def _status_loop(self) -> None:
+        for query in self.status_q.handler:
+            with query:
+                with self._lock:
+                    counters = dict(self.counters, live=len(self.roster.live()))
+                body = wire.encode_status(self.ens, self.roster.infos(), counters)
+                query.reply(str(query.key_expr), body)
+
+    def _work_loop(self) -> None:
+        while (item := self.work.get()) is not None:
+            query, t_in = item
+            with query:
+                self._count("queries")
+                payload = query.payload.to_bytes() if query.payload is not None else b""
+                try:
+                    reply = self.handle(payload, t_in)
+                    body = reply.encode()
+                except WireError as e:
+                    self._count("errors")
+                    log.warning("query refused: %s %s", e.code, e.message)
+                    query.reply_err(wire.error_reply(e.code, e.message))
+                    continue
+                except Exception as e:
+                    self._count("errors")
+                    log.exception("query failed")
+                    query.reply_err(wire.error_reply(Code.INTERNAL, f"{type(e).__name__}: {e}"))
+                    continue
+                query.reply(str(query.key_expr), body)
+                self._count("answered")
+            self.result_pub.put(body)
+
+    def handle(self, payload: bytes, t_in: float) -> PlanReply:
+        """Answer one plan request (raises WireError / RemoteError for error replies)."""
+        req = PlanRequest.decode(payload)
+        expected, excluded = self.roster.split()
+        if not expected:
+            return combine(req, self.ens, [], {}, {}, excluded)  # raises NO_MEMBERS
+        side = self.roster.image_size()
+        wire.check_image(req.start, "start", side)
+        wire.check_image(req.goal, "goal", side)
+        deadline = t_in + req.deadline_ms / 1e3
+        t_out = time.perf_counter()
+        budget_ms = (deadline - t_out) * 1e3 - RESERVE_MS
+        if budget_ms < 1:
+            raise RemoteError(Code.DEADLINE, f"deadline {req.deadline_ms} ms passed in the queue")
+        fwd = PlanRequest(
+            req.start,
+            req.goal,
+            int(budget_ms),
+            req.max_plans,
+            req.with_images,
+            req.min_members,
+            req.method,
+            req.query_id,
+        )
+        replies, failed, left = self._gather(fwd, expected, deadline - RESERVE_MS / 1e3)
+        t_sel = time.perf_counter()
+        out = combine(req, self.ens, expected, replies, failed, excluded, left)
+        t_end = time.perf_counter()
+        out.timings_ms = {
+            "queue": round((t_out - t_in) * 1e3, 3),
+            "fanout": round((t_sel - t_out) * 1e3, 3),
+            "select": round((t_end - t_sel) * 1e3, 3),
+            "total": round((t_end - t_in) * 1e3, 3),
+            "member_max": round(max((r.plan_ms for r in replies.values()), default=0.0), 3),
+        }
+        return out
+
+    def _gather(
+        self, fwd: PlanRequest, expected: list[str], until: float
+    ) -> tuple[dict[str, MemberReply], dict[str, RemoteError], frozenset[str]]:
+        """Fan out and collect until every expected member answered, failed or left, the
+        get ended, or ``until`` passed."""
+        inbox: queue.Queue = queue.Queue()
+        handler = self.z.handlers.Callback(inbox.put, lambda: inbox.put(_DONE))
+        self.session.get(
+            wire.member_plan_fanout(self.ens),
+            handler,
+            payload=fwd.encode(),
+            target=self.z.QueryTarget.ALL,
+            consolidation=self.z.ConsolidationMode.NONE,
+            timeout=max(until - time.perf_counter(), 0.001),
+        )
+        replies: dict[str, MemberReply] = {}
+        failed: dict[str, RemoteError] = {}
+        waiting = set(expected)
+        version = self.roster.version
+        while waiting and (remain := until - time.perf_counter()) > 0:
+            try:
+                r = inbox.get(timeout=min(remain, 0.02))
+            except queue.Empty:
+                r = None
+            if version != self.roster.version:  # a member that left is not waited for
+                version = self.roster.version
+                waiting &= set(self.roster.live())
+            if r is None:
+                continue
+            if r is _DONE:
+                break
+            if r.ok is not None:
+                member = wire.key_chunk(r.ok.key_expr, 3)
+                try:
+                    mr = MemberReply.decode(r.ok.payload.to_bytes())
+                except WireError as e:
+                    log.warning("bad reply from member %s: %s", member, e.message)
+                    failed[member] = RemoteError(e.code, f"bad reply: {e.message}")
+                    failed[member].member = member
+                    waiting.discard(member)
+                    continue
+                self.roster.set_info(mr.info)
+                if self.roster.matches(mr.info):
+                    replies[member] = mr
+                waiting.discard(member)
+            else:
+                err = wire.decode_error(r.err.payload.to_bytes())
+                if err.member:
+                    failed[err.member] = err
+                    waiting.discard(err.member)
+        live = set(self.roster.live())
+        return replies, failed, frozenset(m for m in expected if m not in live)
+
+    def close(self) -> None:
+        self.token.undeclare()
+        for q in (self.plan_q, self.status_q, self.live_sub):
+            q.undeclare()
+        for t in self.threads:
+            t.join(timeout=5)
+
+
+def serve(cfg: AggregatorConfig, stop: threading.Event) -> int:
+    """Run the aggregator until ``stop`` is set."""
+    import zenoh
+
+    zcfg = wire.zenoh_config(
+        "client", connect=cfg.connect, config_file=cfg.config_file, lease_ms=cfg.lease_ms
+    )
+    with zenoh.open(zcfg) as session:
+        agg = Aggregator(session, cfg)
+        print(f"aggregator ready: ensemble={cfg.ensemble}", flush=True)
+        while not stop.wait(0.5):
+            pass
+        agg.close()
+        log.info("stopped: %s", agg.counters)
+    return 0
+
+
+def main(cfg: AggregatorConfig) -> int:
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    return serve(cfg, stop)

@@ -1,0 +1,186 @@
+"""Real processes on loopback: a router, the aggregator and five workers.
+
+Equivalence with the in-process ensemble, bad input at both the aggregator and a worker,
+members joining and leaving, and a bounded load run.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+
+import msgpack
+import numpy as np
+import pytest
+
+from aggregator.ensemble import plan_ensemble
+from client.api import Client
+from enslsr import wire
+from enslsr.wire import Code, PlanRequest, RemoteError
+from tests.runtime.conftest import Cluster, pairs
+from worker.slsr import SLSR
+
+LOAD_QUERIES = int(os.environ.get("ENSLSR_LOAD_QUERIES", "400"))
+LOAD_LIMIT_S = float(os.environ.get("ENSLSR_LOAD_LIMIT_S", "240"))
+
+
+@pytest.fixture(scope="module")
+def up(ensemble, tmp_path_factory):
+    """(dataset, S-LSR paths, cluster, client) with all five members live."""
+    ds, folder = ensemble
+    paths = sorted(folder.glob("*.slsr"))
+    c = Cluster(tmp_path_factory.mktemp("logs"))
+    try:
+        c.aggregator()
+        for p in paths:
+            c.worker(p)
+        with Client(c.endpoint) as client:
+            c.wait_members(client, {p.stem for p in paths})
+            yield ds, paths, c, client
+    finally:
+        c.close()
+
+
+def signature(plans) -> list[tuple]:
+    """What must be equal between the two ensembles: member, plan index, nodes, actions."""
+    return [(m, i, tuple(n), a.tobytes()) for m, i, n, a in plans]
+
+
+def test_distributed_equals_in_process_over_200_queries(up):
+    ds, paths, _, client = up
+    slsrs = [SLSR.load(p) for p in paths]  # sorted by name, as the aggregator orders them
+    names = [s.name for s in slsrs]
+    nonempty = 0
+    for k, (s, g) in enumerate(pairs(ds, 200, seed=1)):
+        res = client.plan(s, g, deadline=10.0, images=False, max_plans=100)
+        assert res.answered == names and res.missing == [] and res.failed == {}, k
+        want = plan_ensemble(slsrs, s, g, max_plans=100)
+        got = [(p.member, p.index, p.nodes, p.actions) for p in res.plans]
+        exp = [(names[c.member], c.index, c.plan.nodes, c.plan.actions) for c in want]
+        assert signature(got) == signature(exp), k
+        assert [p.score for p in res.plans] == pytest.approx([c.score for c in want]), k
+        nonempty += bool(want)
+    assert nonempty >= 20  # the comparison is not only over empty selections
+
+
+def test_images_come_decoded_by_their_member(up):
+    ds, paths, _, client = up
+    slsrs = {SLSR.load(p).name: SLSR.load(p) for p in paths}
+    for s, g in pairs(ds, 40, seed=2):
+        res = client.plan(s, g, deadline=10.0)
+        for p in res.plans:
+            assert p.images.shape == (len(p.nodes), 32, 32, 3) and p.images.dtype == np.uint8
+            ref = slsrs[p.member].decode(p.latents)
+            assert np.abs(p.images.astype(int) - ref.astype(int)).max() <= 1
+
+
+def _raw(**over) -> bytes:
+    img = np.zeros((32, 32, 3), np.uint8)
+    m = msgpack.unpackb(PlanRequest(img, img).encode())
+    m.update(over)
+    return msgpack.packb(m, use_bin_type=True)
+
+
+BAD_INPUT = {
+    "malformed-msgpack": (b"\xc1\xc1\xc1", Code.BAD_MESSAGE),
+    "protocol-version": (_raw(v=2), Code.BAD_VERSION),
+    "wrong-shape": (_raw(start=wire.pack_array(np.zeros((16, 16, 3), np.uint8))), Code.BAD_IMAGE),
+    "wrong-dtype": (_raw(goal=wire.pack_array(np.zeros((32, 32, 3), np.int64))), Code.BAD_IMAGE),
+    "nan": (_raw(goal=wire.pack_array(np.full((32, 32, 3), np.nan, np.float32))), Code.BAD_IMAGE),
+    "far-over-size": (_raw(start=wire.pack_array(np.zeros((2048, 2048, 3), np.uint8))), None),
+}
+BAD_INPUT["far-over-size"] = (BAD_INPUT["far-over-size"][0], Code.TOO_LARGE)
+
+
+@pytest.mark.parametrize("name", list(BAD_INPUT))
+def test_bad_input_gets_an_error_reply_and_everyone_keeps_serving(up, name):
+    ds, paths, c, client = up
+    payload, code = BAD_INPUT[name]
+    good = []
+
+    def valid_queries():  # another client's queries meanwhile must all be answered
+        for s, g in pairs(ds, 10, seed=3):
+            good.append(client.plan(s, g, deadline=10.0, images=False))
+
+    t = threading.Thread(target=valid_queries)
+    t.start()
+    with pytest.raises(RemoteError) as e:  # at the aggregator
+        client.request(payload, 5.0)
+    assert e.value.code == code, str(e.value)
+    member = paths[0].stem
+    with pytest.raises(RemoteError) as e:  # and straight at a member
+        for r in client.session.get(wire.member_plan_key("default", member), payload=payload):
+            raise wire.decode_error(r.err.payload.to_bytes())
+    assert e.value.code == code and e.value.member == member, str(e.value)
+    t.join(60)
+    assert len(good) == 10 and all(len(r.answered) == len(paths) for r in good)
+    assert all(p.poll() is None for p in c.procs.values())
+
+
+def test_unknown_ensemble_gets_an_error_reply(up):
+    _, _, c, client = up
+    with Client(c.endpoint, ensemble="nope") as other:
+        with pytest.raises(RemoteError) as e:
+            other.plan(np.zeros((32, 32, 3), np.uint8), np.zeros((32, 32, 3), np.uint8))
+    assert e.value.code == Code.UNKNOWN_ENSEMBLE and "nope" in e.value.message
+    assert "UNKNOWN_ENSEMBLE" not in c.log("aggregator")  # cheap refusals are not log spam
+    assert all(p.poll() is None for p in c.procs.values())
+
+
+def test_each_bad_query_is_logged_once(up):
+    _, _, c, client = up
+    marker = "q-logged-once"
+    with pytest.raises(RemoteError):
+        client.request(_raw(v=7, query_id=marker), 5.0)
+    time.sleep(0.5)
+    assert c.log("aggregator").count("protocol version 7") == 1
+
+
+def test_member_stopped_is_not_waited_for_and_started_is_used(up):
+    ds, paths, c, client = up
+    (s, g), names = pairs(ds, 1, seed=4)[0], [p.stem for p in paths]
+    gone = names[2]
+    assert c.stop(gone) == 0  # SIGTERM: a clean exit
+    c.wait_members(client, set(names) - {gone})
+    res = client.plan(s, g, deadline=30.0)
+    assert res.answered == [n for n in names if n != gone] and res.missing == []
+    assert res.timings_ms["total"] < 15_000  # not waited until the deadline
+    c.worker(paths[2])
+    c.wait_members(client, set(names))
+    assert client.plan(s, g, deadline=10.0).answered == names
+
+
+def test_bounded_load_run_loses_nothing(up):
+    ds, paths, _, client = up
+    queries = pairs(ds, LOAD_QUERIES, seed=5)
+    t_end = time.monotonic() + LOAD_LIMIT_S
+    outcomes: list[str] = []
+
+    def one(q):
+        if time.monotonic() > t_end:
+            return "skipped"
+        try:
+            res = client.plan(*q, deadline=5.0, images=False)
+            return "plans" if len(res.answered) == len(paths) else "partial"
+        except RemoteError as e:
+            return e.code
+
+    with ThreadPoolExecutor(8) as pool:
+        outcomes = list(pool.map(one, queries))
+    assert len(outcomes) == LOAD_QUERIES
+    counts = {k: outcomes.count(k) for k in set(outcomes)}
+    print(f"load run: {LOAD_QUERIES} queries at concurrency 8: {counts}")
+    assert set(counts) <= {"plans", "partial", "skipped", Code.OVERLOADED, Code.DEADLINE}
+    assert counts.get("plans", 0) > 0
+
+
+def test_sigterm_exits_cleanly(up):
+    ds, paths, c, client = up
+    p = c.worker(paths[0], "extra-member")
+    c.wait_members(client, {q.stem for q in paths} | {"extra-member"})
+    os.kill(p.pid, signal.SIGINT)
+    assert c.stop("extra-member") == 0
+    c.wait_members(client, {q.stem for q in paths})

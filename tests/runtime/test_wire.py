@@ -1,0 +1,163 @@
+"""The wire contract without a network: round trips, every refusal with its code, the
+aggregator's pure roster and combine step, and the worker's pure answer function."""
+
+from __future__ import annotations
+
+import msgpack
+import numpy as np
+import pytest
+
+from aggregator.ensemble import select_plans
+from aggregator.service import Roster, combine
+from enslsr import wire
+from enslsr.wire import Code, MemberInfo, MemberReply, PlanReply, PlanRequest, WireError, WirePlan
+
+IMG = np.arange(32 * 32 * 3, dtype=np.uint8).reshape(32, 32, 3)
+
+
+def info(member="m00-c20", fp="fp0", size=32) -> MemberInfo:
+    return MemberInfo(member, "default", "stacking", fp, 20, "x-m00-s0", size, 12, 5, 4)
+
+
+def plan(actions, comps) -> WirePlan:
+    k = len(actions)
+    return WirePlan(
+        tuple(range(k + 1)),
+        np.zeros((k + 1, 12), np.float32),
+        np.asarray(actions, np.float32).reshape(k, 4),
+        tuple(np.asarray(c, np.int64) for c in comps),
+    )
+
+
+@pytest.mark.parametrize("dtype", ["uint8", "int32", "int64", "float32", "float64"])
+def test_array_round_trip(dtype):
+    a = (np.arange(24) % 7).astype(dtype).reshape(2, 3, 4)
+    b = wire.unpack_array(msgpack.unpackb(msgpack.packb(wire.pack_array(a))))
+    assert b.dtype == a.dtype and np.array_equal(a, b)
+
+
+def test_request_round_trip():
+    req = PlanRequest(IMG, IMG[::-1].copy(), 1500, 7, False, 2, "naive", "q1")
+    back = PlanRequest.decode(req.encode())
+    assert np.array_equal(back.start, IMG) and np.array_equal(back.goal, IMG[::-1])
+    assert (back.deadline_ms, back.max_plans, back.with_images) == (1500, 7, False)
+    assert (back.min_members, back.method, back.query_id) == (2, "naive", "q1")
+
+
+def test_reply_round_trip():
+    p = plan([[0, 0, 1, 1]], [[1, 2], [3]])
+    r = PlanReply(
+        "default",
+        "ensemble",
+        [wire.SelectedPlan("m00-c20", 0, 1.5, p)],
+        ["m00-c20"],
+        ["m01-c20"],
+        [],
+        {"m02-c20": "BAD_IMAGE: x"},
+        {"total": 1.0},
+        "q",
+    )
+    back = PlanReply.decode(r.encode())
+    assert back.missing == ["m01-c20"] and back.failed == r.failed
+    [sp] = back.plans
+    assert sp.member == "m00-c20" and sp.score == 1.5
+    assert np.array_equal(sp.plan.actions, p.actions)
+    assert [c.tolist() for c in sp.plan.compositions] == [[1, 2], [3]]
+    mr = MemberReply.decode(MemberReply(info(), [p], 2.0, "q").encode())
+    assert mr.info == info() and mr.plans[0].nodes == p.nodes
+
+
+def _req_map(**over):
+    m = msgpack.unpackb(PlanRequest(IMG, IMG).encode())
+    m.update(over)
+    return msgpack.packb(m, use_bin_type=True)
+
+
+NAN = np.full((32, 32, 3), np.nan, np.float32)
+BAD = {
+    "garbage": (b"\xc1\xff not msgpack", Code.BAD_MESSAGE),
+    "not-a-map": (msgpack.packb([1, 2]), Code.BAD_MESSAGE),
+    "version": (_req_map(v=99), Code.BAD_VERSION),
+    "no-version": (msgpack.packb({"kind": "plan_request"}), Code.BAD_VERSION),
+    "kind": (_req_map(kind="member_reply"), Code.BAD_MESSAGE),
+    "missing-goal": (_req_map(goal=None), Code.BAD_MESSAGE),
+    "short-data": (_req_map(start={"dtype": "uint8", "shape": [32, 32, 3], "data": b"x"}), None),
+    "gray": (_req_map(start=wire.pack_array(IMG[..., 0])), Code.BAD_IMAGE),
+    "int32": (_req_map(start=wire.pack_array(IMG.astype(np.int32))), Code.BAD_IMAGE),
+    "nan": (_req_map(goal=wire.pack_array(NAN)), Code.BAD_IMAGE),
+    "range": (_req_map(goal=wire.pack_array(np.full((32, 32, 3), 2.0))), Code.BAD_IMAGE),
+    "huge-side": (_req_map(goal=wire.pack_array(np.zeros((300, 300, 3), np.uint8))), None),
+    "huge-bytes": (b"\x00" * (wire.MAX_REQUEST_BYTES + 1), Code.TOO_LARGE),
+    "deadline-nan": (_req_map(deadline_ms=float("nan")), Code.BAD_MESSAGE),
+    "deadline-big": (_req_map(deadline_ms=10**9), Code.BAD_MESSAGE),
+    "plans-bool": (_req_map(max_plans=True), Code.BAD_MESSAGE),
+    "method": (_req_map(method="vote"), Code.BAD_MESSAGE),
+}
+BAD["short-data"] = (BAD["short-data"][0], Code.BAD_MESSAGE)
+BAD["huge-side"] = (BAD["huge-side"][0], Code.TOO_LARGE)
+
+
+@pytest.mark.parametrize("name", sorted(BAD))
+def test_bad_requests_have_codes(name):
+    payload, code = BAD[name]
+    with pytest.raises(WireError) as e:
+        PlanRequest.decode(payload)
+    assert e.value.code == code, e.value.message
+
+
+def test_float_images_in_unit_range_are_accepted():
+    req = PlanRequest.decode(_req_map(start=wire.pack_array(np.ones((32, 32, 3), np.float32))))
+    assert req.start.dtype == np.uint8 and int(req.start.max()) == 255
+
+
+def test_error_reply_and_transport_errors():
+    e = wire.decode_error(wire.error_reply(Code.NO_MEMBERS, "none", "q", "m1"))
+    assert (e.code, e.message, e.member) == (Code.NO_MEMBERS, "none", "m1")
+    assert wire.decode_error(b"Timeout").code == Code.DEADLINE
+    assert wire.decode_error(b"\xc1").code == Code.INTERNAL
+
+
+def test_keys_and_names():
+    assert wire.member_plan_key("e", "m1") == "enslsr/e/member/m1/plan"
+    assert wire.key_chunk(wire.member_plan_key("e", "m1"), 3) == "m1"
+    assert wire.key_chunk(wire.member_token_key("e", "m1"), 4) == "m1"
+    for bad in ("", "a/b", "*", "a b", "x" * 65):
+        with pytest.raises(WireError):
+            wire.plan_key(bad)
+
+
+def test_transport_settings_never_scout():
+    for mode in ("router", "client"):
+        s = wire.transport_settings(mode, connect=["tcp/127.0.0.1:1"])
+        assert s["scouting/multicast/enabled"] is False and s["listen/endpoints"] == []
+
+
+def test_roster_excludes_other_data():
+    r = Roster()
+    for m in ("a", "b", "c"):
+        r.join(m)
+    r.set_info(info("a", "fp0"))
+    r.set_info(info("b", "fp1"))
+    assert r.split() == (["a", "c"], ["b"])  # c's info not known yet: still asked
+    r.leave("a")
+    assert r.live() == ["b", "c"] and r.fingerprint == "fp0"
+    assert Roster("fp1").split() == ([], [])
+
+
+def test_combine_names_the_missing_and_matches_select_plans():
+    p1, p2 = plan([[0, 0, 1, 1]], [[1], [2]]), plan([[0, 0, 2, 2]], [[1], [3]])
+    replies = {m: MemberReply(info(m), ps) for m, ps in {"a": [p1, p2], "b": [p1]}.items()}
+    req = PlanRequest(IMG, IMG)
+    out = combine(req, "default", ["a", "b", "c"], replies, {}, [])
+    want = select_plans([[p1, p2], [p1]])
+    assert [(p.member, p.index) for p in out.plans] == [("ab"[c.member], c.index) for c in want]
+    assert out.answered == ["a", "b"] and out.missing == ["c"]
+    with pytest.raises(wire.RemoteError) as e:
+        combine(req, "default", [], {}, {}, [])
+    assert e.value.code == Code.NO_MEMBERS
+    with pytest.raises(wire.RemoteError) as e:
+        combine(PlanRequest(IMG, IMG, min_members=3), "default", ["a", "b", "c"], replies, {}, [])
+    assert e.value.code == Code.QUORUM and "c" in e.value.message
+    with pytest.raises(wire.RemoteError) as e:
+        combine(req, "default", ["a"], {}, {}, [])
+    assert e.value.code == Code.DEADLINE

@@ -1,0 +1,227 @@
+"""The worker process: serves one or more S-LSRs over Zenoh, one ensemble member each.
+
+Each member holds a liveliness token (so the aggregator learns it joined or left), a
+queryable for candidate plans and one for its :class:`~enslsr.wire.MemberInfo`. Zenoh's
+channel is drained by a receiver thread into a bounded queue (a full queue answers
+OVERLOADED at once); a planner thread per member plans, replies and drops the query. No
+Zenoh callback ever blocks. SIGINT and SIGTERM withdraw the tokens first, so the
+aggregator stops waiting for this process, then close the session.
+
+:func:`answer` is the pure part (bytes in, reply bytes out) and is tested without Zenoh.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import queue
+import signal
+import socket
+import threading
+import time
+from dataclasses import dataclass, field
+
+from enslsr import wire
+from enslsr.errors import EnslsrError, InputError
+from enslsr.wire import Code, MemberInfo, MemberReply, PlanRequest, WireError, WirePlan
+
+log = logging.getLogger("enslsr.worker")
+
+
+@dataclass
+class WorkerConfig:
+    """Settings of one worker process; every value has a default except the S-LSR paths."""
+
+    slsr: list[str]
+    ensemble: str = wire.DEFAULT_ENSEMBLE
+    connect: list[str] = field(default_factory=lambda: ["tcp/127.0.0.1:7447"])
+    config_file: str | None = None
+    member_id: str | None = None  # default: the S-LSR's name (m00-c20); one S-LSR only
+    lease_ms: int = 2000  # a hung worker is declared gone after this (ZENOH-NOTES)
+    queue_size: int = 32  # queries waiting per member before OVERLOADED
+    threads: int = 1  # torch threads per process
+
+    def __post_init__(self) -> None:
+        if not self.slsr:
+            raise EnslsrError("a worker needs at least one --slsr PATH")
+        if self.member_id is not None and len(self.slsr) != 1:
+            raise EnslsrError("--member-id names one member; pass a single --slsr with it")
+        wire.check_name(self.ensemble, "ensemble")
+        if self.queue_size < 1 or self.lease_ms < 100:
+            raise EnslsrError(f"queue_size {self.queue_size} / lease_ms {self.lease_ms} too small")
+
+
+def member_info(slsr, member: str, ensemble: str) -> MemberInfo:
+    """The facts the aggregator needs to decide whether this member belongs to its ensemble."""
+    m = slsr.manifest
+    return MemberInfo(
+        member=member,
+        ensemble=ensemble,
+        task=str(m.get("task", "")),
+        dataset_fingerprint=str(slsr.fingerprint),
+        cmax=int(slsr.roadmap.cmax),
+        mapping_id=str(m.get("mapping_id", f"m{m.get('member', 0):02d}")),
+        image_size=int(slsr.cfg.image_size),
+        latent_dim=int(slsr.cfg.latent_dim),
+        nodes=int(m.get("nodes", len(slsr.roadmap.centroids))),
+        edges=int(m.get("edges", len(slsr.roadmap.edges))),
+        pid=os.getpid(),
+        host=socket.gethostname(),
+    )
+
+
+def _plan_fields(p) -> tuple:
+    return p.nodes, p.latents, p.actions, p.compositions
+
+
+def answer(slsr, info: MemberInfo, payload: bytes, waited_ms: float = 0.0) -> tuple[bool, bytes]:
+    """Plan one request: ``(True, member reply)`` or ``(False, error reply)``, never raises."""
+    qid = ""
+    try:
+        req = PlanRequest.decode(payload)
+        qid = req.query_id
+        if waited_ms >= req.deadline_ms:
+            raise WireError(Code.DEADLINE, f"queued {waited_ms:.0f} ms, over the deadline")
+        start = wire.check_image(req.start, "start", info.image_size)
+        goal = wire.check_image(req.goal, "goal", info.image_size)
+        t0 = time.perf_counter()
+        plans = slsr.plan(start, goal, decode=req.with_images, max_plans=req.max_plans)
+        wplans = [WirePlan(*_plan_fields(vp.plan), vp.images) for vp in plans]
+        ms = (time.perf_counter() - t0) * 1e3
+        return True, MemberReply(info, wplans, ms, qid).encode()
+    except WireError as e:
+        log.warning("%s query %r: %s %s", info.member, qid, e.code, e.message)
+        return False, wire.error_reply(e.code, e.message, qid, info.member)
+    except InputError as e:
+        log.warning("%s query %r: BAD_IMAGE %s", info.member, qid, e)
+        return False, wire.error_reply(Code.BAD_IMAGE, str(e), qid, info.member)
+    except Exception as e:  # a bug must not kill the member; say so to the caller
+        log.exception("%s query %r failed", info.member, qid)
+        return False, wire.error_reply(Code.INTERNAL, f"{type(e).__name__}: {e}", qid, info.member)
+
+
+def warm_up(slsr) -> None:
+    """One throw-away plan so the first real query does not pay torch's lazy start-up."""
+    import numpy as np
+
+    img = np.zeros((slsr.cfg.image_size, slsr.cfg.image_size, 3), np.uint8)
+    try:
+        slsr.plan(img, img, decode=True, max_plans=1)
+    except Exception as e:  # an empty roadmap fails here and in every query alike
+        log.warning("warm-up plan failed: %s", e)
+
+
+class Member:
+    """One served S-LSR: token, queryables, the receiver and planner threads."""
+
+    def __init__(self, session, slsr, info: MemberInfo, cfg: WorkerConfig) -> None:
+        import zenoh
+
+        self.slsr, self.info, self.session = slsr, info, session
+        self.threads_torch = cfg.threads
+        warm_up(slsr)
+        self.key = wire.member_plan_key(info.ensemble, info.member)
+        self.work: queue.Queue = queue.Queue(cfg.queue_size)
+        self.plan_q = session.declare_queryable(self.key, zenoh.handlers.FifoChannel(256))
+        self.info_q = session.declare_queryable(
+            wire.member_info_key(info.ensemble, info.member), zenoh.handlers.FifoChannel(16)
+        )
+        self.threads = [
+            threading.Thread(target=self._receive, name=f"{info.member}-recv", daemon=True),
+            threading.Thread(target=self._plan, name=f"{info.member}-plan", daemon=True),
+            threading.Thread(target=self._info, name=f"{info.member}-info", daemon=True),
+        ]
+        for t in self.threads:
+            t.start()
+        self.token = session.liveliness().declare_token(
+            wire.member_token_key(info.ensemble, info.member)
+        )
+        self.served = 0
+
+    def _receive(self) -> None:
+        for query in self.plan_q.handler:  # ends when the queryable is undeclared
+            try:
+                self.work.put_nowait((query, time.perf_counter()))
+            except queue.Full:
+                with query:
+                    log.warning("%s: queue full, answering OVERLOADED", self.info.member)
+                    msg = f"member {self.info.member} has {self.work.maxsize} queries waiting"
+                    query.reply_err(wire.error_reply(Code.OVERLOADED, msg, "", self.info.member))
+        self.work.put(None)
+
+    def _plan(self) -> None:
+        import torch
+
+        torch.set_num_threads(self.threads_torch)  # OpenMP settings are per thread
+        while (item := self.work.get()) is not None:
+            query, t_in = item
+            with query:
+                payload = query.payload.to_bytes() if query.payload is not None else b""
+                waited = (time.perf_counter() - t_in) * 1e3
+                ok, body = answer(self.slsr, self.info, payload, waited)
+                if ok:
+                    query.reply(self.key, body)
+                else:
+                    query.reply_err(body)
+            self.served += 1
+
+    def _info(self) -> None:
+        body = self.info.encode()
+        for query in self.info_q.handler:
+            with query:
+                query.reply(str(query.key_expr), body)
+
+    def withdraw(self) -> None:
+        """Leave the ensemble: token first (the aggregator stops waiting), then queryables."""
+        self.token.undeclare()
+        self.plan_q.undeclare()
+        self.info_q.undeclare()
+        for t in self.threads:
+            t.join(timeout=5)
+
+
+def serve(cfg: WorkerConfig, stop: threading.Event, ready: threading.Event | None = None) -> int:
+    """Load the S-LSRs, join the ensemble, serve until ``stop`` is set."""
+    import torch
+    import zenoh
+
+    from worker.slsr import SLSR
+
+    torch.set_num_threads(cfg.threads)
+    slsrs = [SLSR.load(p) for p in cfg.slsr]
+    names = [cfg.member_id or s.name for s in slsrs]
+    if len(set(names)) != len(names):
+        raise EnslsrError(f"two S-LSRs share a member name: {names}")
+    zcfg = wire.zenoh_config(
+        "client", connect=cfg.connect, config_file=cfg.config_file, lease_ms=cfg.lease_ms
+    )
+    with zenoh.open(zcfg) as session:
+        for name in names:
+            key = wire.member_token_key(cfg.ensemble, name)
+            if any(r.ok is not None for r in session.liveliness().get(key, timeout=1.0)):
+                raise EnslsrError(f"member {name} already serves ensemble {cfg.ensemble}")
+        members = [
+            Member(session, s, member_info(s, n, cfg.ensemble), cfg) for s, n in zip(slsrs, names)
+        ]
+        log.info("serving %s in ensemble %s (pid %d)", names, cfg.ensemble, os.getpid())
+        print(f"worker ready: {' '.join(names)} ensemble={cfg.ensemble}", flush=True)
+        if ready is not None:
+            ready.set()
+        while not stop.wait(0.5):
+            pass
+        for m in members:
+            m.withdraw()
+        log.info("stopped after %d queries", sum(m.served for m in members))
+    return 0
+
+
+def install_stop_handlers(stop: threading.Event) -> None:
+    """SIGINT and SIGTERM set ``stop`` so the main loop exits and closes the session."""
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+
+
+def main(cfg: WorkerConfig) -> int:
+    stop = threading.Event()
+    install_stop_handlers(stop)
+    return serve(cfg, stop)
