@@ -1,0 +1,169 @@
+"""Faults with real processes: members killed or hung mid-query, all members gone, the
+aggregator killed and restarted. Each test leaves the five members running for the next."""
+
+from __future__ import annotations
+
+import signal
+import threading
+import time
+
+import pytest
+
+from client.api import Client
+from enslsr.wire import Code, RemoteError
+from tests.runtime.conftest import Cluster, pairs
+
+
+@pytest.fixture(scope="module")
+def up(ensemble, tmp_path_factory):
+    ds, folder = ensemble
+    paths = sorted(folder.glob("*.slsr"))
+    c = Cluster(tmp_path_factory.mktemp("logs"))
+    try:
+        c.aggregator()
+        for p in paths:
+            c.worker(p)
+        with Client(c.endpoint) as client:
+            c.wait_members(client, {p.stem for p in paths})
+            yield ds, paths, c, client
+    finally:
+        c.close()
+
+
+def restore(c: Cluster, client, paths) -> None:
+    """Start whichever of the five members is not running and wait for all of them."""
+    for p in paths:
+        proc = c.procs.get(p.stem)
+        if proc is None or proc.poll() is not None:
+            c.procs.pop(p.stem, None)
+            c.worker(p)
+    c.wait_members(client, {p.stem for p in paths})
+
+
+def in_thread(fn):
+    """Run ``fn`` in a thread; return a getter for its result or exception."""
+    box: dict = {}
+
+    def run():
+        try:
+            box["value"] = fn()
+        except BaseException as e:
+            box["error"] = e
+
+    t = threading.Thread(target=run)
+    t.start()
+
+    def get(timeout: float):
+        t.join(timeout)
+        assert not t.is_alive(), "the client call did not return"
+        if "error" in box:
+            raise box["error"]
+        return box["value"]
+
+    return get
+
+
+def test_sigkill_two_of_five_during_a_query(up):
+    ds, paths, c, client = up
+    names = [p.stem for p in paths]
+    victims = names[:2]
+    for v in victims:  # hold the query inside them, then kill them mid-query
+        c.kill(v, signal.SIGSTOP)
+    s, g = pairs(ds, 1, seed=10)[0]
+    deadline = 8.0
+    result = in_thread(lambda: client.plan(s, g, deadline=deadline))
+    time.sleep(0.5)
+    for v in victims:
+        c.kill(v, signal.SIGKILL)
+    res = result(deadline + 5)
+    assert res.answered == names[2:]
+    assert res.missing == victims
+    assert res.timings_ms["total"] < deadline * 1e3
+    for v in victims:
+        c.stop(v)
+    restore(c, client, paths)
+
+
+def test_sigstop_one_member_holds_the_deadline(up):
+    ds, paths, c, client = up
+    names = [p.stem for p in paths]
+    hung = names[3]
+    c.kill(hung, signal.SIGSTOP)
+    try:
+        s, g = pairs(ds, 1, seed=11)[0]
+        res = client.plan(s, g, deadline=1.0)  # under the 2 s lease: still "live"
+        assert res.answered == [n for n in names if n != hung]
+        assert res.missing == [hung]
+        assert res.timings_ms["total"] <= 1000 + 250  # answered at the deadline, loosely
+    finally:
+        c.kill(hung, signal.SIGCONT)
+    c.stop(hung, signal.SIGKILL)
+    restore(c, client, paths)
+
+
+def test_all_members_gone_is_a_clear_no_members_error(up):
+    ds, paths, c, client = up
+    for p in paths:
+        c.stop(p.stem)
+    c.wait_members(client, set())
+    s, g = pairs(ds, 1, seed=12)[0]
+    t0 = time.monotonic()
+    with pytest.raises(RemoteError) as e:
+        client.plan(s, g, deadline=3.0)
+    assert e.value.code == Code.NO_MEMBERS and "no members" in e.value.message
+    assert time.monotonic() - t0 < 3.0 + 1.0  # within the deadline (client's own timeout)
+    restore(c, client, paths)
+
+
+def test_all_members_killed_mid_query(up):
+    ds, paths, c, client = up
+    for p in paths:
+        c.kill(p.stem, signal.SIGSTOP)
+    s, g = pairs(ds, 1, seed=13)[0]
+    result = in_thread(lambda: client.plan(s, g, deadline=6.0))
+    time.sleep(0.5)
+    for p in paths:
+        c.kill(p.stem, signal.SIGKILL)
+    with pytest.raises(RemoteError) as e:
+        result(6.0 + 5)
+    assert e.value.code == Code.NO_MEMBERS
+    for p in paths:
+        c.stop(p.stem)
+    restore(c, client, paths)
+
+
+def test_aggregator_killed_and_restarted(up):
+    ds, paths, c, client = up
+    s, g = pairs(ds, 1, seed=14)[0]
+    assert len(client.plan(s, g).answered) == len(paths)
+    worker_pids = {p.stem: c.procs[p.stem].pid for p in paths}
+    c.stop("aggregator", signal.SIGKILL)
+    with pytest.raises(RemoteError) as e:
+        client.plan(s, g, deadline=2.0)
+    assert e.value.code == Code.NO_AGGREGATOR and "aggregator" in e.value.message
+    c.aggregator()
+    c.wait_members(client, {p.stem for p in paths})  # learnt again from liveliness history
+    res = client.plan(s, g)
+    assert res.answered == [p.stem for p in paths] and res.missing == []
+    assert worker_pids == {p.stem: c.procs[p.stem].pid for p in paths}  # workers untouched
+
+
+def test_fingerprint_mismatch_is_excluded(up, tmp_path):
+    """A member built on other data joins: it is listed as excluded, never selected from."""
+    ds, paths, c, client = up
+    from enslsr.cli import main as cli_main
+
+    data, models = tmp_path / "D", tmp_path / "M"
+    argv = ["data", "--task", "stacking", "--tuples", "30", "--holdout", "5", "--size", "32"]
+    assert cli_main([*argv, "--seed", "9", "--out", str(data), "--quiet"]) == 0
+    train = ["train", "--data", str(data), "--out", str(models), "--epochs", "1"]
+    assert cli_main([*train, "--width", "4", "--threads", "1", "--quiet"]) == 0
+    assert cli_main(["build", "--models", str(models), "--cmax", "20"]) == 0
+    c.worker(models / "slsr" / "m00-c20.slsr", "stranger")
+    c.wait_members(client, {p.stem for p in paths} | {"stranger"})
+    s, g = pairs(ds, 1, seed=15)[0]
+    res = client.plan(s, g)
+    assert res.excluded == ["stranger"] and "stranger" not in res.answered
+    assert all(p.member != "stranger" for p in res.plans)
+    c.stop("stranger")
+    c.wait_members(client, {p.stem for p in paths})
