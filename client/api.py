@@ -84,9 +84,9 @@ class Client:
         try:
             self.session = zenoh.open(cfg)
         except zenoh.ZError as e:
-            raise RemoteError(
-                Code.NO_AGGREGATOR, f"cannot reach a Zenoh router at {', '.join(endpoints)}: {e}"
-            ) from e
+            why = str(e).split(" at /")[0]  # drop Zenoh's source location
+            msg = f"cannot reach a Zenoh router at {', '.join(endpoints)} ({why})"
+            raise RemoteError(Code.NO_AGGREGATOR, msg) from e
 
     def __enter__(self) -> Client:
         return self
