@@ -305,7 +305,8 @@ class Aggregator:
             "fanout": round((t_sel - t_out) * 1e3, 3),
             "select": round((t_end - t_sel) * 1e3, 3),
             "total": round((t_end - t_in) * 1e3, 3),
-            "member_max": round(max((r.plan_ms for r in replies.values()), default=0.0), 3),
+            "member_plan_max": round(max((r.plan_ms for r in replies.values()), default=0), 3),
+            "member_wait_max": round(max((r.wait_ms for r in replies.values()), default=0), 3),
         }
         return out
 
@@ -338,7 +339,8 @@ class Aggregator:
                 waiting &= set(self.roster.live())
             if r is None:
                 continue
-            if r is _DONE:
+            if r is _DONE:  # the get ended: unanswered members' sessions are gone
+                self._await_departures(waiting, min(until, time.perf_counter() + 0.5))
                 break
             if r.ok is not None:
                 member = wire.key_chunk(r.ok.key_expr, 3)
@@ -361,6 +363,12 @@ class Aggregator:
                     waiting.discard(err.member)
         live = set(self.roster.live())
         return replies, failed, frozenset(m for m in expected if m not in live)
+
+    def _await_departures(self, members: set[str], until: float) -> None:
+        """Give liveliness a moment to report members whose get ended without a reply
+        (killed mid-query), so the reply can say they left rather than timed out."""
+        while members & set(self.roster.live()) and time.perf_counter() < until:
+            time.sleep(0.005)
 
     def close(self) -> None:
         self.token.undeclare()

@@ -388,8 +388,9 @@ class MemberReply:
 
     info: MemberInfo
     plans: list[WirePlan]
-    plan_ms: float = 0.0
+    plan_ms: float = 0.0  # inside the planner
     query_id: str = ""
+    wait_ms: float = 0.0  # from arrival at the member to the planner taking it up
 
     KIND = "member_reply"
 
@@ -401,6 +402,7 @@ class MemberReply:
                 "info": self.info.to_map(),
                 "plans": [p.to_map() for p in self.plans],
                 "plan_ms": float(self.plan_ms),
+                "wait_ms": float(self.wait_ms),
             },
         )
 
@@ -413,6 +415,7 @@ class MemberReply:
             plans,
             float(_get(m, "plan_ms", (int, float), 0.0)),
             _get(m, "query_id", str, ""),
+            float(_get(m, "wait_ms", (int, float), 0.0)),
         )
 
 
@@ -541,6 +544,9 @@ def transport_settings(
         s["connect/timeout_ms"] = 3000  # fail within seconds, not never, when no router
     if lease_ms is not None:
         s["transport/link/tx/lease"] = int(lease_ms)
+    # Queries and replies promoted to shared memory can be dropped when the receiver stalls
+    # (zenoh#2628, ZENOH-NOTES): a hung member must cost its own answer only.
+    s["transport/shared_memory/transport_optimization/messages"] = ["put"]
     return s
 
 

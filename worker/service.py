@@ -88,7 +88,7 @@ def answer(slsr, info: MemberInfo, payload: bytes, waited_ms: float = 0.0) -> tu
         plans = slsr.plan(start, goal, decode=req.with_images, max_plans=req.max_plans)
         wplans = [WirePlan(*_plan_fields(vp.plan), vp.images) for vp in plans]
         ms = (time.perf_counter() - t0) * 1e3
-        return True, MemberReply(info, wplans, ms, qid).encode()
+        return True, MemberReply(info, wplans, ms, qid, waited_ms).encode()
     except WireError as e:
         log.warning("%s query %r: %s %s", info.member, qid, e.code, e.message)
         return False, wire.error_reply(e.code, e.message, qid, info.member)

@@ -40,6 +40,17 @@ def restore(c: Cluster, client, paths) -> None:
     c.wait_members(client, {p.stem for p in paths})
 
 
+@pytest.fixture(autouse=True)
+def five_members(up):
+    """Each test starts with all five members live, even after an earlier test failed."""
+    _, paths, c, client = up
+    for p in paths:
+        proc = c.procs.get(p.stem)
+        if proc is not None and proc.poll() is None:
+            proc.send_signal(signal.SIGCONT)
+    restore(c, client, paths)
+
+
 def in_thread(fn):
     """Run ``fn`` in a thread; return a getter for its result or exception."""
     box: dict = {}

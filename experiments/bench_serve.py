@@ -1,0 +1,205 @@
+"""``enslsr bench serve``: the distributed ensemble over Zenoh against the in-process one.
+
+Both run on the same S-LSRs and the same queries in the same run. At concurrency 1 the two
+alternate query by query, so background load on the machine hits both alike; the figure is
+``ratio_p50`` = distributed p50 / in-process p50. Then the distributed ensemble runs at
+each further concurrency for throughput. Worker memory is each worker process's RSS.
+Plans travel without images on both sides (the in-process ensemble decodes nothing), so
+both do the same work. The ensemble is trained once (tiny dataset, real architecture, few
+epochs: planning cost depends on the architecture, not on how well it was trained) and
+cached under ``runs/bench-serve``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+CACHE = Path("runs/bench-serve")
+
+
+def ensure_ensemble(members: int, root: Path = CACHE, *, progress: bool = True) -> Path:
+    """A folder of ``members`` S-LSRs (32 px stacking, 400 tuples, width 32, 3 epochs)."""
+    from tasks import dataset as D
+    from worker.model import ModelConfig
+    from worker.slsr import build_slsr
+    from worker.train import TrainConfig, train_member
+
+    data, models = root / "data", root / "models"
+    if (data / "manifest.json").is_file():
+        ds = D.load(data)
+    else:
+        ds = D.generate("stacking", 400, 200, seed=0, size=32, progress=progress)
+        D.save(ds, data)
+    (models).mkdir(parents=True, exist_ok=True)
+    (models / "train.json").write_text(json.dumps({"data": str(data.resolve())}) + "\n")
+    cfg = TrainConfig(model=ModelConfig(image_size=32, width=32), epochs=3)
+    for m in range(members):
+        out = models / "slsr" / f"m{m:02d}-c20.slsr"
+        if not out.is_file():
+            if progress:
+                print(f"[bench serve] training member {m + 1}/{members}", flush=True)
+            mp = train_member(ds, models / f"member-{m:02d}", member=m, seed=0, cfg=cfg)
+            build_slsr(mp, ds, cmax=20).save(out)
+    return models / "slsr"
+
+
+def _dataset_of(folder: Path):
+    from tasks import dataset as D
+
+    for info in (folder / "train.json", folder.parent / "train.json"):
+        if info.is_file():
+            return D.load(json.loads(info.read_text())["data"])
+    raise FileNotFoundError(f"no train.json beside {folder} naming the dataset for queries")
+
+
+def _rss_mb(pid: int) -> float:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024
+    return float("nan")
+
+
+def _pct(xs: list[float], q: float) -> float:
+    return round(float(np.percentile(xs, q)), 3) if xs else float("nan")
+
+
+def run_bench(
+    *,
+    members: int = 10,
+    queries: int = 200,
+    models: str | None = None,
+    concurrency: tuple[int, ...] = (1, 4),
+    warmup: int = 20,
+    seed: int = 0,
+    progress: bool = True,
+) -> dict:
+    """Latency and throughput of the distributed ensemble, with the in-process baseline."""
+    import torch
+
+    from aggregator.ensemble import plan_ensemble
+    from client.api import Client
+    from enslsr.cli_runtime import free_port, spawn, stop_process, wait_port
+    from worker.slsr import SLSR
+
+    torch.set_num_threads(1)  # as each worker; tiny models gain nothing from more
+    folder = Path(models) if models else ensure_ensemble(members, progress=progress)
+    paths = sorted(folder.glob("*.slsr"))[:members]
+    if len(paths) < members:
+        raise FileNotFoundError(f"{folder} holds {len(paths)} S-LSRs, not {members}")
+    ds = _dataset_of(folder if models else folder.parent)
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(0, len(ds.holdout), size=(warmup + queries, 2))
+    qs = [(ds.holdout[a], ds.holdout[b]) for a, b in idx]
+    slsrs = [SLSR.load(p) for p in paths]
+
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    logs = Path(tempfile.mkdtemp(prefix="bench-serve-"))
+    procs = [spawn(["router", "--listen", endpoint], logs / "router.log")]
+    try:
+        wait_port(port, 15)
+        procs.append(spawn(["aggregator", "--connect", endpoint], logs / "aggregator.log"))
+        for p in paths:
+            argv = ["worker", "--slsr", str(p), "--member-id", p.stem, "--connect", endpoint]
+            procs.append(spawn(argv, logs / f"{p.stem}.log"))
+        with Client(endpoint) as client:
+            t_end = time.monotonic() + 180
+            while len(client_members(client)) < members:
+                if time.monotonic() > t_end:
+                    raise TimeoutError(f"workers did not join; logs in {logs}")
+                time.sleep(0.2)
+            res = _measure(client, slsrs, qs, warmup, concurrency, plan_ensemble, progress)
+        worker_rss = [_rss_mb(r["pid"]) for r in procs[2:]]
+        res.update(
+            {
+                "members": members,
+                "queries": queries,
+                "worker_rss_mb": round(float(np.mean(worker_rss)), 1),
+                "worker_rss_mb_total": round(float(np.sum(worker_rss)), 1),
+                "aggregator_rss_mb": round(_rss_mb(procs[1]["pid"]), 1),
+                "inprocess_rss_mb": round(_rss_mb(os.getpid()), 1),
+                "cpus": os.cpu_count(),
+                "loadavg_1m": round(os.getloadavg()[0], 2),
+                "images": False,
+            }
+        )
+        return res
+    finally:
+        for rec in reversed(procs):
+            stop_process(rec)
+
+
+def client_members(client) -> list:
+    try:
+        return client.status(timeout=1.0)["members"]
+    except Exception:
+        return []
+
+
+def _measure(client, slsrs, qs, warmup, concurrency, plan_ensemble, progress) -> dict:
+    names = [s.name for s in slsrs]
+
+    def remote(q):
+        t = time.perf_counter()
+        r = client.plan(*q, deadline=10.0, images=False, max_plans=100)
+        return (time.perf_counter() - t) * 1e3, r
+
+    for q in qs[:warmup]:
+        remote(q)
+        plan_ensemble(slsrs, *q, max_plans=100)
+    dist, local, same = [], [], 0
+    for k, q in enumerate(qs[warmup:]):
+        order = (0, 1) if k % 2 == 0 else (1, 0)  # alternate who goes first
+        for who in order:
+            if who == 0:
+                ms, r = remote(q)
+                dist.append(ms)
+            else:
+                t = time.perf_counter()
+                want = plan_ensemble(slsrs, *q, max_plans=100)
+                local.append((time.perf_counter() - t) * 1e3)
+        got = [(p.member, p.index, p.actions.tobytes()) for p in r.plans]
+        same += got == [(names[c.member], c.index, c.plan.actions.tobytes()) for c in want]
+    if progress:
+        print(f"[bench serve] concurrency 1 done ({len(dist)} queries)", flush=True)
+    out = {
+        "distributed_p50_ms": _pct(dist, 50),
+        "distributed_p99_ms": _pct(dist, 99),
+        "inprocess_p50_ms": _pct(local, 50),
+        "inprocess_p99_ms": _pct(local, 99),
+        "ratio_p50": round(_pct(dist, 50) / _pct(local, 50), 3),
+        "identical_selections": f"{same}/{len(dist)}",
+    }
+    tput = {}
+    for c in concurrency:
+        lat: list[float] = []
+        lock = threading.Lock()
+
+        def one(q, lat=lat, lock=lock):
+            ms, _ = remote(q)
+            with lock:
+                lat.append(ms)
+
+        t0 = time.perf_counter()
+        with ThreadPoolExecutor(c) as pool:
+            list(pool.map(one, qs[warmup:]))
+        wall = time.perf_counter() - t0
+        tput[c] = round(len(lat) / wall, 1)
+        out[f"c{c}_p50_ms"], out[f"c{c}_p99_ms"] = _pct(lat, 50), _pct(lat, 99)
+        out[f"c{c}_throughput_qps"] = tput[c]
+        if progress:
+            print(f"[bench serve] concurrency {c}: {tput[c]} queries/s", flush=True)
+    t0 = time.perf_counter()
+    for q in qs[warmup:]:
+        plan_ensemble(slsrs, *q, max_plans=100)
+    out["inprocess_throughput_qps"] = round((len(qs) - warmup) / (time.perf_counter() - t0), 1)
+    out["throughput_qps"] = max(tput.values())
+    return out
