@@ -1,0 +1,95 @@
+"""The two-host configs of deploy/hosts on loopback: two routers linked by mutual TLS, user
+and password for local processes, access control with default deny."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import zenoh
+
+from client.api import Client
+from enslsr import wire
+from enslsr.cli_runtime import free_port, wait_port
+from enslsr.wire import Code, RemoteError
+from tests.runtime.conftest import pairs
+
+HOSTS = Path(__file__).resolve().parents[2] / "deploy" / "hosts"
+pytestmark = pytest.mark.skipif(shutil.which("openssl") is None, reason="needs openssl")
+
+
+def test_two_hosts_with_tls_passwords_and_access_control(ensemble, tmp_path):
+    ds, folder = ensemble
+    slsr = sorted(folder.glob("*.slsr"))[0]
+    subprocess.run(
+        [HOSTS / "make-certs.sh", "certs", "router-a=127.0.0.1", "router-b=127.0.0.1"],
+        cwd=tmp_path,
+        check=True,
+    )
+    shutil.copy(HOSTS / "users.txt.example", tmp_path / "users.txt")
+    pa, pt, pb = free_port(), free_port(), free_port()
+    client_cfg = str(HOSTS / "client.json5")
+    cmds = {
+        "router-a": ["router", "--config", HOSTS / "router-a.json5"]
+        + ["--listen", f"tcp/127.0.0.1:{pa}", "--listen", f"tls/127.0.0.1:{pt}"],
+        "router-b": ["router", "--config", HOSTS / "router-b.json5"]
+        + ["--listen", f"tcp/127.0.0.1:{pb}", "--connect", f"tls/127.0.0.1:{pt}"],
+        "aggregator": ["aggregator", "--config", client_cfg, "--connect", f"tcp/127.0.0.1:{pa}"],
+        "worker": ["worker", "--config", client_cfg, "--connect", f"tcp/127.0.0.1:{pb}"]
+        + ["--slsr", slsr],
+    }
+    procs: dict[str, subprocess.Popen] = {}
+    try:
+        for name, argv in cmds.items():
+            with open(tmp_path / f"{name}.log", "wb") as log:
+                procs[name] = subprocess.Popen(
+                    [sys.executable, "-m", "enslsr.cli", *map(str, argv)],
+                    cwd=tmp_path,
+                    stdout=log,
+                    stderr=subprocess.STDOUT,
+                )
+            if name.startswith("router"):
+                assert wait_port(pa if name == "router-a" else pb, 20)
+        # a client on host B reaches the aggregator on host A through both routers
+        with Client(f"tcp/127.0.0.1:{pb}", config_file=client_cfg) as c:
+            t_end = time.monotonic() + 60
+            while time.monotonic() < t_end:
+                try:
+                    if c.status(timeout=1.0)["members"]:
+                        break
+                except RemoteError:
+                    pass
+                time.sleep(0.2)
+            s, g = pairs(ds, 1)[0]
+            assert c.plan(s, g).answered == [slsr.stem]
+            # access control: nothing outside enslsr/** passes the routers
+            sub = c.session.declare_subscriber("other/topic", zenoh.handlers.FifoChannel(8))
+            ok = c.session.declare_subscriber("enslsr/probe", zenoh.handlers.FifoChannel(8))
+            time.sleep(0.5)
+            cfg = wire.zenoh_config("client", connect=[f"tcp/127.0.0.1:{pa}"])
+            cfg.insert_json5("transport/auth/usrpwd/user", json.dumps("enslsr"))
+            cfg.insert_json5("transport/auth/usrpwd/password", json.dumps("CHANGE-ME"))
+            with zenoh.open(cfg) as other:
+                other.put("other/topic", b"x")
+                other.put("enslsr/probe", b"y")
+                time.sleep(1.0)
+            assert ok.handler.try_recv() is not None
+            assert sub.handler.try_recv() is None
+        # without the password, no session at all
+        with pytest.raises(RemoteError) as e:
+            Client(f"tcp/127.0.0.1:{pb}")
+        assert e.value.code == Code.NO_AGGREGATOR
+    finally:
+        for name in reversed(list(procs)):
+            p = procs[name]
+            p.terminate()
+            try:
+                p.wait(15)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait(15)
