@@ -63,3 +63,14 @@ def test_deploy_lifecycle_and_remote_plan(ensemble, tmp_path, capsys):
     finally:  # whatever failed above, stop what the deployment started, by recorded PID
         if (state / "deploy.json").is_file():
             _teardown(json.loads((state / "deploy.json").read_text()))
+
+
+def test_distributed_demo_runs_and_tears_down(ensemble, tmp_path, capsys):
+    from experiments.demo_distributed import run as demo
+
+    _, folder = ensemble
+    summary = demo(tmp_path, folder, members=2)
+    assert summary["answered"] == [p.stem for p in sorted(folder.glob("*.slsr"))[:2]]
+    with Image.open(summary["plan_png"]) as im:
+        assert im.format == "PNG"
+    assert not (tmp_path / "deploy" / "deploy.json").exists()  # deploy down ran

@@ -184,3 +184,19 @@ def test_sigterm_exits_cleanly(up):
     os.kill(p.pid, signal.SIGINT)
     assert c.stop("extra-member") == 0
     c.wait_members(client, {q.stem for q in paths})
+
+
+def test_protocol_document_example_runs(up):
+    """docs/PROTOCOL.md's client, which uses only msgpack and zenoh, gets plans."""
+    import re
+    from pathlib import Path
+
+    ds, paths, c, _ = up
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "PROTOCOL.md").read_text()
+    code = re.findall(r"```python\n(.*?)```", doc, re.S)[-1]
+    code = code.replace("tcp/127.0.0.1:7447", c.endpoint)
+    start, goal = pairs(ds, 1, seed=6)[0]
+    printed: list = []
+    exec(code, {"start": start, "goal": goal, "print": lambda *a: printed.append(a)})
+    [(kind, code_, members)] = printed
+    assert kind == "plan_reply" and code_ is None and set(members) <= {p.stem for p in paths}
