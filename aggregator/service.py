@@ -268,7 +268,7 @@ class Aggregator:
                     log.exception("query failed")
                     query.reply_err(wire.error_reply(Code.INTERNAL, f"{type(e).__name__}: {e}"))
                     continue
-                query.reply(str(query.key_expr), body)
+                query.reply(str(query.key_expr), body, express=True)
                 self._count("answered")
             self.result_pub.put(body)
 
@@ -323,6 +323,7 @@ class Aggregator:
             payload=fwd.encode(),
             target=self.z.QueryTarget.ALL,
             consolidation=self.z.ConsolidationMode.NONE,
+            express=True,
             timeout=max(until - time.perf_counter(), 0.001),
         )
         replies: dict[str, MemberReply] = {}

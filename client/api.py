@@ -134,6 +134,7 @@ class Client:
             payload=payload,
             target=self._z.QueryTarget.ALL,
             consolidation=self._z.ConsolidationMode.NONE,
+            express=True,
             timeout=deadline + GRACE_S,
         )
         for r in replies:

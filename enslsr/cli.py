@@ -281,6 +281,7 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--connect", default=None, help="router endpoint (tcp/127.0.0.1:7447)")
     pl.add_argument("--ensemble", default="default", help="ensemble name (over Zenoh)")
     pl.add_argument("--deadline", type=float, default=2.0, help="seconds (over Zenoh)")
+    pl.add_argument("--config", default=None, help="Zenoh JSON5 config (over Zenoh)")
     pl.add_argument("--start", required=True)
     pl.add_argument("--goal", required=True)
     pl.add_argument("--out", required=True)

@@ -95,7 +95,8 @@ def plan_remote(args) -> int:
     from tasks import get_task
 
     start, goal = read_png(args.start), read_png(args.goal)
-    with Client(args.connect or DEFAULT_ENDPOINT, ensemble=args.ensemble) as c:
+    connect = [args.connect] if args.connect else ([] if args.config else [DEFAULT_ENDPOINT])
+    with Client(connect, ensemble=args.ensemble, config_file=args.config) as c:
         res = c.plan(start, goal, deadline=args.deadline, max_plans=args.max_plans)
         tasks = {i.task for i in c.status().get("members", [])}
     task = get_task(tasks.pop() if len(tasks) == 1 else "stacking")

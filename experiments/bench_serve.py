@@ -155,7 +155,7 @@ def _measure(client, slsrs, qs, warmup, concurrency, plan_ensemble, progress) ->
     for q in qs[:warmup]:
         remote(q)
         plan_ensemble(slsrs, *q, max_plans=100)
-    dist, local, same = [], [], 0
+    dist, local, same, parts = [], [], 0, []
     for k, q in enumerate(qs[warmup:]):
         order = (0, 1) if k % 2 == 0 else (1, 0)  # alternate who goes first
         for who in order:
@@ -166,6 +166,8 @@ def _measure(client, slsrs, qs, warmup, concurrency, plan_ensemble, progress) ->
                 t = time.perf_counter()
                 want = plan_ensemble(slsrs, *q, max_plans=100)
                 local.append((time.perf_counter() - t) * 1e3)
+        t = r.timings_ms
+        parts.append((t["total"], t["fanout"], t["member_plan_max"], t["member_wait_max"]))
         got = [(p.member, p.index, p.actions.tobytes()) for p in r.plans]
         same += got == [(names[c.member], c.index, c.plan.actions.tobytes()) for c in want]
     if progress:
@@ -178,6 +180,9 @@ def _measure(client, slsrs, qs, warmup, concurrency, plan_ensemble, progress) ->
         "ratio_p50": round(_pct(dist, 50) / _pct(local, 50), 3),
         "identical_selections": f"{same}/{len(dist)}",
     }
+    names_ = ("aggregator_total", "aggregator_fanout", "member_plan_max", "member_queue_max")
+    for name, col in zip(names_, np.array(parts).T):
+        out[f"{name}_p50_ms"] = round(float(np.median(col)), 3)
     tput = {}
     for c in concurrency:
         lat: list[float] = []

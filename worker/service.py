@@ -160,7 +160,7 @@ class Member:
                 waited = (time.perf_counter() - t_in) * 1e3
                 ok, body = answer(self.slsr, self.info, payload, waited)
                 if ok:
-                    query.reply(self.key, body)
+                    query.reply(self.key, body, express=True)
                 else:
                     query.reply_err(body)
             self.served += 1

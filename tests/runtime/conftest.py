@@ -74,6 +74,8 @@ def ensemble(tmp_path_factory):
         == 0
     )
     assert cli_main(["build", "--models", str(models), "--cmax", "20"]) == 0
+    extra = ["--cmax", "5", "10", "--out", str(models / "extra")]  # S-LSRs sharing mappings
+    assert cli_main(["build", "--models", str(models), *extra]) == 0
     return D.load(data), models / "slsr"
 
 

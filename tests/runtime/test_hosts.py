@@ -12,9 +12,11 @@ from pathlib import Path
 
 import pytest
 import zenoh
+from PIL import Image
 
 from client.api import Client
 from enslsr import wire
+from enslsr.cli import main as cli_main
 from enslsr.cli_runtime import free_port, wait_port
 from enslsr.wire import Code, RemoteError
 from tests.runtime.conftest import pairs
@@ -67,6 +69,11 @@ def test_two_hosts_with_tls_passwords_and_access_control(ensemble, tmp_path):
                 time.sleep(0.2)
             s, g = pairs(ds, 1)[0]
             assert c.plan(s, g).answered == [slsr.stem]
+            Image.fromarray(s).save(tmp_path / "s.png")
+            Image.fromarray(g).save(tmp_path / "g.png")
+            files = ["--start", tmp_path / "s.png", "--goal", tmp_path / "g.png"]
+            argv = ["plan", "--config", client_cfg, "--connect", f"tcp/127.0.0.1:{pb}", *files]
+            assert cli_main([str(a) for a in argv + ["--out", tmp_path / "p.png"]]) == 0
             # access control: nothing outside enslsr/** passes the routers
             sub = c.session.declare_subscriber("other/topic", zenoh.handlers.FifoChannel(8))
             ok = c.session.declare_subscriber("enslsr/probe", zenoh.handlers.FifoChannel(8))

@@ -200,3 +200,21 @@ def test_protocol_document_example_runs(up):
     exec(code, {"start": start, "goal": goal, "print": lambda *a: printed.append(a)})
     [(kind, code_, members)] = printed
     assert kind == "plan_reply" and code_ is None and set(members) <= {p.stem for p in paths}
+
+
+def test_one_process_hosts_two_members_and_duplicates_are_refused(up):
+    ds, paths, c, client = up
+    extra = paths[0].parent.parent / "extra"
+    two = [extra / "m00-c5.slsr", extra / "m00-c10.slsr"]  # one mapping module, two roadmaps
+    c.start("pair", ["worker", "--slsr", *map(str, two), "--connect", c.endpoint])
+    names = {p.stem for p in paths}
+    st = c.wait_members(client, names | {"m00-c5", "m00-c10"})
+    ids = {i.member: i.mapping_id for i in st["members"]}
+    assert ids["m00-c5"] == ids["m00-c10"] == ids["m00-c20"]
+    s, g = pairs(ds, 1, seed=7)[0]
+    assert {"m00-c5", "m00-c10"} <= set(client.plan(s, g, deadline=10.0).answered)
+    dup = c.start("dup", ["worker", "--slsr", str(two[0]), "--connect", c.endpoint])
+    assert dup.wait(60) == 2 and "already serves" in c.log("dup")
+    c.procs.pop("dup")
+    assert c.stop("pair") == 0
+    c.wait_members(client, names)
