@@ -178,3 +178,31 @@ def test_fingerprint_mismatch_is_excluded(up, tmp_path):
     assert all(p.member != "stranger" for p in res.plans)
     c.stop("stranger")
     c.wait_members(client, {p.stem for p in paths})
+
+
+def test_full_queue_answers_overloaded(ensemble, tmp_path):
+    """An aggregator with room for one waiting query refuses the rest at once."""
+    ds, folder = ensemble
+    c = Cluster(tmp_path, ensemble="tiny")
+    try:
+        c.aggregator("--workers", "1", "--queue", "1")
+        p = sorted(folder.glob("*.slsr"))[0]
+        c.worker(p)
+        with Client(c.endpoint, ensemble="tiny") as client:
+            c.wait_members(client, {p.stem})
+            c.kill(p.stem, signal.SIGSTOP)  # the one query taken up waits for its deadline
+            s, g = pairs(ds, 1, seed=16)[0]
+            getters = [in_thread(lambda: client.plan(s, g, deadline=1.5)) for _ in range(4)]
+            codes = []
+            for get in getters:
+                try:
+                    get(10)
+                    codes.append("plans")
+                except RemoteError as e:
+                    codes.append(e.code)
+            assert Code.OVERLOADED in codes and set(codes) <= {Code.OVERLOADED, Code.DEADLINE}
+            c.kill(p.stem, signal.SIGCONT)
+            c.wait_members(client, {p.stem})
+            assert client.plan(s, g, deadline=5.0).answered == [p.stem]
+    finally:
+        c.close()

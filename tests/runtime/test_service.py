@@ -218,3 +218,36 @@ def test_one_process_hosts_two_members_and_duplicates_are_refused(up):
     c.procs.pop("dup")
     assert c.stop("pair") == 0
     c.wait_members(client, names)
+
+
+def test_selected_set_is_published_on_the_result_key(up):
+    import zenoh
+
+    ds, paths, c, client = up
+    sub = client.session.declare_subscriber(
+        wire.result_key("default"), zenoh.handlers.FifoChannel(64)
+    )
+    time.sleep(0.3)
+    s, g = pairs(ds, 1, seed=8)[0]
+    res = client.plan(s, g, deadline=10.0)
+    t_end = time.monotonic() + 10
+    seen = None
+    while time.monotonic() < t_end and seen is None:
+        sample = sub.handler.try_recv()
+        if sample is None:
+            time.sleep(0.02)
+            continue
+        pub = wire.PlanReply.decode(sample.payload.to_bytes())
+        seen = pub if pub.query_id == res.query_id else None
+    sub.undeclare()
+    assert seen is not None and seen.answered == res.answered
+    assert [(p.member, p.index) for p in seen.plans] == [(p.member, p.index) for p in res.plans]
+
+
+def test_quorum_not_met_is_an_error(up):
+    ds, paths, _, client = up
+    s, g = pairs(ds, 1, seed=9)[0]
+    with pytest.raises(RemoteError) as e:
+        client.plan(s, g, deadline=5.0, min_members=len(paths) + 1)
+    assert e.value.code == Code.QUORUM
+    assert len(client.plan(s, g, deadline=5.0, min_members=len(paths)).answered) == len(paths)
