@@ -381,12 +381,11 @@ class Aggregator:
 
 def serve(cfg: AggregatorConfig, stop: threading.Event) -> int:
     """Run the aggregator until ``stop`` is set."""
-    import zenoh
 
     zcfg = wire.zenoh_config(
         "client", connect=cfg.connect, config_file=cfg.config_file, lease_ms=cfg.lease_ms
     )
-    with zenoh.open(zcfg) as session:
+    with wire.open_session(zcfg, f"aggregator cannot reach {cfg.connect}") as session:
         agg = Aggregator(session, cfg)
         print(f"aggregator ready: ensemble={cfg.ensemble}", flush=True)
         while not stop.wait(0.5):

@@ -81,12 +81,9 @@ class Client:
         self.ensemble = wire.check_name(ensemble, "ensemble")
         endpoints = [connect] if isinstance(connect, str) else list(connect)
         cfg = wire.zenoh_config("client", connect=endpoints, config_file=config_file)
-        try:
-            self.session = zenoh.open(cfg)
-        except zenoh.ZError as e:
-            why = str(e).split(" at /")[0]  # drop Zenoh's source location
-            msg = f"cannot reach a Zenoh router at {', '.join(endpoints)} ({why})"
-            raise RemoteError(Code.NO_AGGREGATOR, msg) from e
+        where = ", ".join(endpoints) or config_file
+        what = f"cannot reach a Zenoh router at {where}"
+        self.session = wire.open_session(cfg, what, Code.NO_AGGREGATOR)
 
     def __enter__(self) -> Client:
         return self

@@ -70,7 +70,6 @@ def _cmd_aggregator(args) -> int:
 
 
 def _cmd_router(args) -> int:
-    import zenoh
 
     _logging(args.log_level)
     stop = threading.Event()
@@ -80,7 +79,7 @@ def _cmd_router(args) -> int:
     cfg = wire.zenoh_config(
         "router", listen=listen, connect=args.connect or [], config_file=args.config
     )
-    with zenoh.open(cfg):
+    with wire.open_session(cfg, f"router cannot listen on {listen}"):
         print(f"router ready: listen={','.join(listen)}", flush=True)
         while not stop.wait(0.5):
             pass
@@ -269,6 +268,8 @@ def _cmd_deploy_up(args) -> int:
             raise ConfigError(f"--members {args.members}: {args.ensemble} holds {len(slsrs)}")
         slsrs = slsrs[: args.members]
     port = args.port or free_port()
+    if wait_port(port, 0.1):
+        raise ConfigError(f"port {port} is taken; pass --port 0 for a free one")
     logs = Path(args.state) / "logs"
     endpoint = f"tcp/127.0.0.1:{port}"
     state = {"ensemble": args.name, "endpoint": endpoint, "state": str(args.state)}
@@ -276,7 +277,7 @@ def _cmd_deploy_up(args) -> int:
     state["router"] = spawn(["router", "--listen", endpoint], logs / "router.log")
     _save_state(args, state)
     try:
-        if not wait_port(port, 15):
+        if not wait_port(port, 15) or not alive(state["router"]):
             raise EnslsrError(f"the router did not listen on {endpoint}; see {logs}/router.log")
         agg = ["aggregator", "--ensemble", args.name, "--connect", endpoint]
         state["aggregator"] = spawn(agg, logs / "aggregator.log")

@@ -569,3 +569,18 @@ def zenoh_config(
     for key, value in settings.items():
         cfg.insert_json5(key, json.dumps(value))
     return cfg
+
+
+def open_session(config, what: str, code: str | None = None):
+    """``zenoh.open`` with Zenoh's failure (no router, port taken, bad TLS files) turned into
+    one line naming what could not start: a RemoteError with ``code`` for clients, else a
+    plain project error for the services' command lines."""
+    import zenoh
+
+    try:
+        return zenoh.open(config)
+    except zenoh.ZError as e:
+        why = str(e).split(" at /")[0]  # drop Zenoh's source location
+        if code is None:
+            raise EnslsrError(f"{what}: {why}") from e
+        raise RemoteError(code, f"{what} ({why})") from e

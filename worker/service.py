@@ -183,7 +183,6 @@ class Member:
 def serve(cfg: WorkerConfig, stop: threading.Event, ready: threading.Event | None = None) -> int:
     """Load the S-LSRs, join the ensemble, serve until ``stop`` is set."""
     import torch
-    import zenoh
 
     from worker.slsr import SLSR
 
@@ -195,7 +194,7 @@ def serve(cfg: WorkerConfig, stop: threading.Event, ready: threading.Event | Non
     zcfg = wire.zenoh_config(
         "client", connect=cfg.connect, config_file=cfg.config_file, lease_ms=cfg.lease_ms
     )
-    with zenoh.open(zcfg) as session:
+    with wire.open_session(zcfg, f"worker cannot reach {cfg.connect}") as session:
         for name in names:
             key = wire.member_token_key(cfg.ensemble, name)
             if any(r.ok is not None for r in session.liveliness().get(key, timeout=1.0)):
