@@ -90,6 +90,7 @@ def run_bench(
     from worker.slsr import SLSR
 
     torch.set_num_threads(1)  # as each worker; tiny models gain nothing from more
+    load_before = os.getloadavg()[0]  # other jobs on the machine, before ours start
     folder = Path(models) if models else ensure_ensemble(members, progress=progress)
     paths = sorted(folder.glob("*.slsr"))[:members]
     if len(paths) < members:
@@ -116,7 +117,9 @@ def run_bench(
                 if time.monotonic() > t_end:
                     raise TimeoutError(f"workers did not join; logs in {logs}")
                 time.sleep(0.2)
-            res = _measure(client, slsrs, qs, warmup, concurrency, plan_ensemble, progress)
+            pids = {"router": procs[0]["pid"], "aggregator": procs[1]["pid"]}
+            pids |= {f"w{k}": r["pid"] for k, r in enumerate(procs[2:])}
+            res = _measure(client, slsrs, qs, warmup, concurrency, plan_ensemble, progress, pids)
         worker_rss = [_rss_mb(r["pid"]) for r in procs[2:]]
         res.update(
             {
@@ -127,7 +130,8 @@ def run_bench(
                 "aggregator_rss_mb": round(_rss_mb(procs[1]["pid"]), 1),
                 "inprocess_rss_mb": round(_rss_mb(os.getpid()), 1),
                 "cpus": os.cpu_count(),
-                "loadavg_1m": round(os.getloadavg()[0], 2),
+                "loadavg_1m_before": round(load_before, 2),
+                "loadavg_1m_after": round(os.getloadavg()[0], 2),
                 "images": False,
             }
         )
@@ -144,7 +148,13 @@ def client_members(client) -> list:
         return []
 
 
-def _measure(client, slsrs, qs, warmup, concurrency, plan_ensemble, progress) -> dict:
+def _cpu_s(pid: int) -> float:
+    """User + system CPU seconds of a process so far."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _measure(client, slsrs, qs, warmup, concurrency, plan_ensemble, progress, pids) -> dict:
     names = [s.name for s in slsrs]
 
     def remote(q):
@@ -193,18 +203,26 @@ def _measure(client, slsrs, qs, warmup, concurrency, plan_ensemble, progress) ->
             with lock:
                 lat.append(ms)
 
-        t0 = time.perf_counter()
+        cpu0, t0 = {k: _cpu_s(v) for k, v in pids.items()}, time.perf_counter()
         with ThreadPoolExecutor(c) as pool:
             list(pool.map(one, qs[warmup:]))
         wall = time.perf_counter() - t0
+        if c == 1:  # CPU spent per query, to see what the 2-core machine had to absorb
+            cpu = {k: (_cpu_s(v) - cpu0[k]) * 1e3 / len(lat) for k, v in pids.items()}
+            workers = sum(v for k, v in cpu.items() if k.startswith("w"))
+            out["cpu_ms_per_query_workers"] = round(workers, 2)
+            out["cpu_ms_per_query_aggregator"] = round(cpu["aggregator"], 2)
+            out["cpu_ms_per_query_router"] = round(cpu["router"], 2)
         tput[c] = round(len(lat) / wall, 1)
         out[f"c{c}_p50_ms"], out[f"c{c}_p99_ms"] = _pct(lat, 50), _pct(lat, 99)
         out[f"c{c}_throughput_qps"] = tput[c]
         if progress:
             print(f"[bench serve] concurrency {c}: {tput[c]} queries/s", flush=True)
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     for q in qs[warmup:]:
         plan_ensemble(slsrs, *q, max_plans=100)
-    out["inprocess_throughput_qps"] = round((len(qs) - warmup) / (time.perf_counter() - t0), 1)
+    n = len(qs) - warmup
+    out["inprocess_throughput_qps"] = round(n / (time.perf_counter() - t0), 1)
+    out["cpu_ms_per_query_inprocess"] = round((time.process_time() - cpu0) * 1e3 / n, 2)
     out["throughput_qps"] = max(tput.values())
     return out
