@@ -1,0 +1,27 @@
+"""``enslsr bench serve`` wiring on the tiny ensemble (figures are not checked, only keys)."""
+
+from __future__ import annotations
+
+import json
+
+from enslsr.cli import main as cli_main
+
+KEYS = {
+    "distributed_p50_ms",
+    "distributed_p99_ms",
+    "inprocess_p50_ms",
+    "ratio_p50",
+    "throughput_qps",
+    "worker_rss_mb",
+    "c1_p50_ms",
+    "c2_p50_ms",
+}
+
+
+def test_bench_serve_prints_its_keys(ensemble, capsys):
+    _, folder = ensemble
+    argv = ["bench", "serve", "--members", "2", "--queries", "6", "--concurrency", "1", "2"]
+    assert cli_main([*argv, "--models", str(folder), "--json"]) == 0
+    res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert KEYS <= set(res), sorted(KEYS - set(res))
+    assert res["identical_selections"] == "6/6" and res["members"] == 2
