@@ -226,7 +226,8 @@ class Aggregator:
     def _receive_loop(self) -> None:
         for query in self.plan_q.handler:
             ens = wire.key_chunk(query.key_expr, 1)
-            if ens != self.ens:
+            if ens != self.ens:  # cheap and routine where ensembles share routers: debug only
+                log.debug("query for ensemble %r refused", ens)
                 with query:
                     msg = f"no ensemble {ens!r} here; this aggregator serves {self.ens!r}"
                     query.reply_err(wire.error_reply(Code.UNKNOWN_ENSEMBLE, msg))
@@ -296,8 +297,10 @@ class Aggregator:
             req.method,
             req.query_id,
         )
-        replies, failed, left = self._gather(fwd, expected, deadline - RESERVE_MS / 1e3)
+        replies, failed, left, strangers = self._gather(fwd, expected, deadline - RESERVE_MS / 1e3)
         t_sel = time.perf_counter()
+        expected = [m for m in expected if m not in strangers]
+        excluded = sorted(set(excluded) | strangers)
         out = combine(req, self.ens, expected, replies, failed, excluded, left)
         t_end = time.perf_counter()
         out.timings_ms = {
@@ -312,9 +315,10 @@ class Aggregator:
 
     def _gather(
         self, fwd: PlanRequest, expected: list[str], until: float
-    ) -> tuple[dict[str, MemberReply], dict[str, RemoteError], frozenset[str]]:
+    ) -> tuple[dict[str, MemberReply], dict[str, RemoteError], frozenset[str], set[str]]:
         """Fan out and collect until every expected member answered, failed or left, the
-        get ended, or ``until`` passed."""
+        get ended, or ``until`` passed. Also returns the members that turned out to be
+        built on other data (their info arrived with the reply)."""
         inbox: queue.Queue = queue.Queue()
         handler = self.z.handlers.Callback(inbox.put, lambda: inbox.put(_DONE))
         self.session.get(
@@ -328,6 +332,7 @@ class Aggregator:
         )
         replies: dict[str, MemberReply] = {}
         failed: dict[str, RemoteError] = {}
+        strangers: set[str] = set()
         waiting = set(expected)
         version = self.roster.version
         while waiting and (remain := until - time.perf_counter()) > 0:
@@ -356,6 +361,8 @@ class Aggregator:
                 self.roster.set_info(mr.info)
                 if self.roster.matches(mr.info):
                     replies[member] = mr
+                else:
+                    strangers.add(member)
                 waiting.discard(member)
             else:
                 err = wire.decode_error(r.err.payload.to_bytes())
@@ -363,7 +370,7 @@ class Aggregator:
                     failed[err.member] = err
                     waiting.discard(err.member)
         live = set(self.roster.live())
-        return replies, failed, frozenset(m for m in expected if m not in live)
+        return replies, failed, frozenset(m for m in expected if m not in live), strangers
 
     def _await_departures(self, members: set[str], until: float) -> None:
         """Give liveliness a moment to report members whose get ended without a reply
