@@ -229,6 +229,8 @@ def decode_map(payload: bytes, kinds: tuple[str, ...], limit: int = MAX_REPLY_BY
 
 
 def _get(m: dict, key: str, types: type | tuple, default: Any = ...) -> Any:
+    if not isinstance(m, dict):
+        raise WireError(Code.BAD_MESSAGE, f"expected a map holding {key!r}, got {type(m).__name__}")
     if key not in m or m[key] is None:
         if default is ...:
             raise WireError(Code.BAD_MESSAGE, f"field {key!r} is missing")
@@ -239,6 +241,12 @@ def _get(m: dict, key: str, types: type | tuple, default: Any = ...) -> Any:
     if not isinstance(v, types):
         raise WireError(Code.BAD_MESSAGE, f"field {key!r} must be {types}, got {type(v).__name__}")
     return v
+
+
+def _names(v: list) -> list[str]:
+    if not all(isinstance(x, str) for x in v):
+        raise WireError(Code.BAD_MESSAGE, "member lists must hold strings")
+    return list(v)
 
 
 def _int_in(m: dict, key: str, lo: int, hi: int, default: int) -> int:
@@ -472,10 +480,10 @@ class PlanReply:
             ensemble=_get(m, "ensemble", str),
             method=_get(m, "method", str),
             plans=plans,
-            answered=list(_get(m, "answered", list)),
-            missing=list(_get(m, "missing", list, [])),
-            excluded=list(_get(m, "excluded", list, [])),
-            failed=dict(_get(m, "failed", dict, {})),
+            answered=_names(_get(m, "answered", list)),
+            missing=_names(_get(m, "missing", list, [])),
+            excluded=_names(_get(m, "excluded", list, [])),
+            failed={k: str(v) for k, v in _get(m, "failed", dict, {}).items()},
             timings_ms=dict(_get(m, "timings_ms", dict, {})),
             query_id=_get(m, "query_id", str, ""),
         )

@@ -161,3 +161,56 @@ def test_combine_names_the_missing_and_matches_select_plans():
     with pytest.raises(wire.RemoteError) as e:
         combine(req, "default", ["a"], {}, {}, [])
     assert e.value.code == Code.DEADLINE
+
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.binary(max_size=2000))
+def test_any_bytes_decode_to_a_request_or_a_wire_error(data):
+    """Garbage never escapes as anything but WireError (so no service loop can die of it)."""
+    for decoder in (PlanRequest.decode, MemberReply.decode, PlanReply.decode, wire.decode_status):
+        try:
+            decoder(data)
+        except WireError:
+            pass
+
+
+FIELDS = st.sampled_from(
+    "start goal deadline_ms max_plans decode min_members method query_id info plans plan_ms "
+    "member index score nodes latents actions compositions images ensemble answered missing "
+    "excluded failed timings_ms members counters dtype shape data dataset_fingerprint".split()
+)
+MAPS = st.recursive(
+    st.none()
+    | st.booleans()
+    | st.integers(-(2**63), 2**64 - 1)
+    | st.floats()
+    | st.text(max_size=8)
+    | st.binary(max_size=8)
+    | st.just(wire.pack_array(IMG)),
+    lambda inner: (
+        st.lists(inner, max_size=4)
+        | st.dictionaries(FIELDS | st.text(max_size=4), inner, max_size=6)
+    ),
+    max_leaves=12,
+)
+
+
+@settings(max_examples=1500, deadline=None)
+@given(MAPS, st.sampled_from(["plan_request", "member_reply", "plan_reply", "status"]))
+def test_well_formed_msgpack_of_any_shape_is_refused_cleanly(body, kind):
+    m = {"v": 1, "kind": kind, **(body if isinstance(body, dict) else {"x": body})}
+    data = msgpack.packb(m, use_bin_type=True)
+    decoder = {
+        "plan_request": PlanRequest.decode,
+        "member_reply": MemberReply.decode,
+        "plan_reply": PlanReply.decode,
+        "status": wire.decode_status,
+    }[kind]
+    try:
+        decoder(data)
+    except WireError:
+        pass
