@@ -206,3 +206,46 @@ def test_full_queue_answers_overloaded(ensemble, tmp_path):
             assert client.plan(s, g, deadline=5.0).answered == [p.stem]
     finally:
         c.close()
+
+
+def _cli_plan(c: Cluster, tmp_path, start, goal, *extra: str) -> tuple[int, str]:
+    """``enslsr plan --connect`` in its own process; (exit status, stderr)."""
+    import subprocess
+    import sys
+
+    from PIL import Image
+
+    Image.fromarray(start).save(tmp_path / "s.png")
+    Image.fromarray(goal).save(tmp_path / "g.png")
+    argv = ["plan", "--start", tmp_path / "s.png", "--goal", tmp_path / "g.png"]
+    argv += ["--out", tmp_path / "p.png", "--connect", c.endpoint, *extra]
+    p = subprocess.run(
+        [sys.executable, "-m", "enslsr.cli", *map(str, argv)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    return p.returncode, p.stderr
+
+
+def test_plan_command_line_errors_are_one_line(up, tmp_path):
+    import numpy as np
+
+    ds, paths, c, client = up
+    s, g = pairs(ds, 1, seed=17)[0]
+    rc, err = _cli_plan(c, tmp_path, np.zeros((16, 16, 3), np.uint8), g)
+    assert rc == 2 and err.count("\n") == 1 and "BAD_IMAGE" in err, err
+    for p in paths:
+        c.kill(p.stem, signal.SIGSTOP)
+    try:
+        rc, err = _cli_plan(c, tmp_path, s, g, "--deadline", "0.5")
+        assert rc == 2 and err.count("\n") == 1 and "DEADLINE" in err, err
+    finally:
+        for p in paths:
+            c.kill(p.stem, signal.SIGCONT)
+    for p in paths:
+        c.stop(p.stem)
+    c.wait_members(client, set())
+    rc, err = _cli_plan(c, tmp_path, s, g)
+    assert rc == 2 and err.count("\n") == 1 and "NO_MEMBERS" in err, err
+    restore(c, client, paths)
