@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import logging
 import queue
-import signal
 import threading
 import time
 from dataclasses import dataclass, field
@@ -386,7 +385,7 @@ class Aggregator:
             t.join(timeout=5)
 
 
-def serve(cfg: AggregatorConfig, stop: threading.Event) -> int:
+def serve(cfg: AggregatorConfig, stop: wire.StopSignal) -> int:
     """Run the aggregator until ``stop`` is set."""
 
     zcfg = wire.zenoh_config(
@@ -395,15 +394,11 @@ def serve(cfg: AggregatorConfig, stop: threading.Event) -> int:
     with wire.open_session(zcfg, f"aggregator cannot reach {cfg.connect}") as session:
         agg = Aggregator(session, cfg)
         print(f"aggregator ready: ensemble={cfg.ensemble}", flush=True)
-        while not stop.wait(0.5):
-            pass
+        stop.wait()
         agg.close()
         log.info("stopped: %s", agg.counters)
     return 0
 
 
 def main(cfg: AggregatorConfig) -> int:
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
-    return serve(cfg, stop)
+    return serve(cfg, wire.StopSignal().install())

@@ -15,7 +15,6 @@ import signal
 import socket
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -72,17 +71,14 @@ def _cmd_aggregator(args) -> int:
 def _cmd_router(args) -> int:
 
     _logging(args.log_level)
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    stop = wire.StopSignal().install()
     listen = args.listen or ([] if args.config else [DEFAULT_ENDPOINT])
     cfg = wire.zenoh_config(
         "router", listen=listen, connect=args.connect or [], config_file=args.config
     )
     with wire.open_session(cfg, f"router cannot listen on {listen}"):
         print(f"router ready: listen={','.join(listen)}", flush=True)
-        while not stop.wait(0.5):
-            pass
+        stop.wait()
     return 0
 
 

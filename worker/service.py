@@ -15,7 +15,6 @@ from __future__ import annotations
 import logging
 import os
 import queue
-import signal
 import socket
 import threading
 import time
@@ -180,7 +179,7 @@ class Member:
             t.join(timeout=5)
 
 
-def serve(cfg: WorkerConfig, stop: threading.Event, ready: threading.Event | None = None) -> int:
+def serve(cfg: WorkerConfig, stop: wire.StopSignal, ready: threading.Event | None = None) -> int:
     """Load the S-LSRs, join the ensemble, serve until ``stop`` is set."""
     import torch
 
@@ -206,21 +205,12 @@ def serve(cfg: WorkerConfig, stop: threading.Event, ready: threading.Event | Non
         print(f"worker ready: {' '.join(names)} ensemble={cfg.ensemble}", flush=True)
         if ready is not None:
             ready.set()
-        while not stop.wait(0.5):
-            pass
+        stop.wait()
         for m in members:
             m.withdraw()
         log.info("stopped after %d queries", sum(m.served for m in members))
     return 0
 
 
-def install_stop_handlers(stop: threading.Event) -> None:
-    """SIGINT and SIGTERM set ``stop`` so the main loop exits and closes the session."""
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
-
-
 def main(cfg: WorkerConfig) -> int:
-    stop = threading.Event()
-    install_stop_handlers(stop)
-    return serve(cfg, stop)
+    return serve(cfg, wire.StopSignal().install())

@@ -177,11 +177,15 @@ def test_bounded_load_run_loses_nothing(up):
     assert counts.get("plans", 0) > 0
 
 
-def test_sigterm_exits_cleanly(up):
+def test_a_storm_of_sigint_and_sigterm_still_exits_cleanly(up):
+    """Signal handlers only set a flag: a second signal inside the first cannot deadlock."""
     ds, paths, c, client = up
     p = c.worker(paths[0], "extra-member")
     c.wait_members(client, {q.stem for q in paths} | {"extra-member"})
-    os.kill(p.pid, signal.SIGINT)
+    for _ in range(20):
+        os.kill(p.pid, signal.SIGINT)
+        os.kill(p.pid, signal.SIGTERM)
+    assert p.wait(15) == 0
     assert c.stop("extra-member") == 0
     c.wait_members(client, {q.stem for q in paths})
 
