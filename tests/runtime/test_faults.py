@@ -249,3 +249,20 @@ def test_plan_command_line_errors_are_one_line(up, tmp_path):
     rc, err = _cli_plan(c, tmp_path, s, g)
     assert rc == 2 and err.count("\n") == 1 and "NO_MEMBERS" in err, err
     restore(c, client, paths)
+
+
+def test_hung_member_is_dropped_after_its_lease_and_rejoins_on_resume(up):
+    ds, paths, c, client = up
+    names = [p.stem for p in paths]
+    hung = names[1]
+    c.kill(hung, signal.SIGSTOP)
+    try:
+        c.wait_members(client, set(names) - {hung}, timeout=20)  # lease 2 s
+        s, g = pairs(ds, 1, seed=18)[0]
+        res = client.plan(s, g, deadline=20.0)
+        assert hung not in res.answered and res.missing == []  # not expected any more
+        assert res.timings_ms["total"] < 10_000  # so not waited for
+    finally:
+        c.kill(hung, signal.SIGCONT)
+    c.wait_members(client, set(names), timeout=30)  # same process, back by itself
+    assert client.plan(*pairs(ds, 1, seed=19)[0]).answered == names
