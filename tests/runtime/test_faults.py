@@ -266,3 +266,25 @@ def test_hung_member_is_dropped_after_its_lease_and_rejoins_on_resume(up):
         c.kill(hung, signal.SIGCONT)
     c.wait_members(client, set(names), timeout=30)  # same process, back by itself
     assert client.plan(*pairs(ds, 1, seed=19)[0]).answered == names
+
+
+def test_router_restart_everyone_reconnects(ensemble, tmp_path):
+    from enslsr.cli_runtime import wait_port
+
+    ds, folder = ensemble
+    c = Cluster(tmp_path, ensemble="again")
+    try:
+        c.aggregator()
+        p = sorted(folder.glob("*.slsr"))[0]
+        c.worker(p)
+        with Client(c.endpoint, ensemble="again") as client:
+            c.wait_members(client, {p.stem})
+        c.stop("router", signal.SIGKILL)
+        c.start("router", ["router", "--listen", c.endpoint])
+        assert wait_port(c.port, 20)
+        with Client(c.endpoint, ensemble="again") as client:
+            c.wait_members(client, {p.stem}, timeout=60)
+            assert client.plan(*pairs(ds, 1, seed=20)[0]).answered == [p.stem]
+        assert all(proc.poll() is None for proc in c.procs.values())
+    finally:
+        c.close()
