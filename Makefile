@@ -28,6 +28,8 @@ lint: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/enslsr bench roadmap --json
+	$(BIN)/enslsr bench select --json
+	$(BIN)/enslsr bench serve --members 10 --json
 
 clean:
 	rm -rf $(VENV) $(DEMO_DIR) build *.egg-info

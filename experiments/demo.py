@@ -1,7 +1,9 @@
-"""``make demo``: data -> one trained S-LSR -> roadmap -> a plan PNG -> evaluation summary.
+"""``make demo``: data -> a small trained ensemble -> roadmaps -> ``deploy up`` -> a client
+query over Zenoh -> the plan PNG -> ``deploy down``, plus the in-process evaluation summary.
 
-Every step is cached in the output folder, so a second run takes seconds. The
-distributed demo over Zenoh builds on the same steps.
+Every step is cached in the output folder (dataset, members with per-epoch checkpoints,
+S-LSR artifacts), so a second run takes seconds. Sized to finish in under 10 minutes on
+2 cores the first time: 3 members trained for ``DEMO_STEPS`` optimizer steps each.
 """
 
 from __future__ import annotations
@@ -15,11 +17,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from client.strip import render_plans
-from experiments.evaluate import evaluate_single, sample_pairs
+from experiments.evaluate import evaluate_ensemble, evaluate_single, sample_pairs
 from tasks import dataset as D
 from worker.slsr import SLSR, build_slsr
 from worker.train import TrainConfig, train_member
+
+DEMO_STEPS = 1500  # per member; the experiments use the full default (2400)
 
 
 def run(
@@ -27,10 +30,12 @@ def run(
     *,
     task: str = "stacking",
     tuples: int = 2500,
+    members: int = 3,
     seed: int = 0,
     cmax: int = 20,
     pairs: int = 300,
-    epochs: int | None = None,
+    steps: int = DEMO_STEPS,
+    distributed: bool = True,
 ) -> dict:
     torch.set_num_threads(2)
     t0 = time.perf_counter()
@@ -42,37 +47,60 @@ def run(
         ds = D.generate(task, tuples, seed=seed, progress=True)
         D.save(ds, data_dir)
         D.preview(ds, out / "preview.png", seed=seed)
-    cfg = TrainConfig(**({"epochs": epochs} if epochs is not None else {}))
-    print("[demo] training one mapping module (cached after the first run)", flush=True)
-    mapping = train_member(ds, out / "models" / "member-00", member=0, seed=seed, cfg=cfg)
-    slsr_path = out / "models" / "slsr" / f"m00-c{cmax}.slsr"
-    if slsr_path.is_file():
-        slsr = SLSR.load(slsr_path, dataset_fingerprint=ds.fingerprint)
-    else:
-        slsr = build_slsr(mapping, ds, cmax=cmax)
-        slsr.save(slsr_path)
-    print(
-        f"[demo] roadmap: {slsr.manifest['nodes']} nodes, {slsr.manifest['edges']} edges, "
-        f"{slsr.roadmap.n_components()} components (c_max {cmax})",
-        flush=True,
+    models = out / "models"
+    models.mkdir(parents=True, exist_ok=True)
+    (models / "train.json").write_text(
+        json.dumps(
+            {
+                "data": str(data_dir.resolve()),
+                "dataset_fingerprint": ds.fingerprint,
+                "task": task,
+                "seed": seed,
+            },
+            indent=2,
+        )
+        + "\n"
     )
+    cfg = TrainConfig(steps=steps)
+    slsrs = []
+    for m in range(members):
+        print(f"[demo] mapping module {m + 1}/{members} (cached after the first run)", flush=True)
+        mapping = train_member(ds, models / f"member-{m:02d}", member=m, seed=seed, cfg=cfg)
+        path = models / "slsr" / f"m{m:02d}-c{cmax}.slsr"
+        if path.is_file():
+            slsr = SLSR.load(path, dataset_fingerprint=ds.fingerprint)
+        else:
+            slsr = build_slsr(mapping, ds, cmax=cmax)
+            slsr.save(path)
+        print(
+            f"[demo] {slsr.name}: {slsr.manifest['nodes']} nodes, {slsr.manifest['edges']} "
+            f"edges, {slsr.roadmap.n_components()} components",
+            flush=True,
+        )
+        slsrs.append(slsr)
     _, hold_states = ds.states()
     query = sample_pairs(ds.task, hold_states, pairs, seed=seed)
-    s, g = _far_pair(ds, query)
-    plans = slsr.plan(ds.holdout[s], ds.holdout[g])
-    rows = [
-        (vp.images, vp.actions, f"{slsr.name} plan {k + 1}/{len(plans)}")
-        for k, vp in enumerate(plans)
-    ]
-    png = render_plans(ds.task, ds.holdout[s], ds.holdout[g], rows, out / "plan.png")
-    summary = evaluate_single(slsr, ds, query)
-    summary.update(
-        {
-            "plan_png": str(png),
-            "plans_in_png": len(plans),
-            "wall_s": round(time.perf_counter() - t0, 1),
-        }
-    )
+    summary = {
+        "single_all": [evaluate_single(s, ds, query)["all"] for s in slsrs],
+        "ensemble": evaluate_ensemble(slsrs, ds, query),
+        "naive_all": evaluate_ensemble(slsrs, ds, query, method="naive")["all"],
+    }
+    if distributed:
+        from experiments.demo_distributed import run as run_distributed
+
+        summary["distributed"] = run_distributed(out, models / "slsr")
+    else:
+        from client.strip import render_plans
+
+        s, g = _far_pair(ds, query)
+        plans = slsrs[0].plan(ds.holdout[s], ds.holdout[g])
+        rows = [
+            (vp.images, vp.actions, f"{slsrs[0].name} plan {k + 1}") for k, vp in enumerate(plans)
+        ]
+        summary["plan_png"] = str(
+            render_plans(ds.task, ds.holdout[s], ds.holdout[g], rows, out / "plan.png")
+        )
+    summary["wall_s"] = round(time.perf_counter() - t0, 1)
     return summary
 
 
@@ -90,11 +118,19 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", default="demo-out")
     p.add_argument("--task", default="stacking", choices=["stacking", "harvesting"])
     p.add_argument("--tuples", type=int, default=2500)
-    p.add_argument("--epochs", type=int, default=None)
+    p.add_argument("--members", type=int, default=3)
+    p.add_argument("--steps", type=int, default=DEMO_STEPS, help="training steps per member")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--in-process", action="store_true", help="skip the Zenoh deployment")
     args = p.parse_args(argv)
     summary = run(
-        Path(args.out), task=args.task, tuples=args.tuples, seed=args.seed, epochs=args.epochs
+        Path(args.out),
+        task=args.task,
+        tuples=args.tuples,
+        members=args.members,
+        seed=args.seed,
+        steps=args.steps,
+        distributed=not args.in_process,
     )
     print(json.dumps(summary))
     return 0
