@@ -323,7 +323,7 @@ def build_parser() -> argparse.ArgumentParser:
     br.add_argument(
         "--models",
         default=None,
-        help="a trained stacking models folder (default: runs/stacking/models if "
+        help="a trained stacking models folder (default: runs/stacking/ens if "
         "cached, else a synthetic clustered latent map)",
     )
     br.add_argument("--cmax", type=int, default=20)

@@ -169,7 +169,7 @@ def run_bench(
     }
 
 
-DEFAULT_MODELS = Path("runs/stacking/models")
+DEFAULT_MODELS = Path("runs/stacking/ens")  # the q1 ensemble (results/run_experiments.sh)
 
 
 def member_latent_map(models: str | Path | None = None):
