@@ -98,7 +98,8 @@ def _pairs(ds, n_pairs: int, seed: int) -> np.ndarray:
     return sample_pairs(ds.task, hold, n_pairs, seed=seed)
 
 
-def run_q1(task, runs, members, seed, n_pairs, progress=True, scale=None) -> dict:
+def _grid_over_m(task, runs, members, seed, n_pairs, progress, scale, **grid_kw):
+    """The q1/q3 set-up: the ten members at CMAX, evaluated for every m = 3..members."""
     from experiments.evaluate import evaluate_grid
 
     ds, maps = prepare(task, runs, members, seed, progress, scale)
@@ -110,8 +111,22 @@ def run_q1(task, runs, members, seed, n_pairs, progress=True, scale=None) -> dic
         ds,
         _pairs(ds, n_pairs, seed),
         subsets=[tuple(range(m)) for m in ms],
-        measures=["s"],
         progress=progress,
+        **grid_kw,
+    )
+    return slsrs, ms, grid, t0
+
+
+def run_q1(task, runs, members, seed, n_pairs, progress=True, scale=None) -> dict:
+    slsrs, ms, grid, t0 = _grid_over_m(
+        task,
+        runs,
+        members,
+        seed,
+        n_pairs,
+        progress,
+        scale,
+        measures=["s"],
         explain=[tuple(range(members))],
     )
     single = [grid.summary(("single", i)) for i in range(members)]
@@ -173,20 +188,16 @@ def run_q2(task, runs, members, seed, n_pairs, progress=True, scale=None) -> dic
 
 
 def run_q3(task, runs, members, seed, n_pairs, progress=True, scale=None) -> dict:
-    from experiments.evaluate import evaluate_grid
-
-    ds, maps = prepare(task, runs, members, seed, progress, scale)
-    slsrs = [slsr_at(mp, ds, CMAX) for mp in maps]
-    ms = list(range(3, members + 1))
-    t0 = time.perf_counter()
-    grid = evaluate_grid(
-        slsrs,
-        ds,
-        _pairs(ds, n_pairs, seed),
-        subsets=[tuple(range(m)) for m in ms],
+    _, ms, grid, t0 = _grid_over_m(
+        task,
+        runs,
+        members,
+        seed,
+        n_pairs,
+        progress,
+        scale,
         measures=list(Q3_MEASURES),
         naive=False,
-        progress=progress,
     )
     return {
         "task": task,
