@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from client.api import Client
 from enslsr.cli import main as cli_main
 from enslsr.cli_runtime import free_port, wait_port
 from tasks import dataset as D
@@ -164,6 +165,24 @@ class Cluster:
         for name in [n for n in self.procs if n != "router"] + ["router"]:
             if name in self.procs:
                 self.stop(name)
+
+
+@pytest.fixture(scope="module")
+def up(ensemble, tmp_path_factory):
+    """(dataset, S-LSR paths, cluster, client) with all five members live, one cluster per
+    test module."""
+    ds, folder = ensemble
+    paths = sorted(folder.glob("*.slsr"))
+    c = Cluster(tmp_path_factory.mktemp("logs"))
+    try:
+        c.aggregator()
+        for p in paths:
+            c.worker(p)
+        with Client(c.endpoint) as client:
+            c.wait_members(client, {p.stem for p in paths})
+            yield ds, paths, c, client
+    finally:
+        c.close()
 
 
 @pytest.fixture

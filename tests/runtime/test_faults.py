@@ -14,22 +14,6 @@ from enslsr.wire import Code, RemoteError
 from tests.runtime.conftest import Cluster, pairs
 
 
-@pytest.fixture(scope="module")
-def up(ensemble, tmp_path_factory):
-    ds, folder = ensemble
-    paths = sorted(folder.glob("*.slsr"))
-    c = Cluster(tmp_path_factory.mktemp("logs"))
-    try:
-        c.aggregator()
-        for p in paths:
-            c.worker(p)
-        with Client(c.endpoint) as client:
-            c.wait_members(client, {p.stem for p in paths})
-            yield ds, paths, c, client
-    finally:
-        c.close()
-
-
 def restore(c: Cluster, client, paths) -> None:
     """Start whichever of the five members is not running and wait for all of them."""
     for p in paths:

@@ -20,28 +20,11 @@ from aggregator.ensemble import plan_ensemble
 from client.api import Client
 from enslsr import wire
 from enslsr.wire import Code, PlanRequest, RemoteError
-from tests.runtime.conftest import Cluster, pairs
+from tests.runtime.conftest import pairs
 from worker.slsr import SLSR
 
 LOAD_QUERIES = int(os.environ.get("ENSLSR_LOAD_QUERIES", "400"))
 LOAD_LIMIT_S = float(os.environ.get("ENSLSR_LOAD_LIMIT_S", "240"))
-
-
-@pytest.fixture(scope="module")
-def up(ensemble, tmp_path_factory):
-    """(dataset, S-LSR paths, cluster, client) with all five members live."""
-    ds, folder = ensemble
-    paths = sorted(folder.glob("*.slsr"))
-    c = Cluster(tmp_path_factory.mktemp("logs"))
-    try:
-        c.aggregator()
-        for p in paths:
-            c.worker(p)
-        with Client(c.endpoint) as client:
-            c.wait_members(client, {p.stem for p in paths})
-            yield ds, paths, c, client
-    finally:
-        c.close()
 
 
 def signature(plans) -> list[tuple]:
