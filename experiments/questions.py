@@ -268,8 +268,9 @@ def plot(res: dict, path: Path) -> None:
     exp = res["experiment"]
     if exp == "q1":
         m = res["m"]
+        # naive first and wider, so ENS-LSR stays visible where the two coincide
+        ax.plot(m, res["naive_all"], "s-", color="tab:orange", lw=4, ms=9, label="naive ensemble")
         ax.plot(m, res["ensemble_all"], "o-", color="tab:blue", label="ENS-LSR")
-        ax.plot(m, res["naive_all"], "s-", color="tab:orange", label="naive ensemble")
         ax.plot(m, res["single_mean_all"], "o", color="tab:red", label="single S-LSRs (mean)")
         ax.fill_between(
             m,
