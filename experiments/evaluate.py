@@ -252,7 +252,7 @@ def evaluate_grid(
             for sub, mask in masks.items():
                 grid.record(("naive", sub), q, ok[mask])
         for measure in measures:
-            sim = similarity_matrix(cands, measure) if len(cands) else np.zeros((0, 0))
+            sim = similarity_matrix(cands, measure)
             for sub, mask in masks.items():
                 idx = np.flatnonzero(mask)
                 scores = scores_from_similarity(sim[np.ix_(idx, idx)], cands.member[idx], measure)
