@@ -26,6 +26,7 @@ class Task(ABC):
     name: str = ""
     directed: bool = False
     grid_shape: tuple[int, int] = (0, 0)  # (columns, rows) of the action grid
+    lighting: float = 1.0  # strength of the random lighting in render (render.Lighting)
 
     @abstractmethod
     def _enumerate(self) -> list[State]:
@@ -50,6 +51,11 @@ class Task(ABC):
     @cached_property
     def states(self) -> tuple[State, ...]:
         return tuple(self._enumerate())
+
+    @property
+    def render_params(self) -> dict:
+        """The rendering settings a dataset records, so one made by other settings is caught."""
+        return {"lighting": float(self.lighting)}
 
     @cached_property
     def _index(self) -> dict[State, int]:

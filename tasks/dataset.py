@@ -29,6 +29,8 @@ from tasks import Task, get_task
 
 FORMAT = "enslsr.dataset"
 VERSION = 1
+# Datasets written before the manifest recorded render settings used these.
+OLD_RENDER = {"lighting": 1.0}
 DEFAULT_TUPLES = {"stacking": 2500, "harvesting": 5000}
 DEFAULT_HOLDOUT = 1000
 DEFAULT_ACTION_FRACTION = 0.7
@@ -134,6 +136,7 @@ def generate(
         "action_fraction": float(action_fraction),
         "observations": int(len(obs)),
         "holdout": int(n_holdout),
+        "render": task.render_params,
         "fingerprint": fingerprint(task.name, obs, i, j, flags, u, holdout),
     }
     states = {"observations": obs_states, "holdout": hold_states}
@@ -172,6 +175,12 @@ def load(path: str | Path, *, verify: bool = True) -> Dataset:
                 f"version {manifest.get('version')!r}"
             )
         task = get_task(manifest["task"])
+        made = manifest.get("render", OLD_RENDER)
+        if made != task.render_params:
+            raise DatasetError(
+                f"{path}: rendered with {made}, but this version renders {task.name} with "
+                f"{task.render_params}; make the dataset again with `enslsr data`"
+            )
         obs = np.load(path / "observations.npy", allow_pickle=False)
         holdout = np.load(path / "holdout.npy", allow_pickle=False)
         with np.load(path / "tuples.npz", allow_pickle=False) as f:

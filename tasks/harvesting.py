@@ -99,7 +99,7 @@ class GrapeHarvesting(Task):
         size = check_size(size)
         state = self.states[self.state_id(state)]
         canvas = self._scene(size)
-        light = Lighting.sample(rng)
+        light = Lighting.sample(rng, self.lighting)
         for y in (VINE_Y, CRATE_Y):
             for x in range(N_COLS):
                 kind = state[_cell(x, y)]

@@ -51,6 +51,11 @@ class BoxStacking(Task):
     name = "stacking"
     directed = False
     grid_shape = (COLUMNS, ROWS)
+    # Lighting 1.6x the base range (brightness +-24 %, tint +-10 %): strong enough that a
+    # member now and then merges two states and proposes a wrong plan, as in the paper's
+    # Unity scenes; at 1.0 and 1.4 no member ever did, at 1.7 members fell to ~30 % all
+    # (results/README.md, "How the defaults were chosen").
+    lighting = 1.6
 
     def _enumerate(self) -> list[State]:
         states = []
@@ -102,7 +107,7 @@ class BoxStacking(Task):
         state = self.states[self.state_id(state)]
         canvas = new_canvas(size, (0.55, 0.62, 0.70), (0.42, 0.46, 0.52))
         fill_rect(canvas, 0.0, FLOOR_V, 1.0, 1.0, (0.35, 0.33, 0.30))
-        light = Lighting.sample(rng)
+        light = Lighting.sample(rng, self.lighting)
         for c in range(COLUMNS):
             for r in range(ROWS):
                 box = state[c * ROWS + r]

@@ -144,6 +144,18 @@ def test_foreign_manifest_is_refused(tmp_path):
         D.load(path)
 
 
+def test_a_dataset_rendered_with_other_settings_is_refused(tmp_path):
+    ds = small(seed=8)
+    assert ds.manifest["render"] == ds.task.render_params
+    path = D.save(ds, tmp_path / "d")
+    manifest = json.loads((path / "manifest.json").read_text())
+    manifest["render"] = {"lighting": 0.25}
+    (path / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(DatasetError, match="0.25") as err:
+        D.load(path)
+    assert "enslsr data" in str(err.value)
+
+
 @pytest.mark.parametrize("manifest", ["no-fingerprint", "not-an-object"])
 def test_a_malformed_manifest_is_a_dataset_error(tmp_path, manifest):
     ds = small(seed=8)
