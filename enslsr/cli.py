@@ -30,6 +30,7 @@ def _cmd_data(args) -> int:
         size=args.size,
         action_fraction=args.action_fraction,
         progress=not args.quiet,
+        lighting=args.lighting,
     )
     D.save(ds, args.out)
     if args.preview:
@@ -207,6 +208,7 @@ def _cmd_experiment(args) -> int:
         seed=args.seed,
         pairs=args.pairs,
         progress=not args.quiet,
+        scale={"lighting": args.lighting, "steps": args.steps},
     )
     print(json.dumps(res) if args.json else table(res))
     return 0
@@ -252,6 +254,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--action-fraction", type=float, default=0.7, help="share of tuples with an action (a = 1)"
     )
     d.add_argument("--preview", default=None, help="write a contact sheet PNG of sample tuples")
+    d.add_argument(
+        "--lighting", type=float, default=None, help="scale of the random lighting (default 1.0)"
+    )
     d.add_argument("--quiet", action="store_true")
     d.set_defaults(fn=_cmd_data)
 
@@ -308,6 +313,15 @@ def build_parser() -> argparse.ArgumentParser:
     x.add_argument("--task", choices=["stacking", "harvesting"], required=True)
     x.add_argument("--runs", default="runs", help="cache of data, members and S-LSRs")
     x.add_argument("--out", default="results", help="where JSON, table and plot go")
+    x.add_argument(
+        "--lighting",
+        type=float,
+        default=None,
+        help="scale of the random lighting of a new dataset (default 1.0; a harder task)",
+    )
+    x.add_argument(
+        "--steps", type=int, default=None, help="optimizer steps per member (default 2400)"
+    )
     x.add_argument("--members", type=int, default=10)
     x.add_argument("--pairs", type=int, default=1000)
     x.add_argument("--seed", type=int, default=0)

@@ -36,14 +36,22 @@ LABELS = {
 DATA_SEED = 1  # the dataset seed of results/run_single.sh
 
 
-SCALE = {"tuples": None, "holdout": 1000, "size": 64, "epochs": None, "width": 32}
+SCALE = {
+    "tuples": None,
+    "holdout": 1000,
+    "size": 64,
+    "epochs": None,
+    "width": 32,
+    "lighting": None,  # None: the task's own lighting range
+    "steps": None,  # None: worker.train's default training budget
+}
 
 
 def prepare(task: str, runs: Path, members: int, seed: int, progress: bool = True, scale=None):
     """The task's dataset and its trained members (made or resumed), as (ds, mapping paths).
 
     ``scale`` overrides the paper-sized defaults (tuples, holdout, size, epochs, width) for
-    quick runs and tests."""
+    quick runs and tests, and may set the lighting range of a new dataset."""
     sc = {**SCALE, **(scale or {})}
     from tasks import dataset as D
     from worker.model import ModelConfig
@@ -52,14 +60,26 @@ def prepare(task: str, runs: Path, members: int, seed: int, progress: bool = Tru
     data = runs / task / "data"
     if (data / "manifest.json").is_file():
         ds = D.load(data)
+        if sc["lighting"] is not None and ds.task.lighting != sc["lighting"]:
+            raise ConfigError(
+                f"{data} was rendered with lighting {ds.task.lighting}, not {sc['lighting']}; "
+                "use another --runs folder"
+            )
     else:
         ds = D.generate(
-            task, sc["tuples"], sc["holdout"], seed=DATA_SEED, size=sc["size"], progress=progress
+            task,
+            sc["tuples"],
+            sc["holdout"],
+            seed=DATA_SEED,
+            size=sc["size"],
+            progress=progress,
+            lighting=sc["lighting"],
         )
         D.save(ds, data)
     cfg = TrainConfig(
         model=ModelConfig(image_size=ds.manifest["size"], width=sc["width"]),
         **({"epochs": sc["epochs"]} if sc["epochs"] else {}),
+        **({"steps": sc["steps"]} if sc["steps"] else {}),
     )
     ens = runs / task / "ens"
     paths = []

@@ -7,15 +7,25 @@ from tasks.base import Action, State, Task
 from tasks.harvesting import GrapeHarvesting
 from tasks.stacking import BoxStacking
 
+MAX_LIGHTING = 4.0  # beyond this the brightness factor can reach zero
+
 TASKS: dict[str, type[Task]] = {"stacking": BoxStacking, "harvesting": GrapeHarvesting}
 
 
-def get_task(name: str) -> Task:
-    """The task called ``name`` ("stacking" or "harvesting")."""
+def get_task(name: str, lighting: float | None = None) -> Task:
+    """The task called ``name`` ("stacking" or "harvesting"); ``lighting`` scales the range
+    of the random lighting its renders use (default: the task's own, 1.0)."""
     try:
-        return TASKS[name]()
+        task = TASKS[name]()
     except KeyError:
         raise ConfigError(f"unknown task {name!r}; choose one of {sorted(TASKS)}") from None
+    if lighting is not None:
+        if isinstance(lighting, bool) or not isinstance(lighting, (int, float)):
+            raise ConfigError(f"lighting must be a number, got {lighting!r}")
+        if not 0.0 <= lighting <= MAX_LIGHTING:
+            raise ConfigError(f"lighting must be in [0, {MAX_LIGHTING}], got {lighting!r}")
+        task.lighting = float(lighting)
+    return task
 
 
 __all__ = ["Action", "BoxStacking", "GrapeHarvesting", "State", "TASKS", "Task", "get_task"]

@@ -29,7 +29,7 @@ from tasks import Task, get_task
 
 FORMAT = "enslsr.dataset"
 VERSION = 1
-# Datasets written before the manifest recorded render settings used these.
+# Datasets written before the manifest recorded render settings were rendered with these.
 OLD_RENDER = {"lighting": 1.0}
 DEFAULT_TUPLES = {"stacking": 2500, "harvesting": 5000}
 DEFAULT_HOLDOUT = 1000
@@ -88,9 +88,15 @@ def generate(
     size: int = 64,
     action_fraction: float = DEFAULT_ACTION_FRACTION,
     progress: bool = False,
+    lighting: float | None = None,
 ) -> Dataset:
-    """Render a dataset for ``task``; the same arguments give the same bytes."""
-    task = get_task(task) if isinstance(task, str) else task
+    """Render a dataset for ``task``; the same arguments give the same bytes. ``lighting``
+    scales the random lighting range (see :func:`tasks.get_task`); it is recorded in the
+    manifest, and the loaded dataset's task renders the same way."""
+    if isinstance(task, str):
+        task = get_task(task, lighting)
+    elif lighting is not None:
+        raise ConfigError("pass lighting with a task name, not with a Task object")
     n_tuples = DEFAULT_TUPLES[task.name] if n_tuples is None else n_tuples
     for name, value, lo in (("tuples", n_tuples, 1), ("holdout", n_holdout, 2)):
         if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < lo:
@@ -176,11 +182,9 @@ def load(path: str | Path, *, verify: bool = True) -> Dataset:
             )
         task = get_task(manifest["task"])
         made = manifest.get("render", OLD_RENDER)
-        if made != task.render_params:
-            raise DatasetError(
-                f"{path}: rendered with {made}, but this version renders {task.name} with "
-                f"{task.render_params}; make the dataset again with `enslsr data`"
-            )
+        if not isinstance(made, dict) or set(made) != set(task.render_params):
+            raise DatasetError(f"{mpath}: unknown render settings {made!r}")
+        task = get_task(manifest["task"], made["lighting"])
         obs = np.load(path / "observations.npy", allow_pickle=False)
         holdout = np.load(path / "holdout.npy", allow_pickle=False)
         with np.load(path / "tuples.npz", allow_pickle=False) as f:

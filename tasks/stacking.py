@@ -51,11 +51,9 @@ class BoxStacking(Task):
     name = "stacking"
     directed = False
     grid_shape = (COLUMNS, ROWS)
-    # Lighting 1.6x the base range (brightness +-24 %, tint +-10 %): strong enough that a
-    # member now and then merges two states and proposes a wrong plan, as in the paper's
-    # Unity scenes; at 1.0 and 1.4 no member ever did, at 1.7 members fell to ~30 % all
-    # (results/README.md, "How the defaults were chosen").
-    lighting = 1.6
+    # The lighting range stays at the base setting by default (``get_task(..., lighting=)``
+    # and ``--lighting`` make it harder; results/lighting-1.6 shows what that does).
+    lighting = 1.0
 
     def _enumerate(self) -> list[State]:
         states = []

@@ -71,3 +71,18 @@ def test_bad_arguments_are_named():
         Q.run("q9", "stacking")
     with pytest.raises(ConfigError, match="members"):
         Q.run("q1", "stacking", members=2)
+
+
+def test_a_cached_dataset_with_other_lighting_is_refused(ran):
+    runs, out, _ = ran
+    with pytest.raises(ConfigError, match="lighting 1.0, not 1.5"):
+        Q.run(
+            "q1",
+            "stacking",
+            runs=runs,
+            out=out,
+            members=3,
+            pairs=15,
+            progress=False,
+            scale={**TINY, "lighting": 1.5},
+        )

@@ -144,16 +144,42 @@ def test_foreign_manifest_is_refused(tmp_path):
         D.load(path)
 
 
-def test_a_dataset_rendered_with_other_settings_is_refused(tmp_path):
-    ds = small(seed=8)
-    assert ds.manifest["render"] == ds.task.render_params
-    path = D.save(ds, tmp_path / "d")
+def test_lighting_is_recorded_and_the_loaded_task_renders_with_it(tmp_path):
+    base, hard = small(seed=8), small(seed=8, lighting=2.0)
+    assert base.manifest["render"] == {"lighting": base.task.lighting}
+    assert hard.manifest["render"] == {"lighting": 2.0}
+    assert not np.array_equal(base.observations, hard.observations)
+    back = D.load(D.save(hard, tmp_path / "d"))
+    assert back.task.lighting == 2.0
+    rng = np.random.default_rng(0)
+    assert np.array_equal(
+        back.task.render(back.task.states[0], np.random.default_rng(0)),
+        hard.task.render(hard.task.states[0], rng),
+    )
+
+
+def test_a_dataset_without_render_settings_loads_as_the_old_default(tmp_path):
+    path = D.save(small(seed=8), tmp_path / "d")
     manifest = json.loads((path / "manifest.json").read_text())
-    manifest["render"] = {"lighting": 0.25}
+    del manifest["render"]
     (path / "manifest.json").write_text(json.dumps(manifest))
-    with pytest.raises(DatasetError, match="0.25") as err:
+    assert D.load(path).task.lighting == 1.0
+
+
+@pytest.mark.parametrize("render", [{"lighting": -1.0}, {"fog": 1}, [1.0], {"lighting": "x"}])
+def test_bad_render_settings_are_a_dataset_error(tmp_path, render):
+    path = D.save(small(seed=8), tmp_path / "d")
+    manifest = json.loads((path / "manifest.json").read_text())
+    manifest["render"] = render
+    (path / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(DatasetError):
         D.load(path)
-    assert "enslsr data" in str(err.value)
+
+
+@pytest.mark.parametrize("lighting", [-0.5, 99.0, float("nan"), "bright"])
+def test_bad_lighting_names_the_value(lighting):
+    with pytest.raises(ConfigError, match="lighting"):
+        small(seed=1, lighting=lighting)
 
 
 @pytest.mark.parametrize("manifest", ["no-fingerprint", "not-an-object"])
