@@ -51,7 +51,8 @@ def _cmd_train(args) -> int:
     cfg = TrainConfig(
         subset=args.subset,
         model=ModelConfig(image_size=ds.manifest["size"], width=args.width),
-        **({"epochs": args.epochs} if args.epochs is not None else {}),
+        epochs=args.epochs,
+        **({"steps": args.steps} if args.steps is not None else {}),
     )
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -266,7 +267,10 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--first-member", type=int, default=0)
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--out", required=True)
-    t.add_argument("--epochs", type=int, default=None)
+    t.add_argument("--epochs", type=int, default=None, help="default: from --steps")
+    t.add_argument(
+        "--steps", type=int, default=None, help="optimizer steps per member (default 2400)"
+    )
     t.add_argument("--subset", type=float, default=0.85)
     t.add_argument("--width", type=int, default=32, help="channels of the first convolution")
     t.add_argument("--threads", type=int, default=2)

@@ -31,7 +31,7 @@ class TrainConfig:
     """Hyperparameters of one member's training, each with a default sized for 2 CPU cores."""
 
     epochs: int | None = None  # passes over the tuples; None: about ``steps`` optimizer steps
-    steps: int = 2400  # training budget used when epochs is None (72 epochs at 2125 tuples)
+    steps: int = 2400  # training budget used when epochs is None (71 epochs at 2125 tuples)
     batch_size: int = 64  # tuples per step (two images each)
     lr: float = 1e-3  # Adam learning rate
     lr_drop_at: float = 0.75  # fraction of training after which the rate is divided by 10

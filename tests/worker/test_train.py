@@ -272,3 +272,12 @@ def test_reconstruction_and_kl_terms(pair_batch):
     torch.testing.assert_close(recon, 0.5 * ((xh - x) ** 2).sum() / 6)
     torch.testing.assert_close(kl, -0.5 * (1 + logvar - mu**2 - logvar.exp()).sum() / 6)
     assert kl.item() >= 0
+
+
+def test_the_step_budget_sets_the_epochs_unless_they_are_given():
+    from worker.train import resolve_epochs
+
+    per_epoch = -(-2125 // 64)
+    assert resolve_epochs(TrainConfig(), 2125).epochs == round(2400 / per_epoch) == 71
+    assert resolve_epochs(TrainConfig(steps=640), 2125).epochs == round(640 / per_epoch)
+    assert resolve_epochs(TrainConfig(epochs=3, steps=640), 2125).epochs == 3
