@@ -51,7 +51,8 @@ def prepare(task: str, runs: Path, members: int, seed: int, progress: bool = Tru
     """The task's dataset and its trained members (made or resumed), as (ds, mapping paths).
 
     ``scale`` overrides the paper-sized defaults (tuples, holdout, size, epochs, width) for
-    quick runs and tests, and may set the lighting range of a new dataset."""
+    quick runs and tests, and may set the lighting range of a new dataset (``lighting``) and
+    the members' optimizer steps (``steps``)."""
     sc = {**SCALE, **(scale or {})}
     from tasks import dataset as D
     from worker.model import ModelConfig

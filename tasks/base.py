@@ -54,7 +54,7 @@ class Task(ABC):
 
     @property
     def render_params(self) -> dict:
-        """The rendering settings a dataset records, so one made by other settings is caught."""
+        """The rendering settings a dataset records, so its loaded task renders the same way."""
         return {"lighting": float(self.lighting)}
 
     @cached_property

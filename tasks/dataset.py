@@ -180,9 +180,8 @@ def load(path: str | Path, *, verify: bool = True) -> Dataset:
                 f"{mpath}: unknown dataset format {manifest.get('format')!r} "
                 f"version {manifest.get('version')!r}"
             )
-        task = get_task(manifest["task"])
         made = manifest.get("render", OLD_RENDER)
-        if not isinstance(made, dict) or set(made) != set(task.render_params):
+        if not isinstance(made, dict) or set(made) != set(OLD_RENDER):
             raise DatasetError(f"{mpath}: unknown render settings {made!r}")
         task = get_task(manifest["task"], made["lighting"])
         obs = np.load(path / "observations.npy", allow_pickle=False)

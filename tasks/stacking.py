@@ -51,9 +51,6 @@ class BoxStacking(Task):
     name = "stacking"
     directed = False
     grid_shape = (COLUMNS, ROWS)
-    # The lighting range stays at the base setting by default (``get_task(..., lighting=)``
-    # and ``--lighting`` make it harder; results/lighting-1.6 shows what that does).
-    lighting = 1.0
 
     def _enumerate(self) -> list[State]:
         states = []
