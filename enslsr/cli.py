@@ -299,7 +299,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     e = sub.add_parser("evaluate", help="the paper's evaluation on holdout pairs")
     e.add_argument("--data", required=True)
-    e.add_argument("--slsr", nargs="+", required=True)
+    e.add_argument("--slsr", nargs="+", action="extend", required=True)
     e.add_argument("--pairs", type=int, default=1000)
     e.add_argument("--seed", type=int, default=0)
     e.add_argument("--method", choices=["single", "naive", "ensemble"], default="single")

@@ -382,7 +382,9 @@ def _transport(p, *, ensemble: bool = True) -> None:
 def register(sub, bench_sub) -> None:
     """Add ``worker``, ``aggregator``, ``router``, ``deploy`` and ``bench serve``."""
     w = sub.add_parser("worker", help="serve S-LSRs as ensemble members over Zenoh")
-    w.add_argument("--slsr", nargs="+", required=True, help="one member per S-LSR file")
+    w.add_argument(
+        "--slsr", nargs="+", action="extend", required=True, help="one member per S-LSR file"
+    )
     w.add_argument("--member-id", default=None, help="default: the S-LSR's name (m00-c20)")
     w.add_argument("--lease-ms", type=int, default=2000, help="declared gone after this if hung")
     w.add_argument("--queue", type=int, default=32, help="waiting queries before OVERLOADED")

@@ -335,3 +335,14 @@ def test_no_subcommand_is_a_usage_error(capsys):
         main([])
     assert exit_.value.code == 2
     assert "usage" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("cmd", ["worker", "evaluate"])
+def test_repeated_slsr_flags_add_up(cmd):
+    """``--slsr a --slsr b`` means both files, like ``--slsr a b`` (not just the last)."""
+    from enslsr.cli import build_parser
+
+    extra = ["--data", "D"] if cmd == "evaluate" else []
+    p = build_parser()
+    assert p.parse_args([cmd, "--slsr", "a", "--slsr", "b", "c", *extra]).slsr == ["a", "b", "c"]
+    assert p.parse_args([cmd, "--slsr", "a", "b", *extra]).slsr == ["a", "b"]
