@@ -225,4 +225,25 @@ def _measure(client, slsrs, qs, warmup, concurrency, plan_ensemble, progress, pi
     out["inprocess_throughput_qps"] = round(n / (time.perf_counter() - t0), 1)
     out["cpu_ms_per_query_inprocess"] = round((time.process_time() - cpu0) * 1e3 / n, 2)
     out["throughput_qps"] = max(tput.values())
+    out |= _wake_cost(slsrs[0], qs[warmup:])
     return out
+
+
+def _wake_cost(slsr, qs, idle_s: float = 0.01) -> dict:
+    """CPU of one member's plan back to back, and after ``idle_s`` of sleep before each
+    plan, as a worker plans once per query and sleeps between queries. Measured here, in
+    one process without Zenoh, so the difference is the machine's, not the transport's."""
+    hot = idle = 0.0
+    for q in qs:
+        t = time.thread_time()
+        slsr.plan(*q, decode=False, max_plans=100)
+        hot += time.thread_time() - t
+    for q in qs:
+        time.sleep(idle_s)
+        t = time.thread_time()
+        slsr.plan(*q, decode=False, max_plans=100)
+        idle += time.thread_time() - t
+    return {
+        "member_plan_cpu_hot_ms": round(hot * 1e3 / len(qs), 3),
+        "member_plan_cpu_after_idle_ms": round(idle * 1e3 / len(qs), 3),
+    }

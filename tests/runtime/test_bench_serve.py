@@ -15,6 +15,8 @@ KEYS = {
     "worker_rss_mb",
     "c1_p50_ms",
     "c2_p50_ms",
+    "member_plan_cpu_hot_ms",
+    "member_plan_cpu_after_idle_ms",
 }
 
 
@@ -25,3 +27,4 @@ def test_bench_serve_prints_its_keys(ensemble, capsys):
     res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert KEYS <= set(res), sorted(KEYS - set(res))
     assert res["identical_selections"] == "6/6" and res["members"] == 2
+    assert res["member_plan_cpu_hot_ms"] > 0 and res["member_plan_cpu_after_idle_ms"] > 0
