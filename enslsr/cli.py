@@ -31,6 +31,7 @@ def _cmd_data(args) -> int:
         action_fraction=args.action_fraction,
         progress=not args.quiet,
         lighting=args.lighting,
+        contrast=args.contrast,
     )
     D.save(ds, args.out)
     if args.preview:
@@ -209,7 +210,7 @@ def _cmd_experiment(args) -> int:
         seed=args.seed,
         pairs=args.pairs,
         progress=not args.quiet,
-        scale={"lighting": args.lighting, "steps": args.steps},
+        scale={"lighting": args.lighting, "contrast": args.contrast, "steps": args.steps},
     )
     print(json.dumps(res) if args.json else table(res))
     return 0
@@ -257,6 +258,12 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--preview", default=None, help="write a contact sheet PNG of sample tuples")
     d.add_argument(
         "--lighting", type=float, default=None, help="scale of the random lighting (default 1.0)"
+    )
+    d.add_argument(
+        "--contrast",
+        type=float,
+        default=None,
+        help="how far apart the object colours are, (0, 1] (default 1.0; lower is harder)",
     )
     d.add_argument("--quiet", action="store_true")
     d.set_defaults(fn=_cmd_data)
@@ -322,6 +329,12 @@ def build_parser() -> argparse.ArgumentParser:
         type=float,
         default=None,
         help="scale of the random lighting of a new dataset (default 1.0; a harder task)",
+    )
+    x.add_argument(
+        "--contrast",
+        type=float,
+        default=None,
+        help="object colour contrast of a new dataset, (0, 1] (default 1.0; lower is harder)",
     )
     x.add_argument(
         "--steps", type=int, default=None, help="optimizer steps per member (default 2400)"

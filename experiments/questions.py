@@ -43,6 +43,7 @@ SCALE = {
     "epochs": None,
     "width": 32,
     "lighting": None,  # None: the task's own lighting range
+    "contrast": None,  # None: the task's own object colours
     "steps": None,  # None: worker.train's default training budget
 }
 
@@ -51,8 +52,8 @@ def prepare(task: str, runs: Path, members: int, seed: int, progress: bool = Tru
     """The task's dataset and its trained members (made or resumed), as (ds, mapping paths).
 
     ``scale`` overrides the paper-sized defaults (tuples, holdout, size, epochs, width) for
-    quick runs and tests, and may set the lighting range of a new dataset (``lighting``) and
-    the members' optimizer steps (``steps``)."""
+    quick runs and tests, and may set the lighting range and colour contrast of a new dataset
+    (``lighting``, ``contrast``) and the members' optimizer steps (``steps``)."""
     sc = {**SCALE, **(scale or {})}
     from tasks import dataset as D
     from worker.model import ModelConfig
@@ -61,11 +62,13 @@ def prepare(task: str, runs: Path, members: int, seed: int, progress: bool = Tru
     data = runs / task / "data"
     if (data / "manifest.json").is_file():
         ds = D.load(data)
-        if sc["lighting"] is not None and ds.task.lighting != sc["lighting"]:
-            raise ConfigError(
-                f"{data} was rendered with lighting {ds.task.lighting}, not {sc['lighting']}; "
-                "use another --runs folder"
-            )
+        for name in ("lighting", "contrast"):
+            made = getattr(ds.task, name)
+            if sc[name] is not None and made != sc[name]:
+                raise ConfigError(
+                    f"{data} was rendered with {name} {made}, not {sc[name]}; "
+                    "use another --runs folder"
+                )
     else:
         ds = D.generate(
             task,
@@ -75,6 +78,7 @@ def prepare(task: str, runs: Path, members: int, seed: int, progress: bool = Tru
             size=sc["size"],
             progress=progress,
             lighting=sc["lighting"],
+            contrast=sc["contrast"],
         )
         D.save(ds, data)
     cfg = TrainConfig(

@@ -27,6 +27,7 @@ class Task(ABC):
     directed: bool = False
     grid_shape: tuple[int, int] = (0, 0)  # (columns, rows) of the action grid
     lighting: float = 1.0  # strength of the random lighting in render (render.Lighting)
+    contrast: float = 1.0  # how far apart the object colours are (render.pull_colors)
 
     @abstractmethod
     def _enumerate(self) -> list[State]:
@@ -55,7 +56,7 @@ class Task(ABC):
     @property
     def render_params(self) -> dict:
         """The rendering settings a dataset records, so its loaded task renders the same way."""
-        return {"lighting": float(self.lighting)}
+        return {"lighting": float(self.lighting), "contrast": float(self.contrast)}
 
     @cached_property
     def _index(self) -> dict[State, int]:

@@ -29,8 +29,9 @@ from tasks import Task, get_task
 
 FORMAT = "enslsr.dataset"
 VERSION = 1
-# Datasets written before the manifest recorded render settings were rendered with these.
-OLD_RENDER = {"lighting": 1.0}
+# Datasets written before the manifest recorded render settings (or one of them) were
+# rendered with these.
+OLD_RENDER = {"lighting": 1.0, "contrast": 1.0}
 DEFAULT_TUPLES = {"stacking": 2500, "harvesting": 5000}
 DEFAULT_HOLDOUT = 1000
 DEFAULT_ACTION_FRACTION = 0.7
@@ -89,14 +90,16 @@ def generate(
     action_fraction: float = DEFAULT_ACTION_FRACTION,
     progress: bool = False,
     lighting: float | None = None,
+    contrast: float | None = None,
 ) -> Dataset:
     """Render a dataset for ``task``; the same arguments give the same bytes. ``lighting``
-    scales the random lighting range (see :func:`tasks.get_task`); it is recorded in the
-    manifest, and the loaded dataset's task renders the same way."""
+    scales the random lighting range and ``contrast`` sets how far apart the object colours
+    are (see :func:`tasks.get_task`); both are recorded in the manifest, and the loaded
+    dataset's task renders the same way."""
     if isinstance(task, str):
-        task = get_task(task, lighting)
-    elif lighting is not None:
-        raise ConfigError("pass lighting with a task name, not with a Task object")
+        task = get_task(task, lighting, contrast)
+    elif lighting is not None or contrast is not None:
+        raise ConfigError("pass lighting and contrast with a task name, not with a Task object")
     n_tuples = DEFAULT_TUPLES[task.name] if n_tuples is None else n_tuples
     for name, value, lo in (("tuples", n_tuples, 1), ("holdout", n_holdout, 2)):
         if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < lo:
@@ -180,10 +183,11 @@ def load(path: str | Path, *, verify: bool = True) -> Dataset:
                 f"{mpath}: unknown dataset format {manifest.get('format')!r} "
                 f"version {manifest.get('version')!r}"
             )
-        made = manifest.get("render", OLD_RENDER)
-        if not isinstance(made, dict) or set(made) != set(OLD_RENDER):
+        made = manifest.get("render", {})
+        if not isinstance(made, dict) or not set(made) <= set(OLD_RENDER):
             raise DatasetError(f"{mpath}: unknown render settings {made!r}")
-        task = get_task(manifest["task"], made["lighting"])
+        made = {**OLD_RENDER, **made}
+        task = get_task(manifest["task"], made["lighting"], made["contrast"])
         obs = np.load(path / "observations.npy", allow_pickle=False)
         holdout = np.load(path / "holdout.npy", allow_pickle=False)
         with np.load(path / "tuples.npz", allow_pickle=False) as f:

@@ -14,7 +14,15 @@ from itertools import combinations
 import numpy as np
 
 from tasks.base import Action, State, Task
-from tasks.render import Lighting, check_size, fill_disc, fill_rect, finish, new_canvas
+from tasks.render import (
+    Lighting,
+    check_size,
+    fill_disc,
+    fill_rect,
+    finish,
+    new_canvas,
+    pull_colors,
+)
 
 N_COLS = 4
 VINE_Y, CRATE_Y = 1, 0
@@ -100,6 +108,7 @@ class GrapeHarvesting(Task):
         state = self.states[self.state_id(state)]
         canvas = self._scene(size)
         light = Lighting.sample(rng, self.lighting)
+        palette = dict(zip(GRAPE_COLORS, pull_colors(tuple(GRAPE_COLORS.values()), self.contrast)))
         for y in (VINE_Y, CRATE_Y):
             for x in range(N_COLS):
                 kind = state[_cell(x, y)]
@@ -115,7 +124,7 @@ class GrapeHarvesting(Task):
                 r = GRAPE_R * scale
                 if y == VINE_Y:  # the stem that holds the bunch on the cane
                     fill_rect(canvas, u - 0.006, 0.15, u + 0.006, v - 2.5 * r, (0.35, 0.24, 0.12))
-                color = np.asarray(GRAPE_COLORS[kind], np.float32)
+                color = palette[kind]
                 for du, dv in (offsets * r) @ rot.T:
                     jitter = 1.0 + rng.uniform(-0.06, 0.06)
                     fill_disc(canvas, u + du, v + dv, r, color * jitter)

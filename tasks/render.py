@@ -59,6 +59,17 @@ def fill_disc(canvas: np.ndarray, u: float, v: float, r: float, color) -> None:
     patch[mask] = (np.asarray(color, np.float32) * shade)[mask]
 
 
+def pull_colors(colors, contrast: float) -> tuple[np.ndarray, ...]:
+    """The palette ``colors`` with each colour moved toward the palette's mean: at
+    ``contrast`` 1.0 the colours themselves, at 0.5 half-way to the mean (objects of
+    different kinds then look more alike, a harder task)."""
+    pal = np.asarray(colors, np.float32)
+    if contrast != 1.0:
+        mean = pal.mean(axis=0)
+        pal = mean + np.float32(contrast) * (pal - mean)
+    return tuple(pal)
+
+
 @dataclass(frozen=True)
 class Lighting:
     """Task-irrelevant lighting: overall brightness, a colour tint and a directional ramp."""

@@ -13,7 +13,7 @@ from itertools import permutations, product
 import numpy as np
 
 from tasks.base import Action, State, Task
-from tasks.render import Lighting, check_size, fill_rect, finish, new_canvas
+from tasks.render import Lighting, check_size, fill_rect, finish, new_canvas, pull_colors
 
 COLUMNS = ROWS = 3
 N_BOXES = 4
@@ -103,6 +103,7 @@ class BoxStacking(Task):
         canvas = new_canvas(size, (0.55, 0.62, 0.70), (0.42, 0.46, 0.52))
         fill_rect(canvas, 0.0, FLOOR_V, 1.0, 1.0, (0.35, 0.33, 0.30))
         light = Lighting.sample(rng, self.lighting)
+        palette = pull_colors(BOX_COLORS, self.contrast)
         for c in range(COLUMNS):
             for r in range(ROWS):
                 box = state[c * ROWS + r]
@@ -111,7 +112,7 @@ class BoxStacking(Task):
                 du = rng.uniform(-POSITION_NOISE, POSITION_NOISE) * CELL
                 u, v = self.cell_center(c, r)
                 u += du
-                color = np.asarray(BOX_COLORS[box], np.float32)
+                color = palette[box]
 
                 def paint(h: int, w: int, box=box, color=color) -> np.ndarray:
                     tex = 1.0 + PATTERN_CONTRAST * _pattern(box, h, w)[..., None]

@@ -265,8 +265,9 @@ def test_build_then_evaluate_the_trained_member(capsys, models, data, tmp_path):
         ),
         (["--tuples", "10", "--seed", "-1"], "seed must be a non-negative integer, got -1"),
         (["--tuples", "10", "--lighting", "-2"], "lighting must be in [0, 4.0], got -2.0"),
+        (["--tuples", "10", "--contrast", "0"], "contrast must be in (0, 1], got 0.0"),
     ],
-    ids=["tuples=0", "holdout=1", "fraction=2", "seed=-1", "lighting=-2"],
+    ids=["tuples=0", "holdout=1", "fraction=2", "seed=-1", "lighting=-2", "contrast=0"],
 )
 def test_data_with_bad_values(capsys, tmp_path, argv, shown):
     err = fails(capsys, "data", "--task", "stacking", "--out", tmp_path / "D", "--size", 16, *argv)
@@ -274,13 +275,13 @@ def test_data_with_bad_values(capsys, tmp_path, argv, shown):
     assert not (tmp_path / "D").exists()
 
 
-def test_data_with_wider_lighting_records_it(capsys, tmp_path):
+def test_data_with_wider_lighting_and_less_contrast_records_them(capsys, tmp_path):
     argv = ["data", "--task", "harvesting", "--out", tmp_path / "D", "--size", 16]
-    assert (
-        main([str(a) for a in [*argv, "--tuples", "6", "--holdout", "4", "--lighting", "1.5"]]) == 0
-    )
-    assert json.loads(capsys.readouterr().out)["render"] == {"lighting": 1.5}
-    assert D.load(tmp_path / "D").task.lighting == 1.5
+    argv += ["--tuples", "6", "--holdout", "4", "--lighting", "1.5", "--contrast", "0.8"]
+    assert main([str(a) for a in argv]) == 0
+    assert json.loads(capsys.readouterr().out)["render"] == {"lighting": 1.5, "contrast": 0.8}
+    task = D.load(tmp_path / "D").task
+    assert (task.lighting, task.contrast) == (1.5, 0.8)
 
 
 def test_train_with_a_missing_data_dir(capsys, tmp_path):

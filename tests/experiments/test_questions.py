@@ -73,9 +73,13 @@ def test_bad_arguments_are_named():
         Q.run("q1", "stacking", members=2)
 
 
-def test_a_cached_dataset_with_other_lighting_is_refused(ran):
+@pytest.mark.parametrize(
+    "setting, shown",
+    [({"lighting": 1.5}, "lighting 1.0, not 1.5"), ({"contrast": 0.8}, "contrast 1.0, not 0.8")],
+)
+def test_a_cached_dataset_with_other_render_settings_is_refused(ran, setting, shown):
     runs, out, _ = ran
-    with pytest.raises(ConfigError, match="lighting 1.0, not 1.5"):
+    with pytest.raises(ConfigError, match=shown):
         Q.run(
             "q1",
             "stacking",
@@ -84,5 +88,5 @@ def test_a_cached_dataset_with_other_lighting_is_refused(ran):
             members=3,
             pairs=15,
             progress=False,
-            scale={**TINY, "lighting": 1.5},
+            scale={**TINY, **setting},
         )

@@ -146,8 +146,8 @@ def test_foreign_manifest_is_refused(tmp_path):
 
 def test_lighting_is_recorded_and_the_loaded_task_renders_with_it(tmp_path):
     base, hard = small(seed=8), small(seed=8, lighting=2.0)
-    assert base.manifest["render"] == {"lighting": base.task.lighting}
-    assert hard.manifest["render"] == {"lighting": 2.0}
+    assert base.manifest["render"] == {"lighting": base.task.lighting, "contrast": 1.0}
+    assert hard.manifest["render"] == {"lighting": 2.0, "contrast": 1.0}
     assert not np.array_equal(base.observations, hard.observations)
     back = D.load(D.save(hard, tmp_path / "d"))
     assert back.task.lighting == 2.0
@@ -158,15 +158,37 @@ def test_lighting_is_recorded_and_the_loaded_task_renders_with_it(tmp_path):
     )
 
 
-def test_a_dataset_without_render_settings_loads_as_the_old_default(tmp_path):
+@pytest.mark.parametrize("task", ALL)
+def test_contrast_is_recorded_and_the_loaded_task_renders_with_it(tmp_path, task):
+    base, hard = small(task, seed=8), small(task, seed=8, contrast=0.5)
+    assert hard.manifest["render"] == {"lighting": 1.0, "contrast": 0.5}
+    assert not np.array_equal(base.observations, hard.observations)
+    back = D.load(D.save(hard, tmp_path / "d"))
+    assert back.task.contrast == 0.5
+    assert np.array_equal(
+        back.task.render(back.task.states[3], np.random.default_rng(0)),
+        hard.task.render(hard.task.states[3], np.random.default_rng(0)),
+    )
+
+
+@pytest.mark.parametrize("render", [None, {"lighting": 1.3}])
+def test_a_dataset_without_render_settings_loads_as_the_old_default(tmp_path, render):
+    """Manifests from before the render settings (or before contrast) still load."""
     path = D.save(small(seed=8), tmp_path / "d")
     manifest = json.loads((path / "manifest.json").read_text())
-    del manifest["render"]
+    if render is None:
+        del manifest["render"]
+    else:
+        manifest["render"] = render
     (path / "manifest.json").write_text(json.dumps(manifest))
-    assert D.load(path).task.lighting == 1.0
+    task = D.load(path).task
+    assert task.lighting == (render or {}).get("lighting", 1.0) and task.contrast == 1.0
 
 
-@pytest.mark.parametrize("render", [{"lighting": -1.0}, {"fog": 1}, [1.0], {"lighting": "x"}])
+@pytest.mark.parametrize(
+    "render",
+    [{"lighting": -1.0}, {"fog": 1}, [1.0], {"lighting": "x"}, {"lighting": 1.0, "contrast": 0}],
+)
 def test_bad_render_settings_are_a_dataset_error(tmp_path, render):
     path = D.save(small(seed=8), tmp_path / "d")
     manifest = json.loads((path / "manifest.json").read_text())
@@ -180,6 +202,25 @@ def test_bad_render_settings_are_a_dataset_error(tmp_path, render):
 def test_bad_lighting_names_the_value(lighting):
     with pytest.raises(ConfigError, match="lighting"):
         small(seed=1, lighting=lighting)
+
+
+@pytest.mark.parametrize("contrast", [0.0, -0.5, 1.5, float("nan"), True, "low"])
+def test_bad_contrast_names_the_value(contrast):
+    with pytest.raises(ConfigError, match=f"contrast.*{contrast!r}"):
+        small(seed=1, contrast=contrast)
+
+
+def test_full_contrast_keeps_the_palette_exactly():
+    """contrast 1.0 renders with the palette's own float32 colours, so datasets made before
+    the setting existed are reproduced bit for bit; lower contrast pulls toward the mean."""
+    from tasks import harvesting, stacking
+    from tasks.render import pull_colors
+
+    for pal in (stacking.BOX_COLORS, tuple(harvesting.GRAPE_COLORS.values())):
+        want = np.asarray(pal, np.float32)
+        assert np.array_equal(np.stack(pull_colors(pal, 1.0)), want)
+        half = np.stack(pull_colors(pal, 0.5))
+        assert np.allclose(half, (want + want.mean(axis=0)) / 2)
 
 
 @pytest.mark.parametrize("manifest", ["no-fingerprint", "not-an-object"])
