@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
-# Reproduces the harder-task variants in results/lighting-*/ (from the repository root,
-# after `make venv`): the same experiments as run_experiments.sh with a wider random
-# lighting range, where members start to return wrong plans. Resumable like the main run
-# (each variant caches its data and members under its own runs/ folder). About 25-30
-# minutes of training per variant on 2 cores, then a few minutes per experiment.
+# Reproduces the harder-task variants in results/lighting-*/ and results/contrast-*/
+# (from the repository root, after `make venv`): the same experiments as
+# run_experiments.sh with a wider random lighting range or grape colours closer together,
+# where members start to return wrong plans. Resumable like the main run (each variant
+# caches its data and members under its own runs/ folder). About 25-30 minutes of
+# training per variant on 2 cores, then a few minutes per experiment.
 set -euo pipefail
 bin=.venv/bin/enslsr
 for q in q1 q2 q3; do
@@ -13,4 +14,6 @@ for q in q1 q2 q3; do
         --runs runs/lighting-1.6-steps-3000 --out results/lighting-1.6-steps-3000
     $bin experiment $q --task harvesting --lighting 1.3 --steps 3000 \
         --runs runs/lighting-1.3-steps-3000 --out results/lighting-1.3-steps-3000
+    $bin experiment $q --task harvesting --contrast 0.78 \
+        --runs runs/contrast-0.78 --out results/contrast-0.78
 done
