@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -17,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from enslsr.errors import ArtifactError
 from experiments.evaluate import evaluate_ensemble, evaluate_single, sample_pairs
 from tasks import dataset as D
 from worker.slsr import SLSR, build_slsr
@@ -65,8 +67,8 @@ def run(
     slsrs = []
     for m in range(members):
         print(f"[demo] mapping module {m + 1}/{members} (cached after the first run)", flush=True)
-        mapping = train_member(ds, models / f"member-{m:02d}", member=m, seed=seed, cfg=cfg)
         path = models / "slsr" / f"m{m:02d}-c{cmax}.slsr"
+        mapping = _cached_member(ds, models / f"member-{m:02d}", path, m, seed, cfg)
         if path.is_file():
             slsr = SLSR.load(path, dataset_fingerprint=ds.fingerprint)
         else:
@@ -102,6 +104,19 @@ def run(
         )
     summary["wall_s"] = round(time.perf_counter() - t0, 1)
     return summary
+
+
+def _cached_member(ds, folder: Path, slsr_path: Path, m: int, seed: int, cfg: TrainConfig):
+    """The demo's member ``m``, trained or taken from its cache. A cache the current settings
+    do not match (left by an older version of the demo, or damaged) is the demo's own to
+    redo: it and the S-LSR built from it are deleted and the member trained again."""
+    try:
+        return train_member(ds, folder, member=m, seed=seed, cfg=cfg)
+    except ArtifactError as e:
+        print(f"[demo] {e}: training member {m} again", flush=True)
+        shutil.rmtree(folder)
+        slsr_path.unlink(missing_ok=True)
+        return train_member(ds, folder, member=m, seed=seed, cfg=cfg)
 
 
 def _far_pair(ds, query: np.ndarray) -> tuple[int, int]:

@@ -1,0 +1,23 @@
+"""``make demo``'s cache: reused when it matches, redone (not an error) when it does not."""
+
+from __future__ import annotations
+
+from experiments import demo
+from worker import artifact
+
+KW = {"tuples": 20, "members": 1, "pairs": 5, "distributed": False}
+
+
+def test_the_demo_reuses_its_cache_and_redoes_a_stale_member(tmp_path):
+    demo.run(tmp_path, steps=2, **KW)
+    mapping = tmp_path / "models" / "member-00" / "mapping.pt"
+    slsr = tmp_path / "models" / "slsr" / "m00-c20.slsr"
+    first = (mapping.stat().st_mtime_ns, slsr.stat().st_mtime_ns)
+    demo.run(tmp_path, steps=2, **KW)  # same settings: nothing is trained or built again
+    assert (mapping.stat().st_mtime_ns, slsr.stat().st_mtime_ns) == first
+    # Other settings (as after an update of the demo's defaults): the member is trained
+    # again and its S-LSR rebuilt, where train_member alone refuses the stale folder.
+    assert (tmp_path / "plan.png").is_file()
+    demo.run(tmp_path, steps=3, **KW)
+    assert artifact.read(mapping, "mapping")["manifest"]["config"]["steps"] == 3
+    assert slsr.stat().st_mtime_ns != first[1]
