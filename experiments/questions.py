@@ -62,8 +62,7 @@ def prepare(task: str, runs: Path, members: int, seed: int, progress: bool = Tru
     data = runs / task / "data"
     if (data / "manifest.json").is_file():
         ds = D.load(data)
-        for name in ("lighting", "contrast"):
-            made = getattr(ds.task, name)
+        for name, made in ds.task.render_params.items():
             if sc[name] is not None and made != sc[name]:
                 raise ConfigError(
                     f"{data} was rendered with {name} {made}, not {sc[name]}; "

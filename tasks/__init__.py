@@ -20,18 +20,18 @@ def get_task(name: str, lighting: float | None = None, contrast: float | None = 
         task = TASKS[name]()
     except KeyError:
         raise ConfigError(f"unknown task {name!r}; choose one of {sorted(TASKS)}") from None
-    if lighting is not None:
-        if isinstance(lighting, bool) or not isinstance(lighting, (int, float)):
-            raise ConfigError(f"lighting must be a number, got {lighting!r}")
-        if not 0.0 <= lighting <= MAX_LIGHTING:
-            raise ConfigError(f"lighting must be in [0, {MAX_LIGHTING}], got {lighting!r}")
-        task.lighting = float(lighting)
-    if contrast is not None:
-        if isinstance(contrast, bool) or not isinstance(contrast, (int, float)):
-            raise ConfigError(f"contrast must be a number, got {contrast!r}")
-        if not 0.0 < contrast <= 1.0:
-            raise ConfigError(f"contrast must be in (0, 1], got {contrast!r}")
-        task.contrast = float(contrast)
+    settings = (
+        ("lighting", lighting, lambda v: 0.0 <= v <= MAX_LIGHTING, f"[0, {MAX_LIGHTING}]"),
+        ("contrast", contrast, lambda v: 0.0 < v <= 1.0, "(0, 1]"),
+    )
+    for key, value, ok, interval in settings:
+        if value is None:
+            continue
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{key} must be a number, got {value!r}")
+        if not ok(value):
+            raise ConfigError(f"{key} must be in {interval}, got {value!r}")
+        setattr(task, key, float(value))
     return task
 
 
