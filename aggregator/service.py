@@ -387,7 +387,9 @@ class Aggregator:
 
 def serve(cfg: AggregatorConfig, stop: wire.StopSignal) -> int:
     """Run the aggregator until ``stop`` is set."""
+    from enslsr.threads import single_thread_blas
 
+    single_thread_blas()  # selection runs on many query threads; spinning BLAS threads steal CPU
     zcfg = wire.zenoh_config(
         "client", connect=cfg.connect, config_file=cfg.config_file, lease_ms=cfg.lease_ms
     )

@@ -87,9 +87,11 @@ def run_bench(
     from aggregator.ensemble import plan_ensemble
     from client.api import Client
     from enslsr.cli_runtime import free_port, spawn, stop_process, wait_port
+    from enslsr.threads import single_thread_blas
     from worker.slsr import SLSR
 
     torch.set_num_threads(1)  # as each worker; tiny models gain nothing from more
+    single_thread_blas()  # as the aggregator, so the baseline's BLAS does not spin either
     load_before = os.getloadavg()[0]  # other jobs on the machine, before ours start
     folder = Path(models) if models else ensure_ensemble(members, progress=progress)
     paths = sorted(folder.glob("*.slsr"))[:members]

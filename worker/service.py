@@ -183,9 +183,11 @@ def serve(cfg: WorkerConfig, stop: wire.StopSignal, ready: threading.Event | Non
     """Load the S-LSRs, join the ensemble, serve until ``stop`` is set."""
     import torch
 
+    from enslsr.threads import single_thread_blas
     from worker.slsr import SLSR
 
     torch.set_num_threads(cfg.threads)
+    single_thread_blas()  # idle BLAS threads would spin on the cores the other members need
     slsrs = [SLSR.load(p) for p in cfg.slsr]
     names = [cfg.member_id or s.name for s in slsrs]
     if len(set(names)) != len(names):
