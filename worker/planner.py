@@ -10,11 +10,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import networkx as nx
 import numpy as np
 
 from enslsr.errors import ConfigError, InputError
-from worker.roadmap import Roadmap, reverse_action
+from worker.roadmap import UNREACHABLE, Roadmap
 
 
 @dataclass(frozen=True)
@@ -42,21 +41,20 @@ def nearest_node(roadmap: Roadmap, z: np.ndarray) -> int:
     z = _check_z(roadmap, z, "z")
     if len(roadmap.centroids) == 0:
         raise ValueError("the roadmap has no nodes")
-    return int(np.argmin(np.abs(roadmap.centroids.astype(np.float64) - z).sum(axis=1)))
+    return int(np.argmin(np.abs(roadmap.centroids64() - z).sum(axis=1)))
 
 
-def _shortest_paths(g: nx.Graph, start: int, goal: int, cap: int) -> list[list[int]]:
+def _shortest_paths(roadmap: Roadmap, start: int, goal: int, cap: int) -> list[list[int]]:
     """Up to ``cap`` shortest paths start -> goal, in lexicographic order of node ids."""
     if start == goal:
         return [[start]]
-    back = g.reverse(copy=False) if g.is_directed() else g
-    dist = nx.single_source_shortest_path_length(back, goal)  # hops to the goal
-    if start not in dist:
+    dist = roadmap.hops_to(goal)  # hops from each node to the goal
+    if dist[start] == UNREACHABLE:
         return []
-    succ = g.successors if g.is_directed() else g.neighbors
 
     def steps(u: int):  # neighbours one hop closer to the goal, in id order
-        return iter(sorted(v for v in succ(u) if dist.get(v) == dist[u] - 1))
+        nb = roadmap.successors(u)
+        return iter(nb[dist[nb] == dist[u] - 1].tolist())
 
     paths: list[list[int]] = []
     path, stack = [start], [steps(start)]
@@ -90,14 +88,11 @@ def plan_paths(
 
 def plan_between_nodes(roadmap: Roadmap, start: int, goal: int, *, max_plans: int) -> list[Plan]:
     """All shortest plans from node ``start`` to node ``goal`` (at most max_plans)."""
-    g = roadmap.graph()
     plans = []
-    for path in _shortest_paths(g, start, goal, max_plans):
+    for path in _shortest_paths(roadmap, start, goal, max_plans):
         acts = np.zeros((len(path) - 1, 4), dtype=np.float32)
         for i, (u, v) in enumerate(zip(path, path[1:], strict=False)):
-            data = g.edges[u, v]
-            act = np.asarray(data["action"], dtype=np.float32)
-            acts[i] = act if g.is_directed() or data["src"] == u else reverse_action(act)
+            acts[i] = roadmap.step_action(u, v)
         plans.append(
             Plan(
                 nodes=tuple(int(p) for p in path),

@@ -14,14 +14,16 @@ from dataclasses import dataclass, field
 import networkx as nx
 import numpy as np
 from scipy.cluster.hierarchy import fcluster, linkage
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
+from scipy.sparse import coo_matrix, csr_matrix
+from scipy.sparse.csgraph import connected_components, shortest_path
 
 from enslsr.errors import ConfigError
 
 _FLIP = (0, 2, 1, 3)  # edge mask seen from the other end: bit0 X->Y, bit1 Y->X
 _W_DIRECTED = (0, 1, 1, 2)  # number of directed edges a mask stands for
 _W_UNDIRECTED = (0, 1, 1, 1)
+UNREACHABLE = np.iinfo(np.uint16).max  # hops_to of a node with no path to the goal
+HOP_TABLE_MAX_NODES = 8192  # 128 MiB of uint16; larger roadmaps search once per goal
 
 
 @dataclass(frozen=True)
@@ -60,6 +62,10 @@ class Roadmap:
     edge_actions: np.ndarray
     edge_counts: np.ndarray
     _graph: nx.Graph | None = field(default=None, init=False, repr=False, compare=False)
+    _hops: tuple | None = field(default=None, init=False, repr=False, compare=False)
+    _hop_table: np.ndarray | None = field(default=None, init=False, repr=False, compare=False)
+    _steps: dict | None = field(default=None, init=False, repr=False, compare=False)
+    _c64: np.ndarray | None = field(default=None, init=False, repr=False, compare=False)
 
     def graph(self) -> nx.Graph | nx.DiGraph:
         """The roadmap as a networkx graph (cached); undirected edges carry their 'src'."""
@@ -71,6 +77,60 @@ class Roadmap:
                 g.add_edge(u, v, action=act, src=u, count=int(cnt))
             self._graph = g
         return self._graph
+
+    def _adjacency(self) -> tuple[csr_matrix, csr_matrix]:
+        """(successors, predecessors) as CSR matrices with ascending column ids (cached)."""
+        if self._hops is None:
+            n = len(self.centroids)
+            e = np.asarray(self.edges, dtype=np.int64).reshape(-1, 2)
+            if not self.directed:
+                e = np.concatenate([e, e[:, ::-1]])
+            ones = np.ones(len(e), dtype=np.int8)
+            fwd = csr_matrix((ones, (e[:, 0], e[:, 1])), shape=(n, n))
+            fwd.sum_duplicates()  # also sorts each row's column ids
+            back = fwd.T.tocsr()
+            back.sort_indices()
+            self._hops = (fwd, back)
+        return self._hops
+
+    def centroids64(self) -> np.ndarray:
+        """The centroids as float64 (cached), for exact nearest-node distances."""
+        if self._c64 is None:
+            self._c64 = np.asarray(self.centroids, dtype=np.float64)
+        return self._c64
+
+    def step_action(self, u: int, v: int) -> np.ndarray:
+        """The action (float32, 4) that takes node ``u`` to node ``v`` along their edge;
+        an undirected edge walked from its other end gives the reversed action."""
+        if self._steps is None:
+            steps: dict = {}
+            acts = np.asarray(self.edge_actions, dtype=np.float32).reshape(-1, 4)
+            for (a, b), act in zip(np.asarray(self.edges).reshape(-1, 2).tolist(), acts):
+                if not self.directed:  # a later duplicate wins, as in graph()
+                    steps[b, a] = reverse_action(act)
+                steps[a, b] = act
+            self._steps = steps
+        return self._steps[u, v]
+
+    def successors(self, u: int) -> np.ndarray:
+        """Ids of the nodes one edge away from ``u`` (either way if undirected), ascending."""
+        fwd = self._adjacency()[0]
+        return fwd.indices[fwd.indptr[u] : fwd.indptr[u + 1]]
+
+    def hops_to(self, goal: int) -> np.ndarray:
+        """Edges on a shortest path from every node to ``goal``; UNREACHABLE where none.
+
+        Breadth-first searches in scipy's C code over the reversed edges: from every node
+        at once on first use (a uint16 table, 2.2 MB at 1059 nodes, in 0.1 s), or per goal
+        above ``HOP_TABLE_MAX_NODES`` nodes."""
+        back = self._adjacency()[1]
+        if len(self.centroids) > HOP_TABLE_MAX_NODES:
+            d = shortest_path(back, directed=True, unweighted=True, indices=int(goal))
+            return np.where(np.isfinite(d), d, UNREACHABLE).astype(np.int64)
+        if self._hop_table is None:
+            d = shortest_path(back, directed=True, unweighted=True)  # row g: hops to g
+            self._hop_table = np.where(np.isfinite(d), d, UNREACHABLE).astype(np.uint16)
+        return self._hop_table[int(goal)].astype(np.int64)
 
     def n_components(self) -> int:
         """Number of weakly connected components of the roadmap graph."""

@@ -133,3 +133,21 @@ def test_matches_networkx_all_shortest_paths(seed, n, directed, cap):
             e = edges.index((u, v)) if (u, v) in edges else edges.index((v, u))
             fwd = rm.edge_actions[e]
             np.testing.assert_allclose(act, fwd if edges[e] == (u, v) else reverse_action(fwd))
+
+
+@pytest.mark.parametrize("table", [True, False], ids=["hop-table", "search-per-goal"])
+def test_hops_to_matches_networkx_with_and_without_the_table(monkeypatch, table):
+    import worker.roadmap as R
+
+    if not table:  # as a roadmap over HOP_TABLE_MAX_NODES nodes does
+        monkeypatch.setattr(R, "HOP_TABLE_MAX_NODES", 0)
+    for seed in range(25):
+        directed = bool(seed % 2)
+        g = nx.gnp_random_graph(12, 0.2, seed=seed, directed=directed)
+        rm = toy(sorted(g.edges()), 12, directed=directed)
+        back = rm.graph().reverse() if directed else rm.graph()
+        for goal in range(12):
+            want = nx.single_source_shortest_path_length(back, goal)
+            got = rm.hops_to(goal)
+            assert {v: int(h) for v, h in enumerate(got) if h != R.UNREACHABLE} == want
+        assert (rm._hop_table is not None) == table
