@@ -16,7 +16,7 @@ from __future__ import annotations
 import json
 import math
 import re
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 import msgpack
@@ -143,17 +143,21 @@ def key_chunk(key: str, index: int) -> str:
 # ---------------------------------------------------------------------------- arrays
 
 
+_LITTLE = {np.dtype(n).newbyteorder("<"): n for n in DTYPES}
+
+
 def pack_array(a: np.ndarray) -> dict:
     """``{dtype, shape, data}`` with C-order little-endian bytes."""
     a = np.asarray(a)
-    name = a.dtype.name
-    if name not in DTYPES:
-        raise WireError(Code.BAD_MESSAGE, f"dtype {name} cannot travel; use one of {DTYPES}")
-    return {
-        "dtype": name,
-        "shape": list(a.shape),
-        "data": np.ascontiguousarray(a, dtype=a.dtype.newbyteorder("<")).tobytes(),
-    }
+    name = _LITTLE.get(a.dtype)  # a dict lookup: dtype.name is slow, and replies hold many arrays
+    if name is not None:
+        data = a.tobytes()  # C order, already little-endian
+    else:
+        name = a.dtype.name
+        if name not in DTYPES:
+            raise WireError(Code.BAD_MESSAGE, f"dtype {name} cannot travel; use one of {DTYPES}")
+        data = np.ascontiguousarray(a, dtype=a.dtype.newbyteorder("<")).tobytes()
+    return {"dtype": name, "shape": list(a.shape), "data": data}
 
 
 def unpack_array(m: Any, what: str = "array") -> np.ndarray:
@@ -328,8 +332,8 @@ class MemberInfo:
 
     KIND = "member_info"
 
-    def to_map(self) -> dict:
-        return asdict(self)
+    def to_map(self) -> dict:  # flat fields only: a plain copy (asdict's deep copy is slow)
+        return {f.name: getattr(self, f.name) for f in fields(self)}
 
     @classmethod
     def from_map(cls, m: Any) -> MemberInfo:
