@@ -360,6 +360,7 @@ def _cmd_bench_serve(args) -> int:
         queries=args.queries,
         models=args.models,
         concurrency=tuple(args.concurrency),
+        cmax=args.cmax,
         progress=not args.json,
     )
     print(json.dumps(res) if args.json else "\n".join(f"{k:>24}: {v}" for k, v in res.items()))
@@ -433,5 +434,6 @@ def register(sub, bench_sub) -> None:
     bs.add_argument("--queries", type=int, default=200, help="queries per concurrency level")
     bs.add_argument("--concurrency", type=int, nargs="+", default=[1, 4])
     bs.add_argument("--models", default=None, help="folder of *.slsr (default: a cached one)")
+    bs.add_argument("--cmax", type=int, default=20, help="use the folder's *-cN.slsr members")
     bs.add_argument("--json", action="store_true")
     bs.set_defaults(fn=_cmd_bench_serve)

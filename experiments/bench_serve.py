@@ -5,9 +5,14 @@ alternate query by query, so background load on the machine hits both alike; the
 ``ratio_p50`` = distributed p50 / in-process p50. Then the distributed ensemble runs at
 each further concurrency for throughput. Worker memory is each worker process's RSS.
 Plans travel without images on both sides (the in-process ensemble decodes nothing), so
-both do the same work. The ensemble is trained once (tiny dataset, real architecture, few
-epochs: planning cost depends on the architecture, not on how well it was trained) and
-cached under ``runs/bench-serve``.
+both do the same work. The default ensemble is trained once (the real architecture on a
+small stacking dataset, 3 epochs) and cached under ``runs/bench-serve``; its roadmaps are
+smaller than those of the experiments' members (about 230 nodes against 1060), so a plan
+is cheaper. ``--models runs/stacking/ens/slsr`` measures the experiments' own members.
+
+Before anything starts, a busy loop probes the machine for pauses (time the process was
+not running although it wanted to): on a shared virtual machine those pauses, not the
+system, make most of the tail, and the in-process figures show them too.
 """
 
 from __future__ import annotations
@@ -21,6 +26,8 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
+
+from enslsr.errors import ConfigError
 
 CACHE = Path("runs/bench-serve")
 
@@ -79,6 +86,7 @@ def run_bench(
     concurrency: tuple[int, ...] = (1, 4),
     warmup: int = 20,
     seed: int = 0,
+    cmax: int = 20,
     progress: bool = True,
 ) -> dict:
     """Latency and throughput of the distributed ensemble, with the in-process baseline."""
@@ -94,9 +102,12 @@ def run_bench(
     single_thread_blas()  # as the aggregator, so the baseline's BLAS does not spin either
     load_before = os.getloadavg()[0]  # other jobs on the machine, before ours start
     folder = Path(models) if models else ensure_ensemble(members, progress=progress)
-    paths = sorted(folder.glob("*.slsr"))[:members]
+    pauses = machine_pauses()
+    paths = sorted(folder.glob(f"*-c{cmax}.slsr"))[:members]
     if len(paths) < members:
-        raise FileNotFoundError(f"{folder} holds {len(paths)} S-LSRs, not {members}")
+        raise ConfigError(
+            f"{folder} holds {len(paths)} S-LSRs at c_max {cmax} (*-c{cmax}.slsr), not {members}"
+        )
     ds = _dataset_of(folder if models else folder.parent)
     rng = np.random.default_rng(seed)
     idx = rng.integers(0, len(ds.holdout), size=(warmup + queries, 2))
@@ -135,12 +146,30 @@ def run_bench(
                 "loadavg_1m_before": round(load_before, 2),
                 "loadavg_1m_after": round(os.getloadavg()[0], 2),
                 "images": False,
+                "cmax": cmax,
+                **pauses,
             }
         )
         return res
     finally:
         for rec in reversed(procs):
             stop_process(rec)
+
+
+def machine_pauses(seconds: float = 3.0, over_ms: float = 2.0) -> dict:
+    """Pauses a busy loop sees on this otherwise idle machine: how often per second one
+    lasts over ``over_ms``, the longest, and the loop's time lost to them."""
+    gaps: list[float] = []
+    last = t0 = time.perf_counter()
+    while (now := time.perf_counter()) - t0 < seconds:
+        if now - last > over_ms / 1e3:
+            gaps.append((now - last) * 1e3)
+        last = now
+    return {
+        "machine_pauses_per_s": round(len(gaps) / seconds, 2),
+        "machine_pause_max_ms": round(max(gaps, default=0.0), 2),
+        "machine_paused_fraction": round(sum(gaps) / 1e3 / seconds, 4),
+    }
 
 
 def client_members(client) -> list:
@@ -190,6 +219,8 @@ def _measure(client, slsrs, qs, warmup, concurrency, plan_ensemble, progress, pi
         "inprocess_p50_ms": _pct(local, 50),
         "inprocess_p99_ms": _pct(local, 99),
         "ratio_p50": round(_pct(dist, 50) / _pct(local, 50), 3),
+        "distributed_p99_over_p50": round(_pct(dist, 99) / _pct(dist, 50), 2),
+        "inprocess_p99_over_p50": round(_pct(local, 99) / _pct(local, 50), 2),
         "identical_selections": f"{same}/{len(dist)}",
     }
     names_ = ("aggregator_total", "aggregator_fanout", "member_plan_max", "member_queue_max")

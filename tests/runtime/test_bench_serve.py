@@ -17,6 +17,9 @@ KEYS = {
     "c2_p50_ms",
     "member_plan_cpu_hot_ms",
     "member_plan_cpu_after_idle_ms",
+    "machine_pauses_per_s",
+    "machine_pause_max_ms",
+    "distributed_p99_over_p50",
 }
 
 
@@ -28,3 +31,10 @@ def test_bench_serve_prints_its_keys(ensemble, capsys):
     assert KEYS <= set(res), sorted(KEYS - set(res))
     assert res["identical_selections"] == "6/6" and res["members"] == 2
     assert res["member_plan_cpu_hot_ms"] > 0 and res["member_plan_cpu_after_idle_ms"] > 0
+
+
+def test_bench_serve_takes_the_members_at_one_cmax(ensemble, capsys):
+    _, folder = ensemble
+    argv = ["bench", "serve", "--members", "2", "--queries", "2", "--concurrency", "1"]
+    assert cli_main([*argv, "--models", str(folder), "--cmax", "7", "--json"]) == 2
+    assert "0 S-LSRs at c_max 7 (*-c7.slsr), not 2" in capsys.readouterr().err
