@@ -18,6 +18,7 @@ KEYS = {
     "member_plan_cpu_hot_ms",
     "member_plan_cpu_after_idle_ms",
     "machine_pauses_per_s",
+    "python_loop_cpu_after_idle_ms",
     "machine_pause_max_ms",
     "distributed_p99_over_p50",
 }
