@@ -16,6 +16,7 @@ import numpy as np
 from scipy.cluster.hierarchy import fcluster, linkage
 from scipy.sparse import coo_matrix, csr_matrix
 from scipy.sparse.csgraph import connected_components, shortest_path
+from scipy.spatial.distance import pdist
 
 from enslsr.errors import ConfigError
 
@@ -275,8 +276,12 @@ def cut_graph(
 
 
 def compute_linkage(latents: np.ndarray, metric: str = "cityblock") -> np.ndarray:
-    """Average-linkage tree of the latent codes (the expensive part, done once)."""
-    return linkage(np.asarray(latents, dtype=np.float64), method="average", metric=metric)
+    """Average-linkage tree of the latent codes (the expensive part, done once).
+
+    The condensed distances go in, not the codes: given a square code matrix that happens
+    to be symmetric with a zero diagonal, linkage would warn that it looks like a distance
+    matrix (it still treats it as codes; pdist is what it would compute)."""
+    return linkage(pdist(np.asarray(latents, dtype=np.float64), metric=metric), method="average")
 
 
 def cut_thresholds(z: np.ndarray) -> np.ndarray:

@@ -320,3 +320,20 @@ def test_from_arrays_refuses_malformed(field, value):
         d[field] = value
     with pytest.raises(ValueError, match=field):
         Roadmap.from_arrays(d)
+
+
+def test_square_symmetric_codes_are_clustered_as_codes_without_a_warning():
+    import warnings
+
+    from scipy.cluster.hierarchy import linkage
+
+    from worker.roadmap import compute_linkage
+
+    codes = np.array([[0.0, 1.0, 2.0], [1.0, 0.0, 3.0], [2.0, 3.0, 0.0]])  # looks like a D
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        z = compute_linkage(codes)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        want = linkage(codes, method="average", metric="cityblock")  # scipy warns here
+    np.testing.assert_array_equal(z, want)
