@@ -63,7 +63,7 @@ class Roadmap:
     edge_actions: np.ndarray
     edge_counts: np.ndarray
     _graph: nx.Graph | None = field(default=None, init=False, repr=False, compare=False)
-    _hops: tuple | None = field(default=None, init=False, repr=False, compare=False)
+    _adj: tuple | None = field(default=None, init=False, repr=False, compare=False)
     _hop_table: np.ndarray | None = field(default=None, init=False, repr=False, compare=False)
     _steps: dict | None = field(default=None, init=False, repr=False, compare=False)
     _c64: np.ndarray | None = field(default=None, init=False, repr=False, compare=False)
@@ -81,18 +81,18 @@ class Roadmap:
 
     def _adjacency(self) -> tuple[csr_matrix, csr_matrix]:
         """(successors, predecessors) as CSR matrices with ascending column ids (cached)."""
-        if self._hops is None:
+        if self._adj is None:
             n = len(self.centroids)
             e = np.asarray(self.edges, dtype=np.int64).reshape(-1, 2)
             if not self.directed:
                 e = np.concatenate([e, e[:, ::-1]])
-            ones = np.ones(len(e), dtype=np.int8)
+            ones = np.ones(len(e), dtype=bool)
             fwd = csr_matrix((ones, (e[:, 0], e[:, 1])), shape=(n, n))
             fwd.sum_duplicates()  # also sorts each row's column ids
             back = fwd.T.tocsr()
             back.sort_indices()
-            self._hops = (fwd, back)
-        return self._hops
+            self._adj = (fwd, back)
+        return self._adj
 
     def centroids64(self) -> np.ndarray:
         """The centroids as float64 (cached), for exact nearest-node distances."""
