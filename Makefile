@@ -22,9 +22,15 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(BIN)/python -m pytest
 
+# The layer check runs on the package as pip installs it (the folders become enslsr.*),
+# so it also proves that the installed layout imports.
+LAYERS := build/layers
 lint: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
+	rm -rf $(LAYERS) && $(BIN)/python -m pip install --quiet --disable-pip-version-check \
+		--no-deps --no-build-isolation --target $(LAYERS) . >/dev/null
+	cd build && PYTHONPATH=layers ../$(BIN)/lint-imports ../.importlinter --no-cache
 
 bench: $(STAMP)
 	$(BIN)/enslsr bench roadmap --json

@@ -7,36 +7,35 @@ distributed system selects exactly what the experiments measure.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
 
 import numpy as np
 
-from aggregator.selection import naive, select
-
-METHODS = ("ensemble", "naive")
-
-
-@dataclass(frozen=True)
-class Chosen:
-    """One selected plan: its member's position in the input, the plan, and its score."""
-
-    member: int
-    index: int
-    plan: object
-    score: float | None  # None for the naive ensemble (no scores)
+from enslsr.aggregator.selection import naive, select
+from enslsr.defaults import DEFAULT_METHOD, METHODS
+from enslsr.errors import ConfigError
+from enslsr.plan import Plan, SelectedPlan
 
 
 def select_plans(
-    plan_sets: Sequence[Sequence], *, method: str = "ensemble", measure: str = "s"
-) -> list[Chosen]:
-    """The output set P* for one query from the members' candidate plans (in member order,
-    then plan order)."""
+    members: Sequence[str],
+    plan_sets: Sequence[Sequence[Plan]],
+    *,
+    method: str = DEFAULT_METHOD,
+    measure: str = "s",
+) -> list[SelectedPlan]:
+    """The output set P* for one query from each member's candidate plans, in member
+    order, then plan order (``members[i]`` proposed ``plan_sets[i]``)."""
+    if len(members) != len(plan_sets):
+        raise ConfigError(f"{len(members)} member names for {len(plan_sets)} plan lists")
     if method == "naive":
-        return [Chosen(i, j, plan_sets[i][j], None) for i, j in naive(plan_sets)]
+        return [SelectedPlan(members[i], j, None, plan_sets[i][j]) for i, j in naive(plan_sets)]
     if method != "ensemble":
-        raise ValueError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
+        raise ConfigError(f"unknown method {method!r}; choose one of {METHODS}", "method")
     sel = select(plan_sets, measure)
-    return [Chosen(i, j, plan_sets[i][j], float(sel.scores[i][j])) for i, j in sorted(sel.selected)]
+    return [
+        SelectedPlan(members[i], j, float(sel.scores[i][j]), plan_sets[i][j])
+        for i, j in sorted(sel.selected)
+    ]
 
 
 def plan_ensemble(
@@ -44,25 +43,27 @@ def plan_ensemble(
     start: np.ndarray,
     goal: np.ndarray,
     *,
-    method: str = "ensemble",
+    method: str = DEFAULT_METHOD,
     measure: str = "s",
     max_plans: int = 100,
-    decode: bool = False,
-) -> list[Chosen]:
-    """Plan with every S-LSR in turn (sequentially, in this process) and select."""
-    sets = [
-        [vp.plan for vp in s.plan(start, goal, decode=False, max_plans=max_plans)] for s in slsrs
-    ]
-    chosen = select_plans(sets, method=method, measure=measure)
-    if decode:
-        from worker.slsr import VisualPlan
+    images: bool = False,
+) -> list[SelectedPlan]:
+    """Plan with every S-LSR in turn (sequentially, in this process) and select; only the
+    selected plans are rendered when ``images``."""
+    from enslsr.worker.workspace import name_of
 
+    by_name = {name_of(s): s for s in slsrs}
+    if len(by_name) != len(slsrs):
+        raise ConfigError(f"two S-LSRs share a name: {[name_of(s) for s in slsrs]}")
+    sets = [s.plan(start, goal, images=False, max_plans=max_plans) for s in slsrs]
+    chosen = select_plans(list(by_name), sets, method=method, measure=measure)
+    if images:
         chosen = [
-            Chosen(
+            SelectedPlan(
                 c.member,
                 c.index,
-                VisualPlan(c.plan, slsrs[c.member].decode(c.plan.latents)),
                 c.score,
+                c.plan.with_images(by_name[c.member].decode(c.plan.latents)),
             )
             for c in chosen
         ]

@@ -14,24 +14,20 @@ queries in flight; Zenoh callbacks only put into Python queues.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import queue
 import threading
 import time
 from dataclasses import dataclass, field
 
-from aggregator.ensemble import select_plans
 from enslsr import wire
-from enslsr.wire import (
-    Code,
-    MemberInfo,
-    MemberReply,
-    PlanReply,
-    PlanRequest,
-    RemoteError,
-    SelectedPlan,
-    WireError,
-)
+from enslsr.aggregator.ensemble import select_plans
+from enslsr.defaults import DEFAULT_ENDPOINT, DEFAULT_ENSEMBLE, LEASE_MS
+from enslsr.errors import Code, ConfigError, RemoteError, WireError
+from enslsr.runtime.signals import StopSignal
+from enslsr.runtime.transport import open_session, zenoh_config
+from enslsr.wire import MemberInfo, MemberReply, PlanReply, PlanRequest
 
 log = logging.getLogger("enslsr.aggregator")
 RESERVE_MS = 30  # of each deadline kept for selection and the reply
@@ -41,18 +37,25 @@ RESERVE_MS = 30  # of each deadline kept for selection and the reply
 class AggregatorConfig:
     """Settings of the aggregator process; every value has a default."""
 
-    ensemble: str = wire.DEFAULT_ENSEMBLE
-    connect: list[str] = field(default_factory=lambda: ["tcp/127.0.0.1:7447"])
+    ensemble: str = DEFAULT_ENSEMBLE
+    connect: list[str] = field(default_factory=lambda: [DEFAULT_ENDPOINT])
     config_file: str | None = None
     fingerprint: str | None = None  # default: that of the first member to join
     workers: int = 8  # queries handled at once
     queue_size: int = 64  # queries waiting before OVERLOADED
-    lease_ms: int = 2000
+    lease_ms: int = LEASE_MS
 
     def __post_init__(self) -> None:
-        wire.check_name(self.ensemble, "ensemble")
-        if self.workers < 1 or self.queue_size < 1:
-            raise wire.WireError(Code.BAD_MESSAGE, "workers and queue_size must be >= 1")
+        try:
+            wire.check_name(self.ensemble, "ensemble")
+        except WireError as e:
+            raise ConfigError(e.message, "ensemble") from None
+        for name in ("workers", "queue_size"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ConfigError(f"{name} must be an integer >= 1, got {value!r}", name)
+        if self.lease_ms < 100:
+            raise ConfigError(f"lease_ms must be >= 100, got {self.lease_ms}", "lease_ms")
 
 
 class Roster:
@@ -147,11 +150,11 @@ def combine(
             f"{len(order)} of {len(expected)} members answered within {req.deadline_ms} ms "
             f"(min_members {req.min_members}); missing: {', '.join(missing) or 'none'}",
         )
-    chosen = select_plans([replies[m].plans for m in order], method=req.method)
+    chosen = select_plans(order, [replies[m].plans for m in order], method=req.method)
     return PlanReply(
         ensemble=ensemble,
         method=req.method,
-        plans=[SelectedPlan(order[c.member], c.index, c.score, c.plan) for c in chosen],
+        plans=chosen,
         answered=order,
         missing=sorted(set(expected) - set(order) - set(failed)),
         excluded=sorted(excluded),
@@ -172,7 +175,7 @@ class Aggregator:
         self.z, self.session, self.cfg = zenoh, session, cfg
         self.ens = cfg.ensemble
         self.roster = Roster(cfg.fingerprint)
-        self.counters = {"queries": 0, "answered": 0, "errors": 0, "overloaded": 0}
+        self.counters = {"queries": 0, "answered": 0, "errors": 0, "overloaded": 0, "fanouts": 0}
         self._lock = threading.Lock()
         self.work: queue.Queue = queue.Queue(cfg.queue_size)
         self.info_todo: queue.Queue = queue.Queue()
@@ -202,7 +205,7 @@ class Aggregator:
     # -- roster ------------------------------------------------------------------------------
     def _roster_loop(self) -> None:
         for sample in self.live_sub.handler:
-            member = wire.key_chunk(sample.key_expr, 4)
+            member = wire.member_of_token(str(sample.key_expr))
             if sample.kind == self.z.SampleKind.PUT:
                 log.info("member %s joined", member)
                 self.roster.join(member)
@@ -224,7 +227,7 @@ class Aggregator:
     # -- client queries ----------------------------------------------------------------------
     def _receive_loop(self) -> None:
         for query in self.plan_q.handler:
-            ens = wire.key_chunk(query.key_expr, 1)
+            ens = wire.ensemble_of(str(query.key_expr))
             if ens != self.ens:  # cheap and routine where ensembles share routers: debug only
                 log.debug("query for ensemble %r refused", ens)
                 with query:
@@ -246,7 +249,7 @@ class Aggregator:
             with query:
                 with self._lock:
                     counters = dict(self.counters, live=len(self.roster.live()))
-                body = wire.encode_status(self.ens, self.roster.infos(), counters)
+                body = wire.Status(self.ens, self.roster.infos(), counters).encode()
                 query.reply(str(query.key_expr), body)
 
     def _work_loop(self) -> None:
@@ -258,7 +261,7 @@ class Aggregator:
                 try:
                     reply = self.handle(payload, t_in)
                     body = reply.encode()
-                except WireError as e:
+                except (WireError, RemoteError) as e:
                     self._count("errors")
                     log.warning("query refused: %s %s", e.code, e.message)
                     query.reply_err(wire.error_reply(e.code, e.message))
@@ -286,16 +289,7 @@ class Aggregator:
         budget_ms = (deadline - t_out) * 1e3 - RESERVE_MS
         if budget_ms < 1:
             raise RemoteError(Code.DEADLINE, f"deadline {req.deadline_ms} ms passed in the queue")
-        fwd = PlanRequest(
-            req.start,
-            req.goal,
-            int(budget_ms),
-            req.max_plans,
-            req.with_images,
-            req.min_members,
-            req.method,
-            req.query_id,
-        )
+        fwd = dataclasses.replace(req, deadline_ms=int(budget_ms))
         replies, failed, left, strangers = self._gather(fwd, expected, deadline - RESERVE_MS / 1e3)
         t_sel = time.perf_counter()
         expected = [m for m in expected if m not in strangers]
@@ -329,6 +323,7 @@ class Aggregator:
             express=True,
             timeout=max(until - time.perf_counter(), 0.001),
         )
+        self._count("fanouts")  # the request is on its way to every member
         replies: dict[str, MemberReply] = {}
         failed: dict[str, RemoteError] = {}
         strangers: set[str] = set()
@@ -348,13 +343,15 @@ class Aggregator:
                 self._await_departures(waiting, min(until, time.perf_counter() + 0.5))
                 break
             if r.ok is not None:
-                member = wire.key_chunk(r.ok.key_expr, 3)
+                member = wire.member_of_reply(str(r.ok.key_expr), self.ens)
+                if member is None or member not in self.roster.live():
+                    log.warning("reply on %s dropped: no live member's plan key", r.ok.key_expr)
+                    continue
                 try:
                     mr = MemberReply.decode(r.ok.payload.to_bytes())
                 except WireError as e:
                     log.warning("bad reply from member %s: %s", member, e.message)
-                    failed[member] = RemoteError(e.code, f"bad reply: {e.message}")
-                    failed[member].member = member
+                    failed[member] = RemoteError(e.code, f"bad reply: {e.message}", member)
                     waiting.discard(member)
                     continue
                 self.roster.set_info(mr.info)
@@ -365,7 +362,7 @@ class Aggregator:
                 waiting.discard(member)
             else:
                 err = wire.decode_error(r.err.payload.to_bytes())
-                if err.member:
+                if isinstance(err, RemoteError) and err.member:
                     failed[err.member] = err
                     waiting.discard(err.member)
         live = set(self.roster.live())
@@ -385,15 +382,16 @@ class Aggregator:
             t.join(timeout=5)
 
 
-def serve(cfg: AggregatorConfig, stop: wire.StopSignal) -> int:
+def serve(cfg: AggregatorConfig, stop: StopSignal) -> int:
     """Run the aggregator until ``stop`` is set."""
-    from enslsr.threads import single_thread_blas
+    from enslsr.runtime.threads import blas_threads, single_thread_blas
 
     single_thread_blas()  # selection runs on many query threads; spinning BLAS threads steal CPU
-    zcfg = wire.zenoh_config(
+    log.info("BLAS threads: %s", blas_threads())
+    zcfg = zenoh_config(
         "client", connect=cfg.connect, config_file=cfg.config_file, lease_ms=cfg.lease_ms
     )
-    with wire.open_session(zcfg, f"aggregator cannot reach {cfg.connect}") as session:
+    with open_session(zcfg, f"aggregator cannot reach {cfg.connect}") as session:
         agg = Aggregator(session, cfg)
         print(f"aggregator ready: ensemble={cfg.ensemble}", flush=True)
         stop.wait()
@@ -403,4 +401,4 @@ def serve(cfg: AggregatorConfig, stop: wire.StopSignal) -> int:
 
 
 def main(cfg: AggregatorConfig) -> int:
-    return serve(cfg, wire.StopSignal().install())
+    return serve(cfg, StopSignal().install())

@@ -1,68 +1,29 @@
-"""The Python client of the distributed ENS-LSR: one session, typed plan results.
+"""The Python client of the distributed ENS-LSR: one session, typed plan replies.
 
     with Client("tcp/127.0.0.1:7447") as c:
-        result = c.plan(start, goal, deadline=2.0)
-        for p in result.plans: ...
+        reply = c.plan(start, goal, deadline=2.0)
+        for p in reply.plans:  # SelectedPlan: member, index, score, plan
+            ...
 
-Every failure is a :class:`enslsr.wire.RemoteError` whose ``code`` says what happened
-(NO_AGGREGATOR, NO_MEMBERS, DEADLINE, BAD_IMAGE, ...), with a one-line message.
+A service's error reply raises :class:`~enslsr.errors.RemoteError` (NO_MEMBERS, BAD_IMAGE,
+DEADLINE, ...); a failure of the transport itself (no router, no aggregator answering, the
+query timed out in Zenoh) raises :class:`~enslsr.errors.TransportError`. Both carry a
+``code`` and a one-line message.
 """
 
 from __future__ import annotations
 
 import uuid
-from dataclasses import dataclass
 
 import numpy as np
 
 from enslsr import wire
-from enslsr.wire import Code, PlanReply, PlanRequest, RemoteError
+from enslsr.defaults import DEFAULT_ENDPOINT, DEFAULT_ENSEMBLE, DEFAULT_METHOD
+from enslsr.errors import Code, ConfigError, RemoteError, TransportError, WireError
+from enslsr.runtime.transport import open_session, zenoh_config
+from enslsr.wire import PlanReply, PlanRequest, Status
 
 GRACE_S = 1.0  # how long past the deadline the client waits for the aggregator's reply
-
-
-@dataclass(frozen=True)
-class Plan:
-    """One selected plan: its member, the index among that member's plans, its score."""
-
-    member: str
-    index: int
-    score: float | None
-    nodes: tuple[int, ...]
-    actions: np.ndarray  # (k, 4)
-    latents: np.ndarray  # (k + 1, d)
-    compositions: tuple[np.ndarray, ...]
-    images: np.ndarray | None  # (k + 1, S, S, 3) uint8 when asked for
-
-
-@dataclass(frozen=True)
-class PlanResult:
-    """The output set P* of one query and what the ensemble lacked while answering it."""
-
-    plans: list[Plan]
-    answered: list[str]
-    missing: list[str]
-    excluded: list[str]
-    failed: dict[str, str]
-    timings_ms: dict[str, float]
-    query_id: str
-
-    @classmethod
-    def from_reply(cls, r: PlanReply) -> PlanResult:
-        plans = [
-            Plan(
-                p.member,
-                p.index,
-                p.score,
-                p.plan.nodes,
-                p.plan.actions,
-                p.plan.latents,
-                p.plan.compositions,
-                p.plan.images,
-            )
-            for p in r.plans
-        ]
-        return cls(plans, r.answered, r.missing, r.excluded, r.failed, r.timings_ms, r.query_id)
 
 
 class Client:
@@ -70,20 +31,22 @@ class Client:
 
     def __init__(
         self,
-        connect: str | list[str] = "tcp/127.0.0.1:7447",
+        connect: str | list[str] = DEFAULT_ENDPOINT,
         *,
-        ensemble: str = wire.DEFAULT_ENSEMBLE,
+        ensemble: str = DEFAULT_ENSEMBLE,
         config_file: str | None = None,
     ) -> None:
         import zenoh
 
         self._z = zenoh
-        self.ensemble = wire.check_name(ensemble, "ensemble")
+        try:
+            self.ensemble = wire.check_name(ensemble, "ensemble")
+        except WireError as e:
+            raise ConfigError(e.message, "ensemble") from None
         endpoints = [connect] if isinstance(connect, str) else list(connect)
-        cfg = wire.zenoh_config("client", connect=endpoints, config_file=config_file)
+        cfg = zenoh_config("client", connect=endpoints, config_file=config_file, lease_ms=None)
         where = ", ".join(endpoints) or config_file
-        what = f"cannot reach a Zenoh router at {where}"
-        self.session = wire.open_session(cfg, what, Code.NO_AGGREGATOR)
+        self.session = open_session(cfg, f"cannot reach a Zenoh router at {where}")
 
     def __enter__(self) -> Client:
         return self
@@ -103,10 +66,10 @@ class Client:
         max_plans: int = wire.DEFAULT_MAX_PLANS,
         images: bool = True,
         min_members: int = 1,
-        method: str = "ensemble",
-    ) -> PlanResult:
+        method: str = DEFAULT_METHOD,
+    ) -> PlanReply:
         """Plans from ``start`` to ``goal`` (uint8 (S, S, 3) images), answered within about
-        ``deadline`` seconds; raises RemoteError with a code otherwise."""
+        ``deadline`` seconds; raises RemoteError or TransportError with a code otherwise."""
         req = PlanRequest(
             np.asarray(start),
             np.asarray(goal),
@@ -117,15 +80,15 @@ class Client:
             method,
             uuid.uuid4().hex[:16],
         )
-        return PlanResult.from_reply(PlanReply.decode(self.request(req.encode(), deadline)))
+        return PlanReply.decode(self.request(req.encode(), deadline))
 
     def request(self, payload: bytes, deadline: float) -> bytes:
-        """Send raw request bytes to the ensemble's plan key; the raw reply, or RemoteError.
+        """Send raw request bytes to the ensemble's plan key; the raw reply, or an error.
 
         Public so tests and tools can send malformed requests on purpose.
         """
         key = wire.plan_key(self.ensemble)
-        errors: list[RemoteError] = []
+        errors: list[RemoteError | TransportError] = []
         replies = self.session.get(
             key,
             payload=payload,
@@ -138,26 +101,29 @@ class Client:
             if r.ok is not None:
                 return r.ok.payload.to_bytes()
             errors.append(wire.decode_error(r.err.payload.to_bytes()))
-        real = [e for e in errors if e.code != Code.UNKNOWN_ENSEMBLE]
+        remote = [e for e in errors if isinstance(e, RemoteError)]
+        real = [e for e in remote if e.code != Code.UNKNOWN_ENSEMBLE]
         if real:
-            if real[0].message.startswith("transport error"):
-                raise RemoteError(
-                    Code.DEADLINE,
-                    f"no answer from the aggregator of {self.ensemble!r} within "
-                    f"{deadline + GRACE_S:.1f} s",
-                )
             raise real[0]
-        if errors:
-            raise errors[0]
-        raise RemoteError(
+        if any(isinstance(e, TransportError) for e in errors):
+            raise TransportError(
+                Code.DEADLINE,
+                f"no answer from the aggregator of {self.ensemble!r} within "
+                f"{deadline + GRACE_S:.1f} s",
+            )
+        if remote:
+            raise remote[0]
+        raise TransportError(
             Code.NO_AGGREGATOR,
-            f"no aggregator answers on {key}; start one with `enslsr aggregator --ensemble "
-            f"{self.ensemble}` connected to the same router",
+            f"no aggregator answers on {key}; start one for ensemble {self.ensemble!r} "
+            "connected to the same router",
         )
 
-    def status(self, timeout: float = 2.0) -> dict:
-        """The aggregator's roster and counters (``members``: list of MemberInfo)."""
+    def status(self, timeout: float = 2.0) -> Status:
+        """The aggregator's roster, fingerprint and counters."""
         for r in self.session.get(wire.status_key(self.ensemble), timeout=timeout):
             if r.ok is not None:
-                return wire.decode_status(r.ok.payload.to_bytes())
-        raise RemoteError(Code.NO_AGGREGATOR, f"no aggregator answers on ensemble {self.ensemble}")
+                return Status.decode(r.ok.payload.to_bytes())
+        raise TransportError(
+            Code.NO_AGGREGATOR, f"no aggregator answers for ensemble {self.ensemble!r}"
+        )

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image, ImageDraw
 
-from tasks import Task
+from enslsr.tasks import Task
 
 PICK = (40, 110, 255)
 PLACE = (40, 200, 60)

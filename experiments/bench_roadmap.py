@@ -7,8 +7,6 @@ strategy and the per-evaluation linkage differ.
 
 from __future__ import annotations
 
-import argparse
-import json
 import time
 from pathlib import Path
 
@@ -16,7 +14,7 @@ import numpy as np
 from scipy.cluster.hierarchy import fcluster
 from scipy.optimize import minimize_scalar
 
-from worker.roadmap import RoadmapConfig, build_roadmap, compute_linkage, cut_graph
+from enslsr.worker.roadmap import RoadmapConfig, build_roadmap, compute_linkage, cut_graph
 
 
 def synthetic_latent_map(
@@ -177,18 +175,19 @@ def member_latent_map(models: str | Path | None = None):
 
     Returns (latents, obs_ids, pairs, actions, directed) like ``synthetic_latent_map``.
     """
-    from tasks import dataset as D
-    from worker.slsr import SLSR, load_mapping
+    from enslsr.errors import ConfigError
+    from enslsr.worker import workspace
+    from enslsr.worker.slsr import SLSR, load_mapping
 
     models = Path(models) if models is not None else DEFAULT_MODELS
-    mappings = sorted(models.glob("member-*/mapping.pt"))
-    info = models / "train.json"
-    if not mappings or not info.is_file():
+    try:
+        members = workspace.trained_members(models)
+        ds = workspace.dataset_for(models) if members else None
+    except ConfigError:
         return None
-    ds = D.load(json.loads(info.read_text())["data"])
-    if ds.task.name != "stacking" or ds.n_tuples != 2500:
+    if ds is None or ds.task.name != "stacking" or ds.n_tuples != 2500:
         return None
-    model, manifest = load_mapping(mappings[0])
+    model, manifest = load_mapping(workspace.mapping_path(models, members[0]))
     latents = SLSR(model, None, manifest).encode(ds.observations)  # type: ignore[arg-type]
     act = ds.a.astype(bool)
     return (
@@ -198,22 +197,3 @@ def member_latent_map(models: str | Path | None = None):
         ds.u[act],
         False,
     )
-
-
-def main(argv: list[str] | None = None) -> int:
-    """Run the benchmark on the synthetic map and print the result as JSON."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--tuples", type=int, default=2500)
-    parser.add_argument("--cmax", type=int, default=20)
-    parser.add_argument("--min-node-size", type=int, default=1)
-    parser.add_argument("--seed", type=int, default=0)
-    args = parser.parse_args(argv)
-    result = run_bench(
-        n_tuples=args.tuples, cmax=args.cmax, min_node_size=args.min_node_size, seed=args.seed
-    )
-    print(json.dumps(result))
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

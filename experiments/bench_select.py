@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from aggregator.selection import TIE_TOL, select
+from enslsr.aggregator.selection import TIE_TOL, select
 from enslsr.seeding import make_rng
 
 

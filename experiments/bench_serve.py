@@ -7,8 +7,8 @@ each further concurrency for throughput. Worker memory is each worker process's 
 Plans travel without images on both sides (the in-process ensemble decodes nothing), so
 both do the same work. The default ensemble is trained once (the real architecture on a
 small stacking dataset, 3 epochs) and cached under ``runs/bench-serve``; its roadmaps are
-smaller than those of the experiments' members (about 230 nodes against 1060), so a plan
-is cheaper. ``--models runs/stacking/ens/slsr`` measures the experiments' own members.
+smaller than those of the experiments' members, so a plan is cheaper.
+``--slsr runs/stacking/ens/slsr`` measures the experiments' own members.
 
 Before anything starts, a busy loop probes the machine for pauses (time the process was
 not running although it wanted to): on a shared virtual machine those pauses, not the
@@ -17,7 +17,6 @@ system, make most of the tail, and the in-process figures show them too.
 
 from __future__ import annotations
 
-import json
 import os
 import tempfile
 import threading
@@ -34,10 +33,10 @@ CACHE = Path("runs/bench-serve")
 
 def ensure_ensemble(members: int, root: Path = CACHE, *, progress: bool = True) -> Path:
     """A folder of ``members`` S-LSRs (32 px stacking, 400 tuples, width 32, 3 epochs)."""
-    from tasks import dataset as D
-    from worker.model import ModelConfig
-    from worker.slsr import build_slsr
-    from worker.train import TrainConfig, train_member
+    from enslsr.tasks import dataset as D
+    from enslsr.worker.model import ModelConfig
+    from enslsr.worker.train import TrainConfig
+    from enslsr.worker.workspace import SLSR_DIR, load_or_build, train_members
 
     data, models = root / "data", root / "models"
     if (data / "manifest.json").is_file():
@@ -45,26 +44,11 @@ def ensure_ensemble(members: int, root: Path = CACHE, *, progress: bool = True) 
     else:
         ds = D.generate("stacking", 400, 200, seed=0, size=32, progress=progress)
         D.save(ds, data)
-    (models).mkdir(parents=True, exist_ok=True)
-    (models / "train.json").write_text(json.dumps({"data": str(data.resolve())}) + "\n")
     cfg = TrainConfig(model=ModelConfig(image_size=32, width=32), epochs=3)
+    train_members(ds, models, range(members), seed=0, cfg=cfg, progress=progress)
     for m in range(members):
-        out = models / "slsr" / f"m{m:02d}-c20.slsr"
-        if not out.is_file():
-            if progress:
-                print(f"[bench serve] training member {m + 1}/{members}", flush=True)
-            mp = train_member(ds, models / f"member-{m:02d}", member=m, seed=0, cfg=cfg)
-            build_slsr(mp, ds, cmax=20).save(out)
-    return models / "slsr"
-
-
-def _dataset_of(folder: Path):
-    from tasks import dataset as D
-
-    for info in (folder / "train.json", folder.parent / "train.json"):
-        if info.is_file():
-            return D.load(json.loads(info.read_text())["data"])
-    raise FileNotFoundError(f"no train.json beside {folder} naming the dataset for queries")
+        load_or_build(models, m, ds, cmax=20)
+    return models / SLSR_DIR
 
 
 def _rss_mb(pid: int) -> float:
@@ -82,7 +66,7 @@ def run_bench(
     *,
     members: int = 10,
     queries: int = 200,
-    models: str | None = None,
+    slsr: str | None = None,
     concurrency: tuple[int, ...] = (1, 4),
     warmup: int = 20,
     seed: int = 0,
@@ -92,55 +76,43 @@ def run_bench(
     """Latency and throughput of the distributed ensemble, with the in-process baseline."""
     import torch
 
-    from aggregator.ensemble import plan_ensemble
-    from client.api import Client
-    from enslsr.cli_runtime import free_port, spawn, stop_process, wait_port
-    from enslsr.threads import single_thread_blas
-    from worker.slsr import SLSR
+    from enslsr.aggregator.ensemble import plan_ensemble
+    from enslsr.deploy.deployment import Deployment
+    from enslsr.runtime.threads import single_thread_blas
+    from enslsr.worker.slsr import SLSR
+    from enslsr.worker.workspace import dataset_for, slsr_files
 
     torch.set_num_threads(1)  # as each worker; tiny models gain nothing from more
     single_thread_blas()  # as the aggregator, so the baseline's BLAS does not spin either
     load_before = os.getloadavg()[0]  # other jobs on the machine, before ours start
-    folder = Path(models) if models else ensure_ensemble(members, progress=progress)
+    folder = Path(slsr) if slsr else ensure_ensemble(members, progress=progress)
     pauses = machine_pauses()
-    paths = sorted(folder.glob(f"*-c{cmax}.slsr"))[:members]
-    if len(paths) < members:
+    loaded = [(p, SLSR.load(p)) for p in slsr_files([folder])]
+    chosen = [(p, s) for p, s in loaded if s.roadmap.cmax == cmax][:members]
+    if len(chosen) < members:
         raise ConfigError(
-            f"{folder} holds {len(paths)} S-LSRs at c_max {cmax} (*-c{cmax}.slsr), not {members}"
+            f"{folder} holds {len(chosen)} S-LSRs at c_max {cmax}, not {members}", "members"
         )
-    ds = _dataset_of(folder if models else folder.parent)
+    paths, slsrs = [p for p, _ in chosen], [s for _, s in chosen]
+    ds = dataset_for(folder)
     rng = np.random.default_rng(seed)
     idx = rng.integers(0, len(ds.holdout), size=(warmup + queries, 2))
     qs = [(ds.holdout[a], ds.holdout[b]) for a, b in idx]
-    slsrs = [SLSR.load(p) for p in paths]
 
-    port = free_port()
-    endpoint = f"tcp/127.0.0.1:{port}"
-    logs = Path(tempfile.mkdtemp(prefix="bench-serve-"))
-    procs = [spawn(["router", "--listen", endpoint], logs / "router.log")]
+    dep = Deployment.up(paths, Path(tempfile.mkdtemp(prefix="bench-serve-")), port=0)
     try:
-        wait_port(port, 15)
-        procs.append(spawn(["aggregator", "--connect", endpoint], logs / "aggregator.log"))
-        for p in paths:
-            argv = ["worker", "--slsr", str(p), "--member-id", p.stem, "--connect", endpoint]
-            procs.append(spawn(argv, logs / f"{p.stem}.log"))
-        with Client(endpoint) as client:
-            t_end = time.monotonic() + 180
-            while len(client_members(client)) < members:
-                if time.monotonic() > t_end:
-                    raise TimeoutError(f"workers did not join; logs in {logs}")
-                time.sleep(0.2)
-            pids = {"router": procs[0]["pid"], "aggregator": procs[1]["pid"]}
-            pids |= {f"w{k}": r["pid"] for k, r in enumerate(procs[2:])}
+        with dep.client() as client:
+            pids = {"router": dep.router.pid, "aggregator": dep.aggregator.pid}
+            pids |= {f"w{k}": p.pid for k, p in enumerate(dep.workers.values())}
             res = _measure(client, slsrs, qs, warmup, concurrency, plan_ensemble, progress, pids)
-        worker_rss = [_rss_mb(r["pid"]) for r in procs[2:]]
+        worker_rss = [_rss_mb(p.pid) for p in dep.workers.values()]
         res.update(
             {
                 "members": members,
                 "queries": queries,
                 "worker_rss_mb": round(float(np.mean(worker_rss)), 1),
                 "worker_rss_mb_total": round(float(np.sum(worker_rss)), 1),
-                "aggregator_rss_mb": round(_rss_mb(procs[1]["pid"]), 1),
+                "aggregator_rss_mb": round(_rss_mb(dep.aggregator.pid), 1),
                 "inprocess_rss_mb": round(_rss_mb(os.getpid()), 1),
                 "cpus": os.cpu_count(),
                 "loadavg_1m_before": round(load_before, 2),
@@ -152,8 +124,7 @@ def run_bench(
         )
         return res
     finally:
-        for rec in reversed(procs):
-            stop_process(rec)
+        dep.down()
 
 
 def machine_pauses(seconds: float = 3.0, over_ms: float = 2.0) -> dict:
@@ -172,13 +143,6 @@ def machine_pauses(seconds: float = 3.0, over_ms: float = 2.0) -> dict:
     }
 
 
-def client_members(client) -> list:
-    try:
-        return client.status(timeout=1.0)["members"]
-    except Exception:
-        return []
-
-
 def _cpu_s(pid: int) -> float:
     """User + system CPU seconds of a process so far."""
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
@@ -186,7 +150,6 @@ def _cpu_s(pid: int) -> float:
 
 
 def _measure(client, slsrs, qs, warmup, concurrency, plan_ensemble, progress, pids) -> dict:
-    names = [s.name for s in slsrs]
 
     def remote(q):
         t = time.perf_counter()
@@ -209,8 +172,8 @@ def _measure(client, slsrs, qs, warmup, concurrency, plan_ensemble, progress, pi
                 local.append((time.perf_counter() - t) * 1e3)
         t = r.timings_ms
         parts.append((t["total"], t["fanout"], t["member_plan_max"], t["member_wait_max"]))
-        got = [(p.member, p.index, p.actions.tobytes()) for p in r.plans]
-        same += got == [(names[c.member], c.index, c.plan.actions.tobytes()) for c in want]
+        got = [(p.member, p.index, p.plan.actions.tobytes()) for p in r.plans]
+        same += got == [(c.member, c.index, c.plan.actions.tobytes()) for c in want]
     if progress:
         print(f"[bench serve] concurrency 1 done ({len(dist)} queries)", flush=True)
     out = {
@@ -279,7 +242,7 @@ def _wake_cost(slsr, qs, idle_s: float = 0.01) -> dict:
         return round(total * 1e3 / len(qs), 3)
 
     def plan(q):
-        slsr.plan(*q, decode=False, max_plans=100)
+        slsr.plan(*q, images=False, max_plans=100)
 
     def loop(q):
         _python_work()

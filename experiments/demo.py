@@ -10,19 +10,16 @@ from __future__ import annotations
 
 import argparse
 import json
-import shutil
 import sys
 import time
 from pathlib import Path
 
-import numpy as np
 import torch
 
-from enslsr.errors import ArtifactError
-from experiments.evaluate import evaluate_ensemble, evaluate_single, sample_pairs
-from tasks import dataset as D
-from worker.slsr import SLSR, build_slsr
-from worker.train import TrainConfig, train_member
+from enslsr.experiments.evaluate import evaluate_ensemble, evaluate_single, sample_pairs
+from enslsr.tasks import dataset as D
+from enslsr.worker.train import TrainConfig
+from enslsr.worker.workspace import SLSR_DIR, load_or_build, name_of, train_members
 
 DEMO_STEPS = 1500  # per member; the experiments use the full default (2400)
 
@@ -50,32 +47,15 @@ def run(
         D.save(ds, data_dir)
         D.preview(ds, out / "preview.png", seed=seed)
     models = out / "models"
-    models.mkdir(parents=True, exist_ok=True)
-    (models / "train.json").write_text(
-        json.dumps(
-            {
-                "data": str(data_dir.resolve()),
-                "dataset_fingerprint": ds.fingerprint,
-                "task": task,
-                "seed": seed,
-            },
-            indent=2,
-        )
-        + "\n"
+    print(f"[demo] {members} mapping modules (cached after the first run)", flush=True)
+    train_members(
+        ds, models, range(members), seed=seed, cfg=TrainConfig(steps=steps), redo_stale=True
     )
-    cfg = TrainConfig(steps=steps)
     slsrs = []
     for m in range(members):
-        print(f"[demo] mapping module {m + 1}/{members} (cached after the first run)", flush=True)
-        path = models / "slsr" / f"m{m:02d}-c{cmax}.slsr"
-        mapping = _cached_member(ds, models / f"member-{m:02d}", path, m, seed, cfg)
-        if path.is_file():
-            slsr = SLSR.load(path, dataset_fingerprint=ds.fingerprint)
-        else:
-            slsr = build_slsr(mapping, ds, cmax=cmax)
-            slsr.save(path)
+        slsr = load_or_build(models, m, ds, cmax=cmax)
         print(
-            f"[demo] {slsr.name}: {slsr.manifest['nodes']} nodes, {slsr.manifest['edges']} "
+            f"[demo] {name_of(slsr)}: {slsr.manifest['nodes']} nodes, {slsr.manifest['edges']} "
             f"edges, {slsr.roadmap.n_components()} components",
             flush=True,
         )
@@ -88,44 +68,22 @@ def run(
         "naive_all": evaluate_ensemble(slsrs, ds, query, method="naive")["all"],
     }
     if distributed:
-        from experiments.demo_distributed import run as run_distributed
+        from enslsr.experiments.demo_distributed import run as run_distributed
 
-        summary["distributed"] = run_distributed(out, models / "slsr")
+        summary["distributed"] = run_distributed(out, models / SLSR_DIR)
     else:
-        from client.strip import render_plans
+        from enslsr.client.strip import render_plans
+        from enslsr.experiments.demo_distributed import far_pair
 
-        s, g = _far_pair(ds, query)
+        s, g = far_pair(ds, seed)
         plans = slsrs[0].plan(ds.holdout[s], ds.holdout[g])
-        rows = [
-            (vp.images, vp.actions, f"{slsrs[0].name} plan {k + 1}") for k, vp in enumerate(plans)
-        ]
+        name = name_of(slsrs[0])
+        rows = [(p.images, p.actions, f"{name} plan {k + 1}") for k, p in enumerate(plans)]
         summary["plan_png"] = str(
             render_plans(ds.task, ds.holdout[s], ds.holdout[g], rows, out / "plan.png")
         )
     summary["wall_s"] = round(time.perf_counter() - t0, 1)
     return summary
-
-
-def _cached_member(ds, folder: Path, slsr_path: Path, m: int, seed: int, cfg: TrainConfig):
-    """The demo's member ``m``, trained or taken from its cache. A cache the current settings
-    do not match (left by an older version of the demo, or damaged) is the demo's own to
-    redo: it and the S-LSR built from it are deleted and the member trained again."""
-    try:
-        return train_member(ds, folder, member=m, seed=seed, cfg=cfg)
-    except ArtifactError as e:
-        print(f"[demo] {e}: training member {m} again", flush=True)
-        shutil.rmtree(folder)
-        slsr_path.unlink(missing_ok=True)
-        return train_member(ds, folder, member=m, seed=seed, cfg=cfg)
-
-
-def _far_pair(ds, query: np.ndarray) -> tuple[int, int]:
-    """A query whose start and goal states differ, so the picture shows some actions."""
-    _, hold = ds.states()
-    for s, g in query:
-        if hold[s] != hold[g]:
-            return int(s), int(g)
-    return int(query[0, 0]), int(query[0, 1])
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,4 +1,4 @@
-"""The paper's evaluation protocol (DESIGN.md section 6).
+"""The paper's evaluation protocol.
 
 1000 start/goal pairs from the holdout set (for a directed task, only pairs whose goal is
 reachable). A plan is correct when its first node's state is the start's true state, its
@@ -16,9 +16,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from enslsr.errors import ConfigError
+from enslsr.plan import Plan
 from enslsr.seeding import make_rng
-from tasks import Task
-from worker.planner import Plan
+from enslsr.tasks import Task
+from enslsr.worker.workspace import name_of
 
 MAX_DRAWS = 200
 
@@ -41,7 +42,7 @@ def sample_pairs(task: Task, holdout_states: np.ndarray, n_pairs: int, *, seed: 
     """``n_pairs`` distinct (start, goal) holdout index pairs, start != goal observation;
     for a directed task only pairs whose goal state is reachable from the start state."""
     if n_pairs < 1:
-        raise ConfigError(f"--pairs must be >= 1, got {n_pairs}")
+        raise ConfigError(f"pairs must be >= 1, got {n_pairs}", "pairs")
     rng = make_rng(seed)
     n = len(holdout_states)
     reach = task.reachability
@@ -57,7 +58,8 @@ def sample_pairs(task: Task, holdout_states: np.ndarray, n_pairs: int, *, seed: 
                 return np.array(list(chosen), dtype=np.int64)
     raise ConfigError(
         f"the holdout set of {n} observations has fewer than {n_pairs} usable "
-        "start/goal pairs; generate a larger --holdout"
+        "start/goal pairs; render a dataset with a larger holdout set",
+        "pairs",
     )
 
 
@@ -123,7 +125,7 @@ def member_plan_sets(
     slsr, holdout: np.ndarray, pairs: np.ndarray, *, max_plans: int = 100
 ) -> list[list[Plan]]:
     """Every query's plans from one member; the holdout is encoded once, not per query."""
-    from worker.planner import nearest_node, plan_between_nodes
+    from enslsr.worker.planner import nearest_node, plan_between_nodes
 
     if len(slsr.roadmap.centroids) == 0:
         return [[] for _ in pairs]
@@ -152,7 +154,7 @@ def evaluate_single(slsr, ds, pairs: np.ndarray, *, max_plans: int = 100) -> dic
     return {
         "task": ds.task.name,
         "method": "single",
-        "member": slsr.name,
+        "member": name_of(slsr),
         **verdicts.summary(),
         "cmax": slsr.roadmap.cmax,
         "nodes": int(len(slsr.roadmap.centroids)),
@@ -218,7 +220,7 @@ def evaluate_grid(
     and each measure's similarity matrix computed once for all subsets; the scores of a
     subset are Algorithm 1 on its rows and columns (the same function the aggregator runs).
     """
-    from aggregator.selection import (
+    from enslsr.aggregator.selection import (
         Candidates,
         argmax_set,
         scores_from_similarity,
@@ -274,7 +276,7 @@ def evaluate_ensemble(
 ) -> dict:
     """The paper's figures for the naive ensemble or ENS-LSR over all of ``slsrs``."""
     if method not in ("ensemble", "naive"):
-        raise ConfigError(f"unknown method {method!r}; choose ensemble or naive")
+        raise ConfigError(f"unknown method {method!r}; choose ensemble or naive", "method")
     sub = tuple(range(len(slsrs)))
     grid = evaluate_grid(
         slsrs,
@@ -289,7 +291,7 @@ def evaluate_ensemble(
     out = {
         "task": ds.task.name,
         "method": method,
-        "member": "+".join(s.name for s in slsrs),
+        "member": "+".join(name_of(s) for s in slsrs),
         **grid.summary(key),
         "members": len(slsrs),
     }

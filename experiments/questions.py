@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from enslsr.errors import ConfigError
+from enslsr.worker.workspace import name_of
 
 CMAX = 20
 Q2_CMAX = (1, 10, 20, 30, 40, 50, 60, 70, 80, 90)
@@ -49,15 +50,16 @@ SCALE = {
 
 
 def prepare(task: str, runs: Path, members: int, seed: int, progress: bool = True, scale=None):
-    """The task's dataset and its trained members (made or resumed), as (ds, mapping paths).
+    """The task's dataset and its trained members (made or resumed), as (ds, models folder).
 
     ``scale`` overrides the paper-sized defaults (tuples, holdout, size, epochs, width) for
     quick runs and tests, and may set the lighting range and colour contrast of a new dataset
     (``lighting``, ``contrast``) and the members' optimizer steps (``steps``)."""
     sc = {**SCALE, **(scale or {})}
-    from tasks import dataset as D
-    from worker.model import ModelConfig
-    from worker.train import TrainConfig, train_member
+    from enslsr.tasks import dataset as D
+    from enslsr.worker.model import ModelConfig
+    from enslsr.worker.train import TrainConfig
+    from enslsr.worker.workspace import train_members
 
     data = runs / task / "data"
     if (data / "manifest.json").is_file():
@@ -66,7 +68,8 @@ def prepare(task: str, runs: Path, members: int, seed: int, progress: bool = Tru
             if sc[name] is not None and made != sc[name]:
                 raise ConfigError(
                     f"{data} was rendered with {name} {made}, not {sc[name]}; "
-                    "use another --runs folder"
+                    "use another runs folder",
+                    "runs",
                 )
     else:
         ds = D.generate(
@@ -85,38 +88,20 @@ def prepare(task: str, runs: Path, members: int, seed: int, progress: bool = Tru
         **({"epochs": sc["epochs"]} if sc["epochs"] else {}),
         **({"steps": sc["steps"]} if sc["steps"] else {}),
     )
-    ens = runs / task / "ens"
-    paths = []
-    for m in range(members):
-        paths.append(
-            train_member(
-                ds, ens / f"member-{m:02d}", member=m, seed=seed, cfg=cfg, progress=progress
-            )
-        )
-    info = {
-        "dataset_fingerprint": ds.fingerprint,
-        "task": task,
-        "seed": seed,
-        "data": str(data.resolve()),
-    }
-    (ens / "train.json").write_text(json.dumps(info, indent=2) + "\n")
-    return ds, paths
+    models = runs / task / "ens"
+    train_members(ds, models, range(members), seed=seed, cfg=cfg, progress=progress)
+    return ds, models
 
 
-def slsr_at(mapping: Path, ds, cmax: int):
-    """The S-LSR of one mapping module at ``cmax``, built once and cached beside it."""
-    from worker.slsr import SLSR, build_slsr
+def slsr_at(models: Path, member: int, ds, cmax: int):
+    """The S-LSR of one member at ``cmax``, built once and cached in the models folder."""
+    from enslsr.worker.workspace import load_or_build
 
-    path = mapping.parent.parent / "slsr" / f"m{int(mapping.parent.name[-2:]):02d}-c{cmax}.slsr"
-    if path.is_file():
-        return SLSR.load(path, dataset_fingerprint=ds.fingerprint)
-    slsr = build_slsr(mapping, ds, cmax=cmax)
-    slsr.save(path)
-    return slsr
+    return load_or_build(models, member, ds, cmax=cmax)
 
 
 def _pairs(ds, n_pairs: int, seed: int) -> np.ndarray:
-    from experiments.evaluate import sample_pairs
+    from enslsr.experiments.evaluate import sample_pairs
 
     _, hold = ds.states()
     return sample_pairs(ds.task, hold, n_pairs, seed=seed)
@@ -124,10 +109,10 @@ def _pairs(ds, n_pairs: int, seed: int) -> np.ndarray:
 
 def _grid_over_m(task, runs, members, seed, n_pairs, progress, scale, **grid_kw):
     """The q1/q3 set-up: the ten members at CMAX, evaluated for every m = 3..members."""
-    from experiments.evaluate import evaluate_grid
+    from enslsr.experiments.evaluate import evaluate_grid
 
-    ds, maps = prepare(task, runs, members, seed, progress, scale)
-    slsrs = [slsr_at(mp, ds, CMAX) for mp in maps]
+    ds, models = prepare(task, runs, members, seed, progress, scale)
+    slsrs = [slsr_at(models, m, ds, CMAX) for m in range(members)]
     ms = list(range(3, members + 1))
     t0 = time.perf_counter()
     grid = evaluate_grid(
@@ -171,7 +156,7 @@ def run_q1(task, runs, members, seed, n_pairs, progress=True, scale=None) -> dic
         "single_best_all": [float(all_single[:m].max()) for m in ms],
         "ensemble_failures": grid.failures.get(("ensemble", "s", tuple(range(members))), {}),
         "single": [
-            {"member": s.name, **r, "training_time_s": s.manifest.get("training_time_s")}
+            {"member": name_of(s), **r, "training_time_s": s.manifest.get("training_time_s")}
             for s, r in zip(slsrs, single, strict=True)
         ],
         "eval_s": round(time.perf_counter() - t0, 1),
@@ -180,10 +165,10 @@ def run_q1(task, runs, members, seed, n_pairs, progress=True, scale=None) -> dic
 
 
 def run_q2(task, runs, members, seed, n_pairs, progress=True, scale=None) -> dict:
-    from experiments.evaluate import evaluate_grid
+    from enslsr.experiments.evaluate import evaluate_grid
 
-    ds, maps = prepare(task, runs, 1, seed, progress, scale)
-    slsrs = [slsr_at(maps[0], ds, c) for c in Q2_CMAX]
+    ds, models = prepare(task, runs, 1, seed, progress, scale)
+    slsrs = [slsr_at(models, 0, ds, c) for c in Q2_CMAX]
     everyone = tuple(range(len(slsrs)))
     t0 = time.perf_counter()
     grid = evaluate_grid(
@@ -341,9 +326,9 @@ def run(
 ) -> dict:
     """Run one experiment (resuming cached steps) and write its JSON, table and plot."""
     if experiment not in RUNNERS:
-        raise ConfigError(f"unknown experiment {experiment!r}; choose q1, q2 or q3")
+        raise ConfigError(f"unknown experiment {experiment!r}; choose q1, q2 or q3", "experiment")
     if members < 3:
-        raise ConfigError(f"--members must be >= 3 (m runs from 3), got {members}")
+        raise ConfigError(f"members must be >= 3 (m runs from 3), got {members}", "members")
     res = RUNNERS[experiment](task, Path(runs), members, seed, pairs, progress, scale)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 from enslsr.errors import ConfigError
-from tasks.base import Action, State, Task
-from tasks.harvesting import GrapeHarvesting
-from tasks.stacking import BoxStacking
+from enslsr.tasks.base import Action, State, Task
+from enslsr.tasks.harvesting import GrapeHarvesting
+from enslsr.tasks.stacking import BoxStacking
 
 MAX_LIGHTING = 4.0  # beyond this the brightness factor can reach zero
 
@@ -19,7 +19,7 @@ def get_task(name: str, lighting: float | None = None, contrast: float | None = 
     try:
         task = TASKS[name]()
     except KeyError:
-        raise ConfigError(f"unknown task {name!r}; choose one of {sorted(TASKS)}") from None
+        raise ConfigError(f"unknown task {name!r}; choose one of {sorted(TASKS)}", "task") from None
     settings = (
         ("lighting", lighting, lambda v: 0.0 <= v <= MAX_LIGHTING, f"[0, {MAX_LIGHTING}]"),
         ("contrast", contrast, lambda v: 0.0 < v <= 1.0, "(0, 1]"),
@@ -28,9 +28,9 @@ def get_task(name: str, lighting: float | None = None, contrast: float | None = 
         if value is None:
             continue
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(f"{key} must be a number, got {value!r}")
+            raise ConfigError(f"{key} must be a number, got {value!r}", key)
         if not ok(value):
-            raise ConfigError(f"{key} must be in {interval}, got {value!r}")
+            raise ConfigError(f"{key} must be in {interval}, got {value!r}", key)
         setattr(task, key, float(value))
     return task
 

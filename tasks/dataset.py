@@ -25,7 +25,7 @@ import numpy as np
 
 from enslsr.errors import ConfigError, DatasetError
 from enslsr.seeding import make_rng
-from tasks import Task, get_task
+from enslsr.tasks import Task, get_task
 
 FORMAT = "enslsr.dataset"
 VERSION = 1
@@ -103,9 +103,11 @@ def generate(
     n_tuples = DEFAULT_TUPLES[task.name] if n_tuples is None else n_tuples
     for name, value, lo in (("tuples", n_tuples, 1), ("holdout", n_holdout, 2)):
         if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < lo:
-            raise ConfigError(f"--{name} must be an integer >= {lo}, got {value!r}")
+            raise ConfigError(f"{name} must be an integer >= {lo}, got {value!r}", name)
     if not 0.0 <= action_fraction <= 1.0:
-        raise ConfigError(f"action_fraction must be in [0, 1], got {action_fraction!r}")
+        raise ConfigError(
+            f"action_fraction must be in [0, 1], got {action_fraction!r}", "action_fraction"
+        )
     rng = make_rng(seed)
     n_act = int(round(n_tuples * action_fraction))
     flags = rng.permutation(np.r_[np.ones(n_act, np.uint8), np.zeros(n_tuples - n_act, np.uint8)])

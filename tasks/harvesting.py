@@ -13,8 +13,8 @@ from itertools import combinations
 
 import numpy as np
 
-from tasks.base import Action, State, Task
-from tasks.render import (
+from enslsr.tasks.base import Action, State, Task
+from enslsr.tasks.render import (
     Lighting,
     check_size,
     fill_disc,

@@ -18,7 +18,7 @@ SUPERSAMPLE = 2
 
 def check_size(size: int) -> int:
     if isinstance(size, bool) or not isinstance(size, (int, np.integer)) or not 16 <= size <= 512:
-        raise ConfigError(f"image size must be an integer in [16, 512], got {size!r}")
+        raise ConfigError(f"image size must be an integer in [16, 512], got {size!r}", "size")
     return int(size)
 
 

@@ -12,8 +12,8 @@ from itertools import permutations, product
 
 import numpy as np
 
-from tasks.base import Action, State, Task
-from tasks.render import Lighting, check_size, fill_rect, finish, new_canvas, pull_colors
+from enslsr.tasks.base import Action, State, Task
+from enslsr.tasks.render import Lighting, check_size, fill_rect, finish, new_canvas, pull_colors
 
 COLUMNS = ROWS = 3
 N_BOXES = 4

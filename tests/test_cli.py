@@ -9,11 +9,11 @@ import pytest
 from PIL import Image
 
 from enslsr.cli import main
-from tasks import dataset as D
-from worker.model import VAE, ModelConfig
-from worker.roadmap import Roadmap
-from worker.slsr import SLSR
-from worker.train import TrainConfig
+from enslsr.tasks import dataset as D
+from enslsr.worker.model import VAE, ModelConfig
+from enslsr.worker.roadmap import Roadmap
+from enslsr.worker.slsr import SLSR
+from enslsr.worker.train import TrainConfig
 
 SIZE = 32
 
@@ -108,7 +108,7 @@ def test_evaluate_with_zero_pairs(capsys, data, foreign_slsr):
 
 def test_evaluate_with_more_pairs_than_the_holdout_has(capsys, data, foreign_slsr):
     err = fails(capsys, "evaluate", "--data", data, "--slsr", foreign_slsr, "--pairs", 1000)
-    assert "fewer than 1000" in err and "--holdout" in err
+    assert "fewer than 1000" in err and "larger holdout" in err
 
 
 @pytest.mark.parametrize("side", [16, 64])
@@ -178,18 +178,21 @@ def test_plan_with_a_good_image_writes_the_strip(capsys, tmp_path, foreign_slsr)
                 a,
                 "--out",
                 str(tmp_path / "plan.png"),
+                "--json",
             ]
         )
         == 0
     )
-    assert '"plans": 1' in capsys.readouterr().out
+    assert json.loads(capsys.readouterr().out)["plans"] == 1
     with Image.open(tmp_path / "plan.png") as im:
         assert im.format == "PNG"
 
 
 def test_build_on_an_empty_folder(capsys, tmp_path):
     err = fails(capsys, "build", "--models", tmp_path)
-    assert str(tmp_path) in err and "train.json" in err
+    assert (
+        err.startswith("enslsr build: error: --models: no trained members") and str(tmp_path) in err
+    )
 
 
 def test_build_on_an_empty_folder_with_data(capsys, tmp_path, data):
@@ -219,7 +222,7 @@ def test_plan_with_zero_max_plans(capsys, tmp_path, foreign_slsr):
         "--max-plans",
         0,
     )
-    assert "max_plans" in err and "got 0" in err
+    assert "--max-plans must be an integer >= 1, got 0" in err
 
 
 def test_evaluate_on_a_dataset_without_true_states(capsys, tmp_path, data, foreign_slsr):
@@ -261,7 +264,7 @@ def test_build_then_evaluate_the_trained_member(capsys, models, data, tmp_path):
         (["--tuples", "10", "--holdout", "1"], "--holdout must be an integer >= 2, got 1"),
         (
             ["--tuples", "10", "--action-fraction", "2"],
-            "action_fraction must be in [0, 1], got 2.0",
+            "--action-fraction must be in [0, 1], got 2.0",
         ),
         (["--tuples", "10", "--seed", "-1"], "seed must be a non-negative integer, got -1"),
         (["--tuples", "10", "--lighting", "-2"], "lighting must be in [0, 4.0], got -2.0"),
@@ -277,7 +280,7 @@ def test_data_with_bad_values(capsys, tmp_path, argv, shown):
 
 def test_data_with_wider_lighting_and_less_contrast_records_them(capsys, tmp_path):
     argv = ["data", "--task", "harvesting", "--out", tmp_path / "D", "--size", 16]
-    argv += ["--tuples", "6", "--holdout", "4", "--lighting", "1.5", "--contrast", "0.8"]
+    argv += ["--tuples", "6", "--holdout", "4", "--lighting", "1.5", "--contrast", "0.8", "--json"]
     assert main([str(a) for a in argv]) == 0
     assert json.loads(capsys.readouterr().out)["render"] == {"lighting": 1.5, "contrast": 0.8}
     task = D.load(tmp_path / "D").task
@@ -304,31 +307,11 @@ def test_train_with_bad_values(capsys, tmp_path, data, argv, shown):
     assert shown in err
 
 
-def test_train_with_zero_epochs_is_refused(capsys, tmp_path, data, monkeypatch):
-    seen = []
-
-    def fake_train_member(ds, out, *, cfg, **kw):
-        seen.append(cfg.epochs)
-        return out / "mapping.pt"
-
-    monkeypatch.setattr("worker.train.train_member", fake_train_member)
-    rc = main(
-        [
-            "train",
-            "--data",
-            str(data),
-            "--out",
-            str(tmp_path / "M"),
-            "--epochs",
-            "0",
-            "--quiet",
-            "--threads",
-            "1",
-        ]
-    )
-    capsys.readouterr()
-    assert seen == []
-    assert rc == 2
+def test_train_with_zero_epochs_is_refused(capsys, tmp_path, data):
+    argv = ["train", "--data", data, "--out", tmp_path / "M", "--epochs", 0, "--threads", 1]
+    err = fails(capsys, *argv, "--quiet")
+    assert "--epochs must be >= 1, got 0" in err
+    assert not (tmp_path / "M" / "member-00").exists()  # nothing was trained
 
 
 def test_no_subcommand_is_a_usage_error(capsys):

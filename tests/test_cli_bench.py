@@ -2,7 +2,7 @@
 
 import json
 
-import experiments.bench_roadmap as bench
+import enslsr.experiments.bench_roadmap as bench
 from enslsr.cli import main
 
 

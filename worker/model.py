@@ -29,14 +29,16 @@ class ModelConfig:
 
     def __post_init__(self) -> None:
         if self.input_size < 16 or self.input_size % 16:
-            raise ConfigError(f"input_size must be a multiple of 16, >= 16; got {self.input_size}")
+            raise ConfigError(
+                f"input_size must be a multiple of 16, >= 16; got {self.input_size}", "input_size"
+            )
         if self.image_size < self.input_size or self.image_size % self.input_size:
             raise ConfigError(
                 f"image_size {self.image_size} must be a multiple of input_size {self.input_size}"
             )
         for name in ("latent_dim", "width", "hidden"):
             if getattr(self, name) < 1:
-                raise ConfigError(f"{name} must be >= 1, got {getattr(self, name)}")
+                raise ConfigError(f"{name} must be >= 1, got {getattr(self, name)}", name)
 
     def to_dict(self) -> dict:
         return asdict(self)

@@ -8,22 +8,11 @@ in lexicographic order of their node ids, enumerated directly in that order so t
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
 from enslsr.errors import ConfigError, InputError
-from worker.roadmap import UNREACHABLE, Roadmap
-
-
-@dataclass(frozen=True)
-class Plan:
-    """One plan: nodes start -> goal, their centroids, the actions between them."""
-
-    nodes: tuple[int, ...]
-    latents: np.ndarray
-    actions: np.ndarray
-    compositions: tuple[np.ndarray, ...]
+from enslsr.plan import Plan
+from enslsr.worker.roadmap import UNREACHABLE, Roadmap
 
 
 def _check_z(roadmap: Roadmap, z: np.ndarray, name: str) -> np.ndarray:
@@ -77,7 +66,7 @@ def plan_paths(
     """All shortest plans between the nodes nearest to z_start and z_goal (at most
     max_plans, deterministic order); an empty list when there is no path or no node."""
     if isinstance(max_plans, bool) or not isinstance(max_plans, (int, np.integer)) or max_plans < 1:
-        raise ConfigError(f"max_plans must be an integer >= 1, got {max_plans!r}")
+        raise ConfigError(f"max_plans must be an integer >= 1, got {max_plans!r}", "max_plans")
     z_start = _check_z(roadmap, z_start, "z_start")
     z_goal = _check_z(roadmap, z_goal, "z_goal")
     if len(roadmap.centroids) == 0:

@@ -39,9 +39,16 @@ class RoadmapConfig:
         for name in ("cmax", "min_node_size"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-                raise ConfigError(f"{name} must be an integer >= 1, got {value!r}")
+                raise ConfigError(f"{name} must be an integer >= 1, got {value!r}", name)
         if not isinstance(self.metric, str) or not self.metric:
-            raise ConfigError(f"metric must be a non-empty string, got {self.metric!r}")
+            raise ConfigError(f"metric must be a non-empty string, got {self.metric!r}", "metric")
+
+    def to_dict(self) -> dict:
+        return {
+            "cmax": int(self.cmax),
+            "min_node_size": int(self.min_node_size),
+            "metric": self.metric,
+        }
 
 
 def reverse_action(actions: np.ndarray) -> np.ndarray:
@@ -122,7 +129,7 @@ class Roadmap:
         """Edges on a shortest path from every node to ``goal``; UNREACHABLE where none.
 
         Breadth-first searches in scipy's C code over the reversed edges: from every node
-        at once on first use (a uint16 table, 2.2 MB at 1059 nodes, in 0.1 s), or per goal
+        at once on first use (a uint16 table of n x n entries), or per goal
         above ``HOP_TABLE_MAX_NODES`` nodes."""
         back = self._adjacency()[1]
         if len(self.centroids) > HOP_TABLE_MAX_NODES:

@@ -21,8 +21,11 @@ import time
 from dataclasses import dataclass, field
 
 from enslsr import wire
-from enslsr.errors import EnslsrError, InputError
-from enslsr.wire import Code, MemberInfo, MemberReply, PlanRequest, WireError, WirePlan
+from enslsr.defaults import DEFAULT_ENDPOINT, DEFAULT_ENSEMBLE, LEASE_MS
+from enslsr.errors import Code, ConfigError, InputError, RemoteError, WireError
+from enslsr.runtime.signals import StopSignal
+from enslsr.runtime.transport import open_session, zenoh_config
+from enslsr.wire import MemberInfo, MemberReply, PlanRequest
 
 log = logging.getLogger("enslsr.worker")
 
@@ -32,22 +35,31 @@ class WorkerConfig:
     """Settings of one worker process; every value has a default except the S-LSR paths."""
 
     slsr: list[str]
-    ensemble: str = wire.DEFAULT_ENSEMBLE
-    connect: list[str] = field(default_factory=lambda: ["tcp/127.0.0.1:7447"])
+    ensemble: str = DEFAULT_ENSEMBLE
+    connect: list[str] = field(default_factory=lambda: [DEFAULT_ENDPOINT])
     config_file: str | None = None
-    member_id: str | None = None  # default: the S-LSR's name (m00-c20); one S-LSR only
-    lease_ms: int = 2000  # a hung worker is declared gone after this (ZENOH-NOTES)
+    member: str | None = None  # default: the S-LSR's name (m00-c20); one S-LSR only
+    lease_ms: int = LEASE_MS  # a hung worker is declared gone after this
     queue_size: int = 32  # queries waiting per member before OVERLOADED
     threads: int = 1  # torch threads per process
 
     def __post_init__(self) -> None:
         if not self.slsr:
-            raise EnslsrError("a worker needs at least one --slsr PATH")
-        if self.member_id is not None and len(self.slsr) != 1:
-            raise EnslsrError("--member-id names one member; pass a single --slsr with it")
-        wire.check_name(self.ensemble, "ensemble")
-        if self.queue_size < 1 or self.lease_ms < 100:
-            raise EnslsrError(f"queue_size {self.queue_size} / lease_ms {self.lease_ms} too small")
+            raise ConfigError("a worker needs at least one S-LSR file", "slsr")
+        if self.member is not None and len(self.slsr) != 1:
+            raise ConfigError(
+                f"a member id names one member, but {len(self.slsr)} S-LSRs were given", "member"
+            )
+        for name, what in ((self.ensemble, "ensemble"), (self.member, "member")):
+            if name is not None:
+                try:
+                    wire.check_name(name, what)
+                except WireError as e:
+                    raise ConfigError(e.message, what) from None
+        for name, lo in (("queue_size", 1), ("lease_ms", 100), ("threads", 1)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < lo:
+                raise ConfigError(f"{name} must be an integer >= {lo}, got {value!r}", name)
 
 
 def member_info(slsr, member: str, ensemble: str) -> MemberInfo:
@@ -69,10 +81,6 @@ def member_info(slsr, member: str, ensemble: str) -> MemberInfo:
     )
 
 
-def _plan_fields(p) -> tuple:
-    return p.nodes, p.latents, p.actions, p.compositions
-
-
 def answer(slsr, info: MemberInfo, payload: bytes, waited_ms: float = 0.0) -> tuple[bool, bytes]:
     """Plan one request: ``(True, member reply)`` or ``(False, error reply)``, never raises."""
     qid = ""
@@ -80,15 +88,14 @@ def answer(slsr, info: MemberInfo, payload: bytes, waited_ms: float = 0.0) -> tu
         req = PlanRequest.decode(payload)
         qid = req.query_id
         if waited_ms >= req.deadline_ms:
-            raise WireError(Code.DEADLINE, f"queued {waited_ms:.0f} ms, over the deadline")
+            raise RemoteError(Code.DEADLINE, f"queued {waited_ms:.0f} ms, over the deadline")
         start = wire.check_image(req.start, "start", info.image_size)
         goal = wire.check_image(req.goal, "goal", info.image_size)
         t0 = time.perf_counter()
-        plans = slsr.plan(start, goal, decode=req.with_images, max_plans=req.max_plans)
-        wplans = [WirePlan(*_plan_fields(vp.plan), vp.images) for vp in plans]
+        plans = slsr.plan(start, goal, images=req.images, max_plans=req.max_plans)
         ms = (time.perf_counter() - t0) * 1e3
-        return True, MemberReply(info, wplans, ms, qid, waited_ms).encode()
-    except WireError as e:
+        return True, MemberReply(info, plans, ms, qid, waited_ms).encode()
+    except (WireError, RemoteError) as e:
         log.warning("%s query %r: %s %s", info.member, qid, e.code, e.message)
         return False, wire.error_reply(e.code, e.message, qid, info.member)
     except InputError as e:
@@ -105,7 +112,7 @@ def warm_up(slsr) -> None:
 
     img = np.zeros((slsr.cfg.image_size, slsr.cfg.image_size, 3), np.uint8)
     try:
-        slsr.plan(img, img, decode=True, max_plans=1)
+        slsr.plan(img, img, images=True, max_plans=1)
     except Exception as e:  # an empty roadmap fails here and in every query alike
         log.warning("warm-up plan failed: %s", e)
 
@@ -179,27 +186,29 @@ class Member:
             t.join(timeout=5)
 
 
-def serve(cfg: WorkerConfig, stop: wire.StopSignal, ready: threading.Event | None = None) -> int:
+def serve(cfg: WorkerConfig, stop: StopSignal, ready: threading.Event | None = None) -> int:
     """Load the S-LSRs, join the ensemble, serve until ``stop`` is set."""
     import torch
 
-    from enslsr.threads import single_thread_blas
-    from worker.slsr import SLSR
+    from enslsr.runtime.threads import blas_threads, single_thread_blas
+    from enslsr.worker.slsr import SLSR
+    from enslsr.worker.workspace import name_of
 
     torch.set_num_threads(cfg.threads)
     single_thread_blas()  # idle BLAS threads would spin on the cores the other members need
+    log.info("BLAS threads: %s", blas_threads())
     slsrs = [SLSR.load(p) for p in cfg.slsr]
-    names = [cfg.member_id or s.name for s in slsrs]
+    names = [cfg.member or name_of(s) for s in slsrs]
     if len(set(names)) != len(names):
-        raise EnslsrError(f"two S-LSRs share a member name: {names}")
-    zcfg = wire.zenoh_config(
+        raise ConfigError(f"two S-LSRs share a member name: {names}", "slsr")
+    zcfg = zenoh_config(
         "client", connect=cfg.connect, config_file=cfg.config_file, lease_ms=cfg.lease_ms
     )
-    with wire.open_session(zcfg, f"worker cannot reach {cfg.connect}") as session:
+    with open_session(zcfg, f"worker cannot reach {cfg.connect}") as session:
         for name in names:
             key = wire.member_token_key(cfg.ensemble, name)
             if any(r.ok is not None for r in session.liveliness().get(key, timeout=1.0)):
-                raise EnslsrError(f"member {name} already serves ensemble {cfg.ensemble}")
+                raise ConfigError(f"member {name} already serves ensemble {cfg.ensemble}", "member")
         members = [
             Member(session, s, member_info(s, n, cfg.ensemble), cfg) for s, n in zip(slsrs, names)
         ]
@@ -215,4 +224,4 @@ def serve(cfg: WorkerConfig, stop: wire.StopSignal, ready: threading.Event | Non
 
 
 def main(cfg: WorkerConfig) -> int:
-    return serve(cfg, wire.StopSignal().install())
+    return serve(cfg, StopSignal().install())

@@ -8,33 +8,26 @@ the latent plan into images. Artifacts are checksummed and loaded weights-only.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from enslsr.errors import ArtifactError, InputError
-from tasks.dataset import Dataset
-from worker import artifact
-from worker.model import VAE, ModelConfig, to_tensor
-from worker.planner import Plan, plan_paths
-from worker.roadmap import Roadmap, RoadmapConfig, build_roadmap
-from worker.train import TrainConfig
+from enslsr.plan import Plan
+from enslsr.tasks.dataset import Dataset
+from enslsr.worker import artifact
+from enslsr.worker.model import VAE, ModelConfig, to_tensor
+from enslsr.worker.planner import plan_paths
+from enslsr.worker.roadmap import Roadmap, RoadmapConfig, build_roadmap
+from enslsr.worker.train import TrainConfig
 
 ENCODE_BATCH = 512
 
 
-@dataclass(frozen=True)
-class VisualPlan:
-    """A visual action plan: the latent plan, its actions, compositions and decoded images."""
-
-    plan: Plan
-    images: np.ndarray | None  # (k + 1, S, S, 3) uint8, or None when not decoded
-
-    @property
-    def actions(self) -> np.ndarray:
-        return self.plan.actions
+def read_manifest(path: str | Path) -> dict:
+    """The manifest of an S-LSR artifact (checked like a full load, weights not built)."""
+    return artifact.read(path, "slsr").get("manifest", {})
 
 
 def load_mapping(path: str | Path) -> tuple[VAE, dict]:
@@ -70,10 +63,6 @@ class SLSR:
     def fingerprint(self) -> str:
         return self.manifest["dataset_fingerprint"]
 
-    @property
-    def name(self) -> str:
-        return f"m{self.manifest['member']:02d}-c{self.roadmap.cmax}"
-
     def check_images(self, images: np.ndarray, what: str = "image") -> np.ndarray:
         """Validate a batch (N, S, S, 3) uint8 or a single (S, S, 3) image; return a batch."""
         arr = orig = np.asarray(images)
@@ -107,14 +96,15 @@ class SLSR:
         return plan_paths(self.roadmap, z_start, z_goal, max_plans=max_plans)
 
     def plan(
-        self, start: np.ndarray, goal: np.ndarray, *, decode: bool = True, max_plans: int = 100
-    ) -> list[VisualPlan]:
-        """All shortest visual action plans from ``start`` to ``goal`` ([] when there is none)."""
+        self, start: np.ndarray, goal: np.ndarray, *, images: bool = True, max_plans: int = 100
+    ) -> list[Plan]:
+        """All shortest visual action plans from ``start`` to ``goal`` ([] when there is
+        none), with their decoded images when ``images``."""
         z = self.encode(
             np.stack([self.check_images(start, "start")[0], self.check_images(goal, "goal")[0]])
         )
         plans = self.plan_latent(z[0], z[1], max_plans=max_plans)
-        return [VisualPlan(p, self.decode(p.latents) if decode else None) for p in plans]
+        return [p.with_images(self.decode(p.latents)) for p in plans] if images else plans
 
     def save(self, path: str | Path) -> Path:
         return artifact.write(
@@ -153,8 +143,11 @@ class SLSR:
         return cls(_model_from(data, path), roadmap, manifest)
 
 
-def build_slsr(mapping_path: str | Path, ds: Dataset, *, cmax: int, min_node_size: int = 1) -> SLSR:
-    """Build the S-LSR of one mapping module at ``cmax`` on all of the dataset's tuples."""
+def build_slsr(
+    mapping_path: str | Path, ds: Dataset, *, config: RoadmapConfig | None = None
+) -> SLSR:
+    """Build the S-LSR of one mapping module on all of the dataset's tuples."""
+    config = RoadmapConfig() if config is None else config
     model, manifest = load_mapping(mapping_path)
     if manifest["dataset_fingerprint"] != ds.fingerprint:
         raise ArtifactError(
@@ -171,12 +164,13 @@ def build_slsr(mapping_path: str | Path, ds: Dataset, *, cmax: int, min_node_siz
         pairs,
         ds.u[act],
         directed=ds.task.directed,
-        config=RoadmapConfig(cmax=cmax, min_node_size=min_node_size),
+        config=config,
     )
     member.manifest.update(
         {
-            "cmax": int(cmax),
-            "min_node_size": int(min_node_size),
+            "cmax": int(config.cmax),
+            "min_node_size": int(config.min_node_size),
+            "roadmap_config": config.to_dict(),
             "nodes": len(member.roadmap.centroids),
             "edges": int(len(member.roadmap.edges)),
             "threshold": float(member.roadmap.threshold),

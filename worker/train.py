@@ -1,6 +1,6 @@
 """Training one mapping module: VAE loss + the LSR contrastive action term.
 
-Loss per tuple batch (LSR-NOTES.md): reconstruction (half the summed squared error per
+Loss per tuple batch, as in the LSR papers: reconstruction (half the summed squared error per
 image) + beta * KL (beta annealed 0 -> beta_max over the first ``beta_warmup`` of training)
 + gamma * contrastive, where a = 0 pairs are pulled together (L1 distance of the two
 latent samples) and a = 1 pairs pushed beyond the minimum distance d_m (hinge). d_m grows by
@@ -21,9 +21,9 @@ import torch.nn.functional as F
 
 from enslsr.errors import ArtifactError, ConfigError
 from enslsr.seeding import make_rng
-from tasks.dataset import Dataset
-from worker import artifact
-from worker.model import VAE, ModelConfig, to_tensor
+from enslsr.tasks.dataset import Dataset
+from enslsr.worker import artifact
+from enslsr.worker.model import VAE, ModelConfig, to_tensor
 
 
 @dataclass(frozen=True)
@@ -48,13 +48,18 @@ class TrainConfig:
     def __post_init__(self) -> None:
         for name, lo in (("epochs", 1), ("steps", 1), ("batch_size", 2), ("dm_every", 1)):
             if getattr(self, name) is not None and getattr(self, name) < lo:
-                raise ConfigError(f"{name} must be >= {lo}, got {getattr(self, name)}")
+                raise ConfigError(f"{name} must be >= {lo}, got {getattr(self, name)}", name)
         if not 0.0 < self.subset <= 1.0:
-            raise ConfigError(f"--subset must be in (0, 1], got {self.subset}")
+            raise ConfigError(f"subset must be in (0, 1], got {self.subset}", "subset")
         if self.contrast_on not in ("mu", "z"):
-            raise ConfigError(f"contrast_on must be 'mu' or 'z', got {self.contrast_on!r}")
-        if self.lr <= 0 or self.gamma < 0 or self.beta_max < 0:
-            raise ConfigError(f"lr must be > 0, gamma and beta_max >= 0; got {self}")
+            raise ConfigError(
+                f"contrast_on must be 'mu' or 'z', got {self.contrast_on!r}", "contrast_on"
+            )
+        for name, value in (("lr", self.lr), ("gamma", self.gamma), ("beta_max", self.beta_max)):
+            if value < 0 or (name == "lr" and value == 0):
+                raise ConfigError(
+                    f"{name} must be {'> 0' if name == 'lr' else '>= 0'}, got {value}", name
+                )
 
     def to_dict(self) -> dict:
         d = asdict(self)

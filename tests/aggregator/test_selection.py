@@ -8,14 +8,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from aggregator.selection import (
+from enslsr.aggregator.selection import (
     Candidates,
     cumulative_scores,
     naive,
     select,
     similarity_matrix,
 )
-from experiments.bench_select import algorithm1_loop, synthetic_candidates
+from enslsr.experiments.bench_select import algorithm1_loop, synthetic_candidates
 
 
 @dataclass(frozen=True)

@@ -6,8 +6,9 @@ import json
 
 import numpy as np
 
-from experiments.bench_roadmap import main, published_build, run_bench, synthetic_latent_map
-from worker.roadmap import RoadmapConfig, build_roadmap
+from enslsr.cli import main
+from enslsr.experiments.bench_roadmap import published_build, run_bench, synthetic_latent_map
+from enslsr.worker.roadmap import RoadmapConfig, build_roadmap
 
 KEYS = {
     "ours_s",
@@ -59,7 +60,9 @@ def test_run_bench_on_given_latents_and_published_build():
     assert 0.0 <= pub["threshold"] <= 3.0 and pub["edges"] == r["edges_published"]
 
 
-def test_main_prints_json(capsys):
-    assert main(["--tuples", "100", "--cmax", "5"]) == 0
+def test_the_command_prints_json(capsys):
+    assert (
+        main(["bench", "roadmap", "--synthetic", "--tuples", "100", "--cmax", "5", "--json"]) == 0
+    )
     out = json.loads(capsys.readouterr().out)
     assert set(out) == KEYS and out["cmax"] == 5

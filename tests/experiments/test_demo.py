@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from experiments import demo
-from worker import artifact
+from enslsr.experiments import demo
+from enslsr.worker import artifact
 
 KW = {"tuples": 20, "members": 1, "pairs": 5, "distributed": False}
 

@@ -6,9 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from aggregator.ensemble import select_plans
+from enslsr.aggregator.ensemble import select_plans
 from enslsr.errors import ConfigError
-from experiments.evaluate import (
+from enslsr.experiments.evaluate import (
     evaluate_ensemble,
     evaluate_grid,
     member_plan_sets,
@@ -16,8 +16,8 @@ from experiments.evaluate import (
     plan_correct,
     sample_pairs,
 )
-from tasks import dataset as D
-from worker.roadmap import RoadmapConfig, build_roadmap
+from enslsr.tasks import dataset as D
+from enslsr.worker.roadmap import RoadmapConfig, build_roadmap
 
 
 class OracleMember:
@@ -42,7 +42,7 @@ class OracleMember:
             directed=ds.task.directed,
             config=RoadmapConfig(cmax=cmax),
         )
-        self.name = f"oracle{seed}{'-bad' if swap else ''}"
+        self.manifest = {"member": seed}
 
     def encode(self, images):
         assert len(images) == len(self._zh)
@@ -68,9 +68,10 @@ def test_grid_ensemble_is_the_selection_function(setup):
         for measure in ["s", "sn"]:
             ok_all = []
             for q, (s, g) in enumerate(pairs):
-                chosen = select_plans([sets[i][q] for i in sub], measure=measure)
+                names = [str(i) for i in sub]
+                chosen = select_plans(names, [sets[i][q] for i in sub], measure=measure)
                 ok = [
-                    plan_correct(ds.task, c.plan, ns[sub[c.member]], hold[s], hold[g])
+                    plan_correct(ds.task, c.plan, ns[int(c.member)], hold[s], hold[g])
                     for c in chosen
                 ]
                 ok_all.append(bool(ok) and all(ok))

@@ -7,17 +7,17 @@ import numpy as np
 import pytest
 
 from enslsr.errors import ConfigError
-from experiments.evaluate import (
+from enslsr.experiments.evaluate import (
     Verdicts,
     judge_plan_sets,
     node_states,
     plan_correct,
     sample_pairs,
 )
-from tasks import dataset as D
-from tasks import get_task
-from worker.planner import Plan, plan_paths
-from worker.roadmap import RoadmapConfig, build_roadmap
+from enslsr.tasks import dataset as D
+from enslsr.tasks import get_task
+from enslsr.worker.planner import Plan, plan_paths
+from enslsr.worker.roadmap import RoadmapConfig, build_roadmap
 
 STACKING = get_task("stacking")
 HARVESTING = get_task("harvesting")
@@ -75,7 +75,7 @@ def test_too_small_a_holdout_is_a_config_error(task, hold, n):
 
 @pytest.mark.parametrize("n", [0, -5])
 def test_pairs_must_be_positive(n):
-    with pytest.raises(ConfigError, match=f"--pairs must be >= 1, got {n}"):
+    with pytest.raises(ConfigError, match=f"pairs must be >= 1, got {n}"):
         sample_pairs(STACKING, np.arange(10), n, seed=0)
 
 
@@ -221,7 +221,7 @@ def test_oracle_latent_space_plans_almost_always_correctly():
 
 
 def test_plan_failure_reasons():
-    from experiments.evaluate import plan_failure
+    from enslsr.experiments.evaluate import plan_failure
 
     task = STACKING
     s0 = 0

@@ -7,7 +7,7 @@ import json
 import pytest
 
 from enslsr.errors import ConfigError
-from experiments import questions as Q
+from enslsr.experiments import questions as Q
 
 TINY = {"tuples": 80, "holdout": 40, "size": 32, "epochs": 1, "width": 4}
 

@@ -1,25 +1,24 @@
 """Runtime test set-up: a tiny real ensemble (5 S-LSRs in seconds) and a process cluster.
 
-Every process is started with ``python -m enslsr.cli`` (spawned, never forked), on
-loopback endpoints with free ports, and stopped by its own PID when the test ends.
+The cluster is a :class:`~enslsr.deploy.deployment.Deployment` (the library the command
+line and the demo use): every process is its own program, on a loopback endpoint with a
+free port, stopped by its own recorded PID when the test ends.
 """
 
 from __future__ import annotations
 
-import os
 import signal
-import subprocess
-import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from client.api import Client
 from enslsr.cli import main as cli_main
-from enslsr.cli_runtime import free_port, wait_port
-from tasks import dataset as D
+from enslsr.client.api import Client
+from enslsr.deploy.deployment import Deployment
+from enslsr.deploy.process import Process, wait_until
+from enslsr.errors import RemoteError, TransportError
+from enslsr.tasks import dataset as D
 
 N_MEMBERS = 5
 
@@ -29,137 +28,86 @@ def ensemble(tmp_path_factory):
     """(dataset, folder of 5 S-LSRs) trained on 60 tuples at 32 px, 2 epochs, width 4."""
     root = tmp_path_factory.mktemp("ensemble")
     data, models = root / "D", root / "M"
-    common = ["--quiet"]
-    assert (
-        cli_main(
-            [
-                "data",
-                "--task",
-                "stacking",
-                "--tuples",
-                "60",
-                "--holdout",
-                "60",
-                "--size",
-                "32",
-                "--seed",
-                "0",
-                "--out",
-                str(data),
-                *common,
-            ]
-        )
-        == 0
-    )
-    assert (
-        cli_main(
-            [
-                "train",
-                "--data",
-                str(data),
-                "--members",
-                str(N_MEMBERS),
-                "--seed",
-                "0",
-                "--out",
-                str(models),
-                "--epochs",
-                "2",
-                "--width",
-                "4",
-                "--threads",
-                "1",
-                *common,
-            ]
-        )
-        == 0
-    )
+    argv = ["data", "--task", "stacking", "--tuples", "60", "--holdout", "60", "--size", "32"]
+    assert cli_main([*argv, "--seed", "0", "--out", str(data), "--quiet"]) == 0
+    train = ["train", "--data", str(data), "--members", str(N_MEMBERS), "--seed", "0"]
+    train += ["--out", str(models), "--epochs", "2", "--width", "4", "--threads", "1"]
+    assert cli_main([*train, "--quiet"]) == 0
     assert cli_main(["build", "--models", str(models), "--cmax", "20"]) == 0
     extra = ["--cmax", "5", "10", "--out", str(models / "extra")]  # S-LSRs sharing mappings
     assert cli_main(["build", "--models", str(models), *extra]) == 0
     return D.load(data), models / "slsr"
 
 
+def foreign_slsr(root: Path) -> Path:
+    """An S-LSR built on another dataset (seed 9) than the ``ensemble`` fixture's."""
+    data, models = root / "foreign-D", root / "foreign-M"
+    argv = ["data", "--task", "stacking", "--tuples", "30", "--holdout", "5", "--size", "32"]
+    assert cli_main([*argv, "--seed", "9", "--out", str(data), "--quiet"]) == 0
+    train = ["train", "--data", str(data), "--out", str(models), "--epochs", "1"]
+    assert cli_main([*train, "--width", "4", "--threads", "1", "--quiet"]) == 0
+    assert cli_main(["build", "--models", str(models), "--cmax", "20"]) == 0
+    return models / "slsr" / "m00-c20.slsr"
+
+
 class Cluster:
-    """A router, an aggregator and workers as separate processes, all on one loopback port."""
+    """A router, an aggregator and workers as separate processes, on one loopback port."""
 
     def __init__(self, logs: Path, ensemble: str = "default") -> None:
-        self.logs, self.ensemble = logs, ensemble
-        self.port = free_port()
-        self.endpoint = f"tcp/127.0.0.1:{self.port}"
-        self.procs: dict[str, subprocess.Popen] = {}
-        self.start("router", ["router", "--listen", self.endpoint])
-        assert wait_port(self.port, 20), self.log("router")
+        self.dep = Deployment(logs, ensemble=ensemble, port=0)
+        self.ensemble, self.endpoint, self.port = ensemble, self.dep.endpoint, self.dep.port
+        self.logs = self.dep.logs
+        self.procs: dict[str, Process] = {}
+        self.procs["router"] = self.dep.start_router()
 
-    def start(self, name: str, argv: list[str]) -> subprocess.Popen:
-        log = open(self.logs / f"{name}.log", "ab")
-        p = subprocess.Popen(
-            [sys.executable, "-m", "enslsr.cli", *argv],
-            stdout=log,
-            stderr=subprocess.STDOUT,
-            stdin=subprocess.DEVNULL,
-            env={**os.environ, "PYTHONUNBUFFERED": "1"},
-        )
-        log.close()
-        self.procs[name] = p
-        return p
+    def aggregator(self, *extra: str) -> Process:
+        self.procs["aggregator"] = self.dep.start_aggregator(*extra)
+        return self.procs["aggregator"]
 
-    def aggregator(self, *extra: str) -> subprocess.Popen:
-        return self.start(
-            "aggregator",
-            ["aggregator", "--ensemble", self.ensemble, "--connect", self.endpoint, *extra],
-        )
+    def worker(self, slsr: Path, member: str | None = None, *extra: str) -> Process:
+        name = member or slsr.stem
+        self.dep.workers.pop(name, None), self.dep.members.pop(name, None)
+        self.procs[name] = self.dep.start_worker([slsr], name, *extra)
+        return self.procs[name]
 
-    def worker(self, slsr: Path, member: str | None = None, *extra: str) -> subprocess.Popen:
-        member = member or slsr.stem
-        return self.start(
-            member,
-            [
-                "worker",
-                "--slsr",
-                str(slsr),
-                "--member-id",
-                member,
-                "--ensemble",
-                self.ensemble,
-                "--connect",
-                self.endpoint,
-                *extra,
-            ],
-        )
+    def start(self, name: str, argv: list[str]) -> Process:
+        """Any other ``enslsr`` process, logged as ``name``."""
+        from enslsr.deploy.process import spawn
+
+        self.procs[name] = spawn(name, argv, self.logs / f"{name}.log")
+        return self.procs[name]
 
     def log(self, name: str) -> str:
-        return (self.logs / f"{name}.log").read_text(errors="replace")
+        proc = self.procs.get(name)
+        path = Path(proc.log) if proc else self.logs / f"{name}.log"
+        return path.read_text(errors="replace")
 
     def kill(self, name: str, sig: int) -> None:
-        os.kill(self.procs[name].pid, sig)
+        assert self.procs[name].send(sig), f"{name} is not running"
 
-    def stop(self, name: str, sig: int = signal.SIGTERM, timeout: float = 15) -> int:
-        p = self.procs.pop(name)
-        if p.poll() is None:
-            os.kill(p.pid, signal.SIGCONT)
-            os.kill(p.pid, sig)
-            try:
-                return p.wait(timeout)
-            except subprocess.TimeoutExpired:
-                os.kill(p.pid, signal.SIGKILL)
-                return p.wait(timeout)
-        return p.returncode
+    def running(self, name: str) -> bool:
+        return name in self.procs and self.procs[name].alive()
 
-    def wait_members(self, client, want: set[str], timeout: float = 60) -> dict:
+    def stop(self, name: str, sig: int = signal.SIGTERM, timeout: float = 15) -> int | None:
+        proc = self.procs.pop(name)
+        self.dep.workers.pop(name, None), self.dep.members.pop(name, None)
+        return proc.stop(sig, timeout)
+
+    def wait_members(self, client, want: set[str], timeout: float = 60):
         """Block until the aggregator's roster (with member info) is exactly ``want``."""
-        t_end = time.monotonic() + timeout
-        have: set[str] = set()
-        while time.monotonic() < t_end:
+        seen: list = []
+
+        def exact():
             try:
                 st = client.status(timeout=1.0)
-                have = {i.member for i in st["members"]}
-                if have == want:
-                    return st
-            except Exception:
-                pass
-            time.sleep(0.1)
-        raise AssertionError(f"roster {sorted(have)} != {sorted(want)}")
+            except (RemoteError, TransportError):
+                return None
+            seen[:] = [i.member for i in st.members]
+            return st if set(seen) == want else None
+
+        st = wait_until(exact, timeout, interval=0.1)
+        assert st is not None, f"roster {sorted(seen)} != {sorted(want)}"
+        return st
 
     def close(self) -> None:
         for name in [n for n in self.procs if n != "router"] + ["router"]:

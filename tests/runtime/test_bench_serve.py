@@ -27,7 +27,7 @@ KEYS = {
 def test_bench_serve_prints_its_keys(ensemble, capsys):
     _, folder = ensemble
     argv = ["bench", "serve", "--members", "2", "--queries", "6", "--concurrency", "1", "2"]
-    assert cli_main([*argv, "--models", str(folder), "--json"]) == 0
+    assert cli_main([*argv, "--slsr", str(folder), "--json"]) == 0
     res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert KEYS <= set(res), sorted(KEYS - set(res))
     assert res["identical_selections"] == "6/6" and res["members"] == 2
@@ -37,5 +37,5 @@ def test_bench_serve_prints_its_keys(ensemble, capsys):
 def test_bench_serve_takes_the_members_at_one_cmax(ensemble, capsys):
     _, folder = ensemble
     argv = ["bench", "serve", "--members", "2", "--queries", "2", "--concurrency", "1"]
-    assert cli_main([*argv, "--models", str(folder), "--cmax", "7", "--json"]) == 2
-    assert "0 S-LSRs at c_max 7 (*-c7.slsr), not 2" in capsys.readouterr().err
+    assert cli_main([*argv, "--slsr", str(folder), "--cmax", "7", "--json"]) == 2
+    assert "0 S-LSRs at c_max 7, not 2" in capsys.readouterr().err

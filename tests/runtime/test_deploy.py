@@ -1,17 +1,25 @@
-"""``enslsr deploy up/status/add/remove/down`` and ``enslsr plan --connect`` end to end."""
+"""``enslsr deploy up/status/add/remove/down`` and ``enslsr plan --connect`` end to end, and
+the deployment library's refusals (a running member, an unknown one, a taken port, a
+recycled PID)."""
 
 from __future__ import annotations
 
 import json
+import socket
+import subprocess
+import sys
 
+import pytest
 from PIL import Image
 
 from enslsr.cli import main as cli_main
-from enslsr.cli_runtime import _teardown, alive
+from enslsr.deploy.deployment import Deployment
+from enslsr.deploy.process import Process, start_time
+from enslsr.errors import ConfigError
 
 
 def run(capsys, *argv) -> tuple[int, dict]:
-    rc = cli_main([str(a) for a in argv])
+    rc = cli_main([str(a) for a in argv] + ["--json"])
     out, err = capsys.readouterr()
     lines = out.strip().splitlines()
     return rc, (json.loads(lines[-1]) if lines else {"stderr": err})
@@ -23,13 +31,12 @@ def test_deploy_lifecycle_and_remote_plan(ensemble, tmp_path, capsys):
     state = tmp_path / "state"
     common = ["--state", state, "--timeout", 90]
     try:
-        rc, up = run(
-            capsys, "deploy", "up", "--ensemble", folder, "--members", 2, "--port", 0, *common
-        )
+        rc, up = run(capsys, "deploy", "up", "--slsr", folder, "--members", 2, "--port", 0, *common)
         assert rc == 0, up
         assert up["live_members"] == [p.stem for p in paths[:2]] and up["aggregator"]
-        rc, again = run(capsys, "deploy", "up", "--ensemble", folder, "--port", 0, *common)
-        assert rc == 2 and "deploy down" in again["stderr"]
+        assert up["fingerprint"] == ds.fingerprint  # pinned from the S-LSRs, not first-come
+        rc, again = run(capsys, "deploy", "up", "--slsr", folder, "--port", 0, *common)
+        assert rc == 2 and "bring it down first" in again["stderr"]
 
         rc, st = run(capsys, "deploy", "status", *common)
         assert rc == 0 and all(st["workers"].values())
@@ -46,31 +53,84 @@ def test_deploy_lifecycle_and_remote_plan(ensemble, tmp_path, capsys):
 
         rc, added = run(capsys, "deploy", "add", "--slsr", paths[2], *common)
         assert rc == 0 and added["live_members"] == [p.stem for p in paths[:3]]
+        rc, twice = run(capsys, "deploy", "add", "--slsr", paths[2], *common)
+        assert rc == 2 and f"member {paths[2].stem} already runs" in twice["stderr"]
         rc, removed = run(capsys, "deploy", "remove", "--member", paths[0].stem, *common)
         assert rc == 0 and removed["live_members"] == [p.stem for p in paths[1:3]]
+        rc, unknown = run(capsys, "deploy", "remove", "--member", "nobody", *common)
+        assert rc == 2 and "--member: no member nobody" in unknown["stderr"]
         rc, planned = run(capsys, *argv, "--connect", up["endpoint"])
         assert rc == 0 and planned["answered"] == [p.stem for p in paths[1:3]]
 
-        recorded = json.loads((state / "deploy.json").read_text())
+        dep = Deployment.load(state)
+        procs = list(dep.processes().values())
         rc, down = run(capsys, "deploy", "down", *common)
-        assert rc == 0
-        procs = [recorded["router"], recorded["aggregator"], *recorded["workers"].values()]
-        assert not any(alive(r) for r in procs)
+        assert rc == 0 and set(down["stopped"]) == {"router", "aggregator", *dep.workers}
+        assert not any(p.alive() for p in procs)
         rc, gone = run(capsys, "deploy", "status", *common)
-        assert rc == 2 and "deploy up" in gone["stderr"]
+        assert rc == 2 and "bring one up first" in gone["stderr"]
         rc, planned = run(capsys, *argv, "--connect", up["endpoint"], "--deadline", 1)
         assert rc == 2 and "NO_AGGREGATOR: cannot reach a Zenoh router" in planned["stderr"]
     finally:  # whatever failed above, stop what the deployment started, by recorded PID
         if (state / "deploy.json").is_file():
-            _teardown(json.loads((state / "deploy.json").read_text()))
+            Deployment.load(state).down()
 
 
-def test_distributed_demo_runs_and_tears_down(ensemble, tmp_path, capsys):
-    from experiments.demo_distributed import run as demo
+def test_up_on_a_taken_port_is_refused(ensemble, tmp_path):
+    _, folder = ensemble
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        with pytest.raises(ConfigError, match=f"port {port} is taken") as e:
+            Deployment.up(sorted(folder.glob("*.slsr"))[:1], tmp_path / "state", port=port)
+    assert e.value.field == "port"
+    assert not (tmp_path / "state" / "deploy.json").exists()  # nothing was started
+
+
+def test_up_refuses_slsrs_of_two_datasets(ensemble, tmp_path):
+    from tests.runtime.conftest import foreign_slsr
+
+    _, folder = ensemble
+    other = foreign_slsr(tmp_path)
+    with pytest.raises(ConfigError, match="was built on dataset"):
+        Deployment.up([sorted(folder.glob("*.slsr"))[0], other], tmp_path / "state", port=0)
+
+
+def test_a_recycled_pid_is_never_signalled(tmp_path):
+    """A record whose PID now belongs to another process (another start time) is not ours:
+    not alive, and stop() sends it nothing."""
+    other = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        real = start_time(other.pid)
+        stale = Process("worker", other.pid, str(int(real) - 1), "", [])  # started earlier
+        assert not stale.alive() and not stale.send(9)
+        assert stale.stop() is None
+        assert other.poll() is None  # untouched
+        assert Process("worker", other.pid, real, "", []).alive()
+    finally:
+        other.kill()
+        other.wait()
+
+
+def test_a_process_that_ignores_sigterm_is_killed():
+    code = (
+        "import signal, time; signal.signal(signal.SIGTERM, signal.SIG_IGN); "
+        "print('ready', flush=True); time.sleep(60)"
+    )
+    p = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    assert p.stdout.readline().strip() == "ready"
+    rec = Process("stubborn", p.pid, start_time(p.pid), "", [], p)
+    assert rec.stop(timeout=0.5) == -9 and not rec.alive()
+    p.stdout.close()
+
+
+def test_distributed_demo_runs_and_tears_down(ensemble, tmp_path):
+    from enslsr.experiments.demo_distributed import run as demo
 
     _, folder = ensemble
     summary = demo(tmp_path, folder, members=2)
     assert summary["answered"] == [p.stem for p in sorted(folder.glob("*.slsr"))[:2]]
     with Image.open(summary["plan_png"]) as im:
         assert im.format == "PNG"
-    assert not (tmp_path / "deploy" / "deploy.json").exists()  # deploy down ran
+    assert not (tmp_path / "deploy" / "deploy.json").exists()  # the deployment came down

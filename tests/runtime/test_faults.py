@@ -9,18 +9,23 @@ import time
 
 import pytest
 
-from client.api import Client
-from enslsr.wire import Code, RemoteError
-from tests.runtime.conftest import Cluster, pairs
+from enslsr.client.api import Client
+from enslsr.deploy.process import wait_until
+from enslsr.errors import Code, RemoteError, TransportError
+from tests.runtime.conftest import Cluster, foreign_slsr, pairs
 
 
 def restore(c: Cluster, client, paths) -> None:
-    """Start whichever of the five members is not running and wait for all of them."""
-    for p in paths:
-        proc = c.procs.get(p.stem)
-        if proc is None or proc.poll() is not None:
-            c.procs.pop(p.stem, None)
-            c.worker(p)
+    """Start whichever of the five members is not running and wait for all of them. A
+    member whose process is gone is restarted only once the aggregator no longer lists it
+    (so a new process never meets the old one's token and exits as a duplicate)."""
+    down = [p for p in paths if not c.running(p.stem)]
+    for p in down:
+        c.procs.pop(p.stem, None)
+    if down:
+        c.wait_members(client, {p.stem for p in paths} - {p.stem for p in down})
+    for p in down:
+        c.worker(p)
     c.wait_members(client, {p.stem for p in paths})
 
 
@@ -29,10 +34,15 @@ def five_members(up):
     """Each test starts with all five members live, even after an earlier test failed."""
     _, paths, c, client = up
     for p in paths:
-        proc = c.procs.get(p.stem)
-        if proc is not None and proc.poll() is None:
-            proc.send_signal(signal.SIGCONT)
+        if c.running(p.stem):
+            c.kill(p.stem, signal.SIGCONT)
     restore(c, client, paths)
+
+
+def fanned_out(client, before: int) -> None:
+    """Wait until the aggregator has sent a query out to the members since ``before``."""
+    count = lambda: client.status(timeout=1.0).counters["fanouts"]  # noqa: E731
+    assert wait_until(lambda: count() > before, 10), "the query never reached the members"
 
 
 def in_thread(fn):
@@ -66,8 +76,9 @@ def test_sigkill_two_of_five_during_a_query(up):
         c.kill(v, signal.SIGSTOP)
     s, g = pairs(ds, 1, seed=10)[0]
     deadline = 8.0
+    before = client.status().counters["fanouts"]
     result = in_thread(lambda: client.plan(s, g, deadline=deadline))
-    time.sleep(0.5)
+    fanned_out(client, before)
     for v in victims:
         c.kill(v, signal.SIGKILL)
     res = result(deadline + 5)
@@ -115,8 +126,9 @@ def test_all_members_killed_mid_query(up):
     for p in paths:
         c.kill(p.stem, signal.SIGSTOP)
     s, g = pairs(ds, 1, seed=13)[0]
+    before = client.status().counters["fanouts"]
     result = in_thread(lambda: client.plan(s, g, deadline=6.0))
-    time.sleep(0.5)
+    fanned_out(client, before)
     for p in paths:
         c.kill(p.stem, signal.SIGKILL)
     with pytest.raises(RemoteError) as e:
@@ -133,7 +145,7 @@ def test_aggregator_killed_and_restarted(up):
     assert len(client.plan(s, g).answered) == len(paths)
     worker_pids = {p.stem: c.procs[p.stem].pid for p in paths}
     c.stop("aggregator", signal.SIGKILL)
-    with pytest.raises(RemoteError) as e:
+    with pytest.raises(TransportError) as e:
         client.plan(s, g, deadline=2.0)
     assert e.value.code == Code.NO_AGGREGATOR and "aggregator" in e.value.message
     c.aggregator()
@@ -146,15 +158,7 @@ def test_aggregator_killed_and_restarted(up):
 def test_fingerprint_mismatch_is_excluded(up, tmp_path):
     """A member built on other data joins: it is listed as excluded, never selected from."""
     ds, paths, c, client = up
-    from enslsr.cli import main as cli_main
-
-    data, models = tmp_path / "D", tmp_path / "M"
-    argv = ["data", "--task", "stacking", "--tuples", "30", "--holdout", "5", "--size", "32"]
-    assert cli_main([*argv, "--seed", "9", "--out", str(data), "--quiet"]) == 0
-    train = ["train", "--data", str(data), "--out", str(models), "--epochs", "1"]
-    assert cli_main([*train, "--width", "4", "--threads", "1", "--quiet"]) == 0
-    assert cli_main(["build", "--models", str(models), "--cmax", "20"]) == 0
-    c.worker(models / "slsr" / "m00-c20.slsr", "stranger")
+    c.worker(foreign_slsr(tmp_path), "stranger")
     c.wait_members(client, {p.stem for p in paths} | {"stranger"})
     s, g = pairs(ds, 1, seed=15)[0]
     res = client.plan(s, g)
@@ -253,7 +257,7 @@ def test_hung_member_is_dropped_after_its_lease_and_rejoins_on_resume(up):
 
 
 def test_router_restart_everyone_reconnects(ensemble, tmp_path):
-    from enslsr.cli_runtime import wait_port
+    from enslsr.deploy.process import wait_port
 
     ds, folder = ensemble
     c = Cluster(tmp_path, ensemble="again")
@@ -269,6 +273,6 @@ def test_router_restart_everyone_reconnects(ensemble, tmp_path):
         with Client(c.endpoint, ensemble="again") as client:
             c.wait_members(client, {p.stem}, timeout=60)
             assert client.plan(*pairs(ds, 1, seed=20)[0]).answered == [p.stem]
-        assert all(proc.poll() is None for proc in c.procs.values())
+        assert all(proc.alive() for proc in c.procs.values())
     finally:
         c.close()

@@ -7,18 +7,17 @@ import json
 import shutil
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
 import zenoh
 from PIL import Image
 
-from client.api import Client
-from enslsr import wire
 from enslsr.cli import main as cli_main
-from enslsr.cli_runtime import free_port, wait_port
-from enslsr.wire import Code, RemoteError
+from enslsr.client.api import Client
+from enslsr.deploy.process import free_port, wait_port, wait_until
+from enslsr.errors import Code, RemoteError, TransportError
+from enslsr.runtime.transport import zenoh_config
 from tests.runtime.conftest import pairs
 
 HOSTS = Path(__file__).resolve().parents[2] / "deploy" / "hosts"
@@ -59,14 +58,14 @@ def test_two_hosts_with_tls_passwords_and_access_control(ensemble, tmp_path):
                 assert wait_port(pa if name == "router-a" else pb, 20)
         # a client on host B reaches the aggregator on host A through both routers
         with Client(f"tcp/127.0.0.1:{pb}", config_file=client_cfg) as c:
-            t_end = time.monotonic() + 60
-            while time.monotonic() < t_end:
+
+            def member_live():
                 try:
-                    if c.status(timeout=1.0)["members"]:
-                        break
-                except RemoteError:
-                    pass
-                time.sleep(0.2)
+                    return c.status(timeout=1.0).members
+                except (RemoteError, TransportError):
+                    return None
+
+            assert wait_until(member_live, 60, interval=0.2), "the member never joined"
             s, g = pairs(ds, 1)[0]
             assert c.plan(s, g).answered == [slsr.stem]
             Image.fromarray(s).save(tmp_path / "s.png")
@@ -74,21 +73,28 @@ def test_two_hosts_with_tls_passwords_and_access_control(ensemble, tmp_path):
             files = ["--start", tmp_path / "s.png", "--goal", tmp_path / "g.png"]
             argv = ["plan", "--config", client_cfg, "--connect", f"tcp/127.0.0.1:{pb}", *files]
             assert cli_main([str(a) for a in argv + ["--out", tmp_path / "p.png"]]) == 0
-            # access control: nothing outside enslsr/** passes the routers
+            # access control: nothing outside enslsr/** passes the routers. The positive
+            # control first: a put on an allowed key gets through both routers.
             sub = c.session.declare_subscriber("other/topic", zenoh.handlers.FifoChannel(8))
-            ok = c.session.declare_subscriber("enslsr/probe", zenoh.handlers.FifoChannel(8))
-            time.sleep(0.5)
-            cfg = wire.zenoh_config("client", connect=[f"tcp/127.0.0.1:{pa}"])
+            ok = c.session.declare_subscriber("enslsr/probe", zenoh.handlers.FifoChannel(64))
+            cfg = zenoh_config("client", connect=[f"tcp/127.0.0.1:{pa}"])
             cfg.insert_json5("transport/auth/usrpwd/user", json.dumps("enslsr"))
             cfg.insert_json5("transport/auth/usrpwd/password", json.dumps("CHANGE-ME"))
             with zenoh.open(cfg) as other:
-                other.put("other/topic", b"x")
-                other.put("enslsr/probe", b"y")
-                time.sleep(1.0)
-            assert ok.handler.try_recv() is not None
-            assert sub.handler.try_recv() is None
+
+                def delivered(marker: bytes):
+                    other.put("enslsr/probe", marker)
+                    while (sample := ok.handler.try_recv()) is not None:
+                        if sample.payload.to_bytes() == marker:
+                            return True
+                    return False
+
+                assert wait_until(lambda: delivered(b"before"), 20, interval=0.1)
+                other.put("other/topic", b"x")  # forbidden, sent between two allowed puts
+                assert wait_until(lambda: delivered(b"after"), 20, interval=0.1)
+            assert sub.handler.try_recv() is None  # it would have arrived before "after"
         # without the password, no session at all
-        with pytest.raises(RemoteError) as e:
+        with pytest.raises(TransportError) as e:
             Client(f"tcp/127.0.0.1:{pb}")
         assert e.value.code == Code.NO_AGGREGATOR
     finally:

@@ -16,12 +16,15 @@ import msgpack
 import numpy as np
 import pytest
 
-from aggregator.ensemble import plan_ensemble
-from client.api import Client
 from enslsr import wire
-from enslsr.wire import Code, PlanRequest, RemoteError
+from enslsr.aggregator.ensemble import plan_ensemble
+from enslsr.client.api import Client
+from enslsr.deploy.process import wait_until
+from enslsr.errors import Code, RemoteError
+from enslsr.wire import PlanRequest
+from enslsr.worker.slsr import SLSR
+from enslsr.worker.workspace import name_of
 from tests.runtime.conftest import pairs
-from worker.slsr import SLSR
 
 LOAD_QUERIES = int(os.environ.get("ENSLSR_LOAD_QUERIES", "400"))
 LOAD_LIMIT_S = float(os.environ.get("ENSLSR_LOAD_LIMIT_S", "240"))
@@ -35,14 +38,14 @@ def signature(plans) -> list[tuple]:
 def test_distributed_equals_in_process_over_200_queries(up):
     ds, paths, _, client = up
     slsrs = [SLSR.load(p) for p in paths]  # sorted by name, as the aggregator orders them
-    names = [s.name for s in slsrs]
+    names = [name_of(s) for s in slsrs]
     nonempty = 0
     for k, (s, g) in enumerate(pairs(ds, 200, seed=1)):
         res = client.plan(s, g, deadline=10.0, images=False, max_plans=100)
         assert res.answered == names and res.missing == [] and res.failed == {}, k
         want = plan_ensemble(slsrs, s, g, max_plans=100)
-        got = [(p.member, p.index, p.nodes, p.actions) for p in res.plans]
-        exp = [(names[c.member], c.index, c.plan.nodes, c.plan.actions) for c in want]
+        got = [(p.member, p.index, p.plan.nodes, p.plan.actions) for p in res.plans]
+        exp = [(c.member, c.index, c.plan.nodes, c.plan.actions) for c in want]
         assert signature(got) == signature(exp), k
         assert [p.score for p in res.plans] == pytest.approx([c.score for c in want]), k
         nonempty += bool(want)
@@ -51,12 +54,13 @@ def test_distributed_equals_in_process_over_200_queries(up):
 
 def test_images_come_decoded_by_their_member(up):
     ds, paths, _, client = up
-    slsrs = {SLSR.load(p).name: SLSR.load(p) for p in paths}
+    slsrs = {name_of(s): s for s in map(SLSR.load, paths)}
     for s, g in pairs(ds, 40, seed=2):
         res = client.plan(s, g, deadline=10.0)
-        for p in res.plans:
+        for sp in res.plans:
+            p = sp.plan
             assert p.images.shape == (len(p.nodes), 32, 32, 3) and p.images.dtype == np.uint8
-            ref = slsrs[p.member].decode(p.latents)
+            ref = slsrs[sp.member].decode(p.latents)
             assert np.abs(p.images.astype(int) - ref.astype(int)).max() <= 1
 
 
@@ -69,7 +73,7 @@ def _raw(**over) -> bytes:
 
 BAD_INPUT = {
     "malformed-msgpack": (b"\xc1\xc1\xc1", Code.BAD_MESSAGE),
-    "protocol-version": (_raw(v=2), Code.BAD_VERSION),
+    "protocol-version": (_raw(v=99), Code.BAD_VERSION),
     "wrong-shape": (_raw(start=wire.pack_array(np.zeros((16, 16, 3), np.uint8))), Code.BAD_IMAGE),
     "wrong-dtype": (_raw(goal=wire.pack_array(np.zeros((32, 32, 3), np.int64))), Code.BAD_IMAGE),
     "nan": (_raw(goal=wire.pack_array(np.full((32, 32, 3), np.nan, np.float32))), Code.BAD_IMAGE),
@@ -100,7 +104,7 @@ def test_bad_input_gets_an_error_reply_and_everyone_keeps_serving(up, name):
     assert e.value.code == code and e.value.member == member, str(e.value)
     t.join(60)
     assert len(good) == 10 and all(len(r.answered) == len(paths) for r in good)
-    assert all(p.poll() is None for p in c.procs.values())
+    assert all(p.alive() for p in c.procs.values())
 
 
 def test_unknown_ensemble_gets_an_error_reply(up):
@@ -110,15 +114,16 @@ def test_unknown_ensemble_gets_an_error_reply(up):
             other.plan(np.zeros((32, 32, 3), np.uint8), np.zeros((32, 32, 3), np.uint8))
     assert e.value.code == Code.UNKNOWN_ENSEMBLE and "nope" in e.value.message
     assert "UNKNOWN_ENSEMBLE" not in c.log("aggregator")  # cheap refusals are not log spam
-    assert all(p.poll() is None for p in c.procs.values())
+    assert all(p.alive() for p in c.procs.values())
 
 
 def test_each_bad_query_is_logged_once(up):
     _, _, c, client = up
     marker = "q-logged-once"
-    with pytest.raises(RemoteError):
+    with pytest.raises(RemoteError) as e:
         client.request(_raw(v=7, query_id=marker), 5.0)
-    time.sleep(0.5)
+    assert e.value.code == Code.BAD_VERSION
+    assert wait_until(lambda: "protocol version 7" in c.log("aggregator"), 10)
     assert c.log("aggregator").count("protocol version 7") == 1
 
 
@@ -196,7 +201,7 @@ def test_one_process_hosts_two_members_and_duplicates_are_refused(up):
     c.start("pair", ["worker", "--slsr", *map(str, two), "--connect", c.endpoint])
     names = {p.stem for p in paths}
     st = c.wait_members(client, names | {"m00-c5", "m00-c10"})
-    ids = {i.member: i.mapping_id for i in st["members"]}
+    ids = {i.member: i.mapping_id for i in st.members}
     assert ids["m00-c5"] == ids["m00-c10"] == ids["m00-c20"]
     s, g = pairs(ds, 1, seed=7)[0]
     assert {"m00-c5", "m00-c10"} <= set(client.plan(s, g, deadline=10.0).answered)
@@ -214,20 +219,28 @@ def test_selected_set_is_published_on_the_result_key(up):
     sub = client.session.declare_subscriber(
         wire.result_key("default"), zenoh.handlers.FifoChannel(64)
     )
-    time.sleep(0.3)
     s, g = pairs(ds, 1, seed=8)[0]
-    res = client.plan(s, g, deadline=10.0)
-    t_end = time.monotonic() + 10
-    seen = None
-    while time.monotonic() < t_end and seen is None:
-        sample = sub.handler.try_recv()
-        if sample is None:
-            time.sleep(0.02)
-            continue
-        pub = wire.PlanReply.decode(sample.payload.to_bytes())
-        seen = pub if pub.query_id == res.query_id else None
-    sub.undeclare()
-    assert seen is not None and seen.answered == res.answered
+    got: dict = {}
+
+    def published():  # a query whose selection then shows up on the result key
+        res = client.plan(s, g, deadline=10.0)
+        for _ in range(50):
+            sample = sub.handler.try_recv()
+            if sample is None:
+                time.sleep(0.02)
+                continue
+            pub = wire.PlanReply.decode(sample.payload.to_bytes())
+            if pub.query_id == res.query_id:
+                got.update(res=res, pub=pub)
+                return True
+        return False
+
+    try:
+        assert wait_until(published, 20, interval=0.0), "nothing published on the result key"
+    finally:
+        sub.undeclare()
+    res, seen = got["res"], got["pub"]
+    assert seen.answered == res.answered
     assert [(p.member, p.index) for p in seen.plans] == [(p.member, p.index) for p in res.plans]
 
 

@@ -2,19 +2,14 @@
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
-
-import pytest
-
-from aggregator import service as agg_service
-from enslsr import threads, wire
-from worker import service as worker_service
 
 
 def test_single_thread_blas_limits_every_blas_library():
     code = (
-        "from enslsr.threads import blas_threads, single_thread_blas\n"
+        "from enslsr.runtime.threads import blas_threads, single_thread_blas\n"
         "assert blas_threads(), 'threadpoolctl found no BLAS library'\n"
         "single_thread_blas()\n"
         "print(blas_threads())\n"
@@ -23,29 +18,9 @@ def test_single_thread_blas_limits_every_blas_library():
     assert out.stdout.strip() == "[1]"
 
 
-class _Applied(Exception):
-    pass
-
-
-def _record(calls):
-    def fake():
-        calls.append(True)
-        raise _Applied  # stop serve() before it loads anything or opens a session
-
-    return fake
-
-
-@pytest.mark.parametrize(
-    "serve, cfg",
-    [
-        (worker_service.serve, worker_service.WorkerConfig(slsr=["missing.slsr"])),
-        (agg_service.serve, agg_service.AggregatorConfig()),
-    ],
-    ids=["worker", "aggregator"],
-)
-def test_worker_and_aggregator_apply_the_limit_first(monkeypatch, serve, cfg):
-    calls: list = []
-    monkeypatch.setattr(threads, "single_thread_blas", _record(calls))
-    with pytest.raises(_Applied):
-        serve(cfg, wire.StopSignal())
-    assert calls == [True]
+def test_the_running_worker_and_aggregator_use_one_blas_thread(up):
+    """Each service limits BLAS before it serves and logs what threadpoolctl then reports."""
+    _, paths, c, _ = up
+    for name in ("aggregator", paths[0].stem):
+        [counts] = re.findall(r"BLAS threads: \[([0-9, ]+)\]", c.log(name))
+        assert {int(n) for n in counts.split(",")} == {1}, c.log(name)

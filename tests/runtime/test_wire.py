@@ -7,10 +7,13 @@ import msgpack
 import numpy as np
 import pytest
 
-from aggregator.ensemble import select_plans
-from aggregator.service import Roster, combine
 from enslsr import wire
-from enslsr.wire import Code, MemberInfo, MemberReply, PlanReply, PlanRequest, WireError, WirePlan
+from enslsr.aggregator.ensemble import select_plans
+from enslsr.aggregator.service import Roster, combine
+from enslsr.errors import ALL_CODES, Code, RemoteError, TransportError, WireError
+from enslsr.plan import Plan, SelectedPlan
+from enslsr.runtime.transport import transport_settings
+from enslsr.wire import MemberInfo, MemberReply, PlanReply, PlanRequest, Status
 
 IMG = np.arange(32 * 32 * 3, dtype=np.uint8).reshape(32, 32, 3)
 
@@ -19,9 +22,9 @@ def info(member="m00-c20", fp="fp0", size=32) -> MemberInfo:
     return MemberInfo(member, "default", "stacking", fp, 20, "x-m00-s0", size, 12, 5, 4)
 
 
-def plan(actions, comps) -> WirePlan:
+def plan(actions, comps) -> Plan:
     k = len(actions)
-    return WirePlan(
+    return Plan(
         tuple(range(k + 1)),
         np.zeros((k + 1, 12), np.float32),
         np.asarray(actions, np.float32).reshape(k, 4),
@@ -40,7 +43,7 @@ def test_request_round_trip():
     req = PlanRequest(IMG, IMG[::-1].copy(), 1500, 7, False, 2, "naive", "q1")
     back = PlanRequest.decode(req.encode())
     assert np.array_equal(back.start, IMG) and np.array_equal(back.goal, IMG[::-1])
-    assert (back.deadline_ms, back.max_plans, back.with_images) == (1500, 7, False)
+    assert (back.deadline_ms, back.max_plans, back.images) == (1500, 7, False)
     assert (back.min_members, back.method, back.query_id) == (2, "naive", "q1")
 
 
@@ -49,7 +52,7 @@ def test_reply_round_trip():
     r = PlanReply(
         "default",
         "ensemble",
-        [wire.SelectedPlan("m00-c20", 0, 1.5, p)],
+        [SelectedPlan("m00-c20", 0, 1.5, p)],
         ["m00-c20"],
         ["m01-c20"],
         [],
@@ -112,9 +115,11 @@ def test_float_images_in_unit_range_are_accepted():
 
 def test_error_reply_and_transport_errors():
     e = wire.decode_error(wire.error_reply(Code.NO_MEMBERS, "none", "q", "m1"))
+    assert isinstance(e, RemoteError)
     assert (e.code, e.message, e.member) == (Code.NO_MEMBERS, "none", "m1")
-    assert wire.decode_error(b"Timeout").code == Code.DEADLINE
-    assert wire.decode_error(b"\xc1").code == Code.INTERNAL
+    for text in (b"Timeout", b"\xc1"):  # not a service's error map: the transport's own
+        t = wire.decode_error(text)
+        assert isinstance(t, TransportError) and t.code == Code.DEADLINE
 
 
 def test_keys_and_names():
@@ -122,14 +127,16 @@ def test_keys_and_names():
     assert wire.key_chunk(wire.member_plan_key("e", "m1"), 3) == "m1"
     assert wire.key_chunk(wire.member_token_key("e", "m1"), 4) == "m1"
     for bad in ("", "a/b", "*", "a b", "x" * 65):
-        with pytest.raises(WireError):
+        with pytest.raises(WireError) as e:
             wire.plan_key(bad)
+        assert e.value.code == Code.BAD_MESSAGE and repr(bad) in e.value.message
 
 
 def test_transport_settings_never_scout():
     for mode in ("router", "client"):
-        s = wire.transport_settings(mode, connect=["tcp/127.0.0.1:1"])
+        s = transport_settings(mode, connect=["tcp/127.0.0.1:1"])
         assert s["scouting/multicast/enabled"] is False and s["listen/endpoints"] == []
+        assert s["transport/shared_memory/enabled"] is False
 
 
 def test_roster_excludes_other_data():
@@ -149,16 +156,16 @@ def test_combine_names_the_missing_and_matches_select_plans():
     replies = {m: MemberReply(info(m), ps) for m, ps in {"a": [p1, p2], "b": [p1]}.items()}
     req = PlanRequest(IMG, IMG)
     out = combine(req, "default", ["a", "b", "c"], replies, {}, [])
-    want = select_plans([[p1, p2], [p1]])
-    assert [(p.member, p.index) for p in out.plans] == [("ab"[c.member], c.index) for c in want]
+    want = select_plans(["a", "b"], [[p1, p2], [p1]])
+    assert [(p.member, p.index) for p in out.plans] == [(c.member, c.index) for c in want]
     assert out.answered == ["a", "b"] and out.missing == ["c"]
-    with pytest.raises(wire.RemoteError) as e:
+    with pytest.raises(RemoteError) as e:
         combine(req, "default", [], {}, {}, [])
     assert e.value.code == Code.NO_MEMBERS
-    with pytest.raises(wire.RemoteError) as e:
+    with pytest.raises(RemoteError) as e:
         combine(PlanRequest(IMG, IMG, min_members=3), "default", ["a", "b", "c"], replies, {}, [])
     assert e.value.code == Code.QUORUM and "c" in e.value.message
-    with pytest.raises(wire.RemoteError) as e:
+    with pytest.raises(RemoteError) as e:
         combine(req, "default", ["a"], {}, {}, [])
     assert e.value.code == Code.DEADLINE
 
@@ -166,22 +173,39 @@ def test_combine_names_the_missing_and_matches_select_plans():
 from hypothesis import given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
+DECODERS = {
+    "plan_request": PlanRequest,
+    "member_reply": MemberReply,
+    "plan_reply": PlanReply,
+    "status": Status,
+}
+
+
+def decoded_or_refused(cls, data: bytes) -> None:
+    """Either a message that encodes back to one that decodes equal, or a WireError with a
+    known code and a message; never anything else."""
+    try:
+        msg = cls.decode(data)
+    except WireError as e:
+        assert e.code in ALL_CODES and e.message, (e.code, e.message)
+        return
+    again = cls.decode(msg.encode())
+    assert again.encode() == msg.encode()
+
 
 @settings(max_examples=300, deadline=None)
 @given(st.binary(max_size=2000))
-def test_any_bytes_decode_to_a_request_or_a_wire_error(data):
+def test_any_bytes_decode_to_a_message_or_a_coded_wire_error(data):
     """Garbage never escapes as anything but WireError (so no service loop can die of it)."""
-    for decoder in (PlanRequest.decode, MemberReply.decode, PlanReply.decode, wire.decode_status):
-        try:
-            decoder(data)
-        except WireError:
-            pass
+    for cls in DECODERS.values():
+        decoded_or_refused(cls, data)
 
 
 FIELDS = st.sampled_from(
-    "start goal deadline_ms max_plans decode min_members method query_id info plans plan_ms "
-    "member index score nodes latents actions compositions images ensemble answered missing "
-    "excluded failed timings_ms members counters dtype shape data dataset_fingerprint".split()
+    "start goal deadline_ms max_plans images min_members method query_id info plans plan_ms "
+    "member index score nodes latents actions compositions ensemble answered missing "
+    "excluded failed timings_ms members counters dtype shape data dataset_fingerprint "
+    "fingerprint".split()
 )
 MAPS = st.recursive(
     st.none()
@@ -200,17 +224,8 @@ MAPS = st.recursive(
 
 
 @settings(max_examples=1500, deadline=None)
-@given(MAPS, st.sampled_from(["plan_request", "member_reply", "plan_reply", "status"]))
-def test_well_formed_msgpack_of_any_shape_is_refused_cleanly(body, kind):
-    m = {"v": 1, "kind": kind, **(body if isinstance(body, dict) else {"x": body})}
-    data = msgpack.packb(m, use_bin_type=True)
-    decoder = {
-        "plan_request": PlanRequest.decode,
-        "member_reply": MemberReply.decode,
-        "plan_reply": PlanReply.decode,
-        "status": wire.decode_status,
-    }[kind]
-    try:
-        decoder(data)
-    except WireError:
-        pass
+@given(MAPS, st.sampled_from(sorted(DECODERS)))
+def test_well_formed_msgpack_of_any_shape_is_decoded_or_refused_with_a_code(body, kind):
+    m = {"v": wire.PROTOCOL_VERSION, "kind": kind}
+    m |= body if isinstance(body, dict) else {"x": body}
+    decoded_or_refused(DECODERS[kind], msgpack.packb(m, use_bin_type=True))

@@ -10,8 +10,8 @@ import pytest
 from PIL import Image
 
 from enslsr.errors import ConfigError, DatasetError
-from tasks import TASKS
-from tasks import dataset as D
+from enslsr.tasks import TASKS
+from enslsr.tasks import dataset as D
 
 ALL = sorted(TASKS)
 SIZE = 16
@@ -213,8 +213,8 @@ def test_bad_contrast_names_the_value(contrast):
 def test_full_contrast_keeps_the_palette_exactly():
     """contrast 1.0 renders with the palette's own float32 colours, so datasets made before
     the setting existed are reproduced bit for bit; lower contrast pulls toward the mean."""
-    from tasks import harvesting, stacking
-    from tasks.render import pull_colors
+    from enslsr.tasks import harvesting, stacking
+    from enslsr.tasks.render import pull_colors
 
     for pal in (stacking.BOX_COLORS, tuple(harvesting.GRAPE_COLORS.values())):
         want = np.asarray(pal, np.float32)
@@ -248,12 +248,12 @@ def test_missing_states_file_is_a_dataset_error(tmp_path):
 @pytest.mark.parametrize(
     "kw, shown",
     [
-        ({"n_tuples": 0}, "--tuples must be an integer >= 1, got 0"),
+        ({"n_tuples": 0}, "tuples must be an integer >= 1, got 0"),
         ({"n_tuples": -3}, "got -3"),
-        ({"n_tuples": 2.5}, "--tuples must be an integer >= 1, got 2.5"),
-        ({"n_tuples": True}, "--tuples must be an integer >= 1, got True"),
-        ({"n_holdout": 1}, "--holdout must be an integer >= 2, got 1"),
-        ({"n_holdout": "10"}, "--holdout must be an integer >= 2, got '10'"),
+        ({"n_tuples": 2.5}, "tuples must be an integer >= 1, got 2.5"),
+        ({"n_tuples": True}, "tuples must be an integer >= 1, got True"),
+        ({"n_holdout": 1}, "holdout must be an integer >= 2, got 1"),
+        ({"n_holdout": "10"}, "holdout must be an integer >= 2, got '10'"),
         ({"action_fraction": 1.5}, "action_fraction must be in [0, 1], got 1.5"),
         ({"action_fraction": -0.1}, "got -0.1"),
     ],

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from enslsr.errors import ConfigError
-from tasks import TASKS, BoxStacking, GrapeHarvesting, get_task
+from enslsr.tasks import TASKS, BoxStacking, GrapeHarvesting, get_task
 
 ALL = sorted(TASKS)
 

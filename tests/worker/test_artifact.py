@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from enslsr.errors import ArtifactError
-from worker import artifact
+from enslsr.worker import artifact
 
 CALLS: list[str] = []
 

@@ -8,8 +8,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from worker.planner import nearest_node, plan_paths
-from worker.roadmap import Roadmap, reverse_action
+from enslsr.worker.planner import nearest_node, plan_paths
+from enslsr.worker.roadmap import Roadmap, reverse_action
 
 
 def toy(edges: list[tuple[int, int]], n: int, *, directed: bool = False) -> Roadmap:
@@ -137,7 +137,7 @@ def test_matches_networkx_all_shortest_paths(seed, n, directed, cap):
 
 @pytest.mark.parametrize("table", [True, False], ids=["hop-table", "search-per-goal"])
 def test_hops_to_matches_networkx_with_and_without_the_table(monkeypatch, table):
-    import worker.roadmap as R
+    import enslsr.worker.roadmap as R
 
     if not table:  # as a roadmap over HOP_TABLE_MAX_NODES nodes does
         monkeypatch.setattr(R, "HOP_TABLE_MAX_NODES", 0)

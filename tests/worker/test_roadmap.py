@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from worker.roadmap import (
+from enslsr.worker.roadmap import (
     Roadmap,
     RoadmapConfig,
     build_roadmap,
@@ -327,7 +327,7 @@ def test_square_symmetric_codes_are_clustered_as_codes_without_a_warning():
 
     from scipy.cluster.hierarchy import linkage
 
-    from worker.roadmap import compute_linkage
+    from enslsr.worker.roadmap import compute_linkage
 
     codes = np.array([[0.0, 1.0, 2.0], [1.0, 0.0, 3.0], [2.0, 3.0, 0.0]])  # looks like a D
     with warnings.catch_warnings():

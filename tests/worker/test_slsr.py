@@ -8,11 +8,13 @@ import numpy as np
 import pytest
 
 from enslsr.errors import ArtifactError, InputError
-from tasks import dataset as D
-from worker.model import ModelConfig
-from worker.roadmap import Roadmap, reverse_action
-from worker.slsr import SLSR, VisualPlan, build_slsr, load_mapping
-from worker.train import TrainConfig, train_member
+from enslsr.plan import Plan
+from enslsr.tasks import dataset as D
+from enslsr.worker.model import ModelConfig
+from enslsr.worker.roadmap import Roadmap, RoadmapConfig, reverse_action
+from enslsr.worker.slsr import SLSR, build_slsr, load_mapping
+from enslsr.worker.train import TrainConfig, train_member
+from enslsr.worker.workspace import name_of
 
 SIZE = 32
 CFG = TrainConfig(epochs=1, batch_size=16, model=ModelConfig(image_size=SIZE, width=4, hidden=32))
@@ -34,12 +36,12 @@ def mapping(ds, tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def member(ds, mapping):
-    return build_slsr(mapping, ds, cmax=5)
+    return build_slsr(mapping, ds, config=RoadmapConfig(cmax=5))
 
 
 @pytest.fixture(scope="module")
 def saved(member, tmp_path_factory):
-    return member.save(tmp_path_factory.mktemp("slsr") / f"{member.name}.slsr")
+    return member.save(tmp_path_factory.mktemp("slsr") / f"{name_of(member)}.slsr")
 
 
 def test_build_records_the_roadmap_in_the_manifest(member, ds):
@@ -50,7 +52,7 @@ def test_build_records_the_roadmap_in_the_manifest(member, ds):
     assert m["threshold"] == member.roadmap.threshold
     assert member.roadmap.n_components() <= 5
     assert member.fingerprint == ds.fingerprint
-    assert member.name == "m00-c5"
+    assert name_of(member) == "m00-c5"
     assert m["mapping_id"].startswith(ds.fingerprint[:8] + "-m00-s")
     comp = np.concatenate(member.roadmap.compositions) if member.roadmap.compositions else []
     assert len(set(np.asarray(comp).tolist())) == len(comp)  # every observation at most once
@@ -74,7 +76,7 @@ def test_save_load_round_trip(member, saved, ds):
         else:
             assert got[k] == want[k], k
     np.testing.assert_array_equal(back.encode(ds.holdout), member.encode(ds.holdout))
-    assert back.manifest == member.manifest and back.name == member.name
+    assert back.manifest == member.manifest and name_of(back) == name_of(member)
     assert back.cfg == member.cfg
 
 
@@ -102,7 +104,7 @@ def test_a_mapping_file_is_not_an_slsr(mapping):
 def test_build_on_another_dataset_is_refused(mapping):
     other = D.generate("stacking", 20, 4, seed=9, size=SIZE)
     with pytest.raises(ArtifactError, match=re.escape(other.fingerprint)):
-        build_slsr(mapping, other, cmax=5)
+        build_slsr(mapping, other, config=RoadmapConfig(cmax=5))
 
 
 @pytest.mark.parametrize("which", ["start", "goal"])
@@ -130,17 +132,16 @@ def test_plan_names_the_shape_of_a_grey_image(member, ds):
         member.plan(np.zeros((32, 32), np.uint8), ds.holdout[0])
 
 
-def assert_visual_plan(vp: VisualPlan, size: int) -> None:
-    k = len(vp.plan.nodes) - 1
+def assert_visual_plan(vp: Plan, size: int) -> None:
+    k = len(vp.nodes) - 1
     assert vp.images.shape == (k + 1, size, size, 3) and vp.images.dtype == np.uint8
     assert vp.actions.shape == (k, 4)
-    assert vp.actions is vp.plan.actions
-    assert vp.plan.latents.shape == (k + 1, 12)
+    assert vp.latents.shape == (k + 1, 12)
 
 
 def test_plan_from_an_image_to_itself_is_one_node(member, ds):
     plans = member.plan(ds.holdout[0], ds.holdout[0])
-    assert len(plans) == 1 and isinstance(plans[0], VisualPlan)
+    assert len(plans) == 1 and isinstance(plans[0], Plan)
     assert_visual_plan(plans[0], SIZE)
     assert plans[0].actions.shape == (0, 4)
 
@@ -151,9 +152,9 @@ def test_plans_of_the_built_roadmap_are_well_formed(member, ds):
         assert isinstance(plans, list) and len(plans) <= 3
         for vp in plans:
             assert_visual_plan(vp, SIZE)
-            np.testing.assert_array_equal(vp.images, member.decode(vp.plan.latents))
-        bare = member.plan(ds.holdout[s], ds.holdout[g], max_plans=3, decode=False)
-        assert [vp.plan.nodes for vp in bare] == [vp.plan.nodes for vp in plans]
+            np.testing.assert_array_equal(vp.images, member.decode(vp.latents))
+        bare = member.plan(ds.holdout[s], ds.holdout[g], max_plans=3, images=False)
+        assert [vp.nodes for vp in bare] == [vp.nodes for vp in plans]
         assert all(vp.images is None for vp in bare)
 
 
@@ -183,11 +184,11 @@ def two_islands(member, ds):
 def test_plan_along_an_edge_both_ways(two_islands, ds):
     slsr, u01, _ = two_islands
     [vp] = slsr.plan(ds.holdout[0], ds.holdout[1])
-    assert vp.plan.nodes == (0, 1)
+    assert vp.nodes == (0, 1)
     assert_visual_plan(vp, SIZE)
     np.testing.assert_array_equal(vp.actions, u01[None])
     [back] = slsr.plan(ds.holdout[1], ds.holdout[0])
-    assert back.plan.nodes == (1, 0)
+    assert back.nodes == (1, 0)
     np.testing.assert_array_equal(back.actions, reverse_action(u01)[None])
 
 

@@ -9,10 +9,10 @@ import pytest
 import torch
 
 from enslsr.errors import ArtifactError, ConfigError
-from tasks import dataset as D
-from worker import artifact
-from worker.model import VAE, ModelConfig, to_tensor
-from worker.train import TrainConfig, loss_terms, member_seed, split_tuples, train_member
+from enslsr.tasks import dataset as D
+from enslsr.worker import artifact
+from enslsr.worker.model import VAE, ModelConfig, to_tensor
+from enslsr.worker.train import TrainConfig, loss_terms, member_seed, split_tuples, train_member
 
 SIZE = 32
 MODEL = ModelConfig(image_size=SIZE, width=4, hidden=32)
@@ -177,9 +177,9 @@ def test_image_size_mismatch_is_named(ds, tmp_path):
         ({"dm_every": 0}, "dm_every must be >= 1, got 0"),
         ({"subset": 0.0}, "got 0.0"),
         ({"subset": 1.5}, "got 1.5"),
-        ({"lr": 0.0}, "lr=0.0"),
-        ({"gamma": -1.0}, "gamma=-1.0"),
-        ({"beta_max": -2.0}, "beta_max=-2.0"),
+        ({"lr": 0.0}, "lr must be > 0, got 0.0"),
+        ({"gamma": -1.0}, "gamma must be >= 0, got -1.0"),
+        ({"beta_max": -2.0}, "beta_max must be >= 0, got -2.0"),
     ],
     ids=[
         "epochs=0",
@@ -275,7 +275,7 @@ def test_reconstruction_and_kl_terms(pair_batch):
 
 
 def test_the_step_budget_sets_the_epochs_unless_they_are_given():
-    from worker.train import resolve_epochs
+    from enslsr.worker.train import resolve_epochs
 
     per_epoch = -(-2125 // 64)
     assert resolve_epochs(TrainConfig(), 2125).epochs == round(2400 / per_epoch) == 71

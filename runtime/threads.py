@@ -3,8 +3,7 @@
 numpy's OpenBLAS starts one thread per core and lets them spin for a while after each
 matrix product. In the aggregator (Algorithm 1's similarity matrices, many queries at once
 on its own threads) and in a worker, those spinning threads burn a core that the other
-processes on the machine need: on two cores the aggregator used 13.7 ms of CPU per query
-with them and 4.7 ms without (``enslsr bench serve`` on the stacking ensemble).
+processes on the machine need (the figures are in results/README.md, Benchmarks).
 """
 
 from __future__ import annotations

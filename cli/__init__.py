@@ -1,0 +1,43 @@
+"""The ``enslsr`` command line: thin commands over the project's library, by group.
+
+Nothing imports this package: it sits on top of the import graph. Every command turns a
+project error into one line on stderr and exit status 2; a configuration error names the
+command's flag for the bad setting.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from enslsr.errors import ConfigError, EnslsrError
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from enslsr.cli import bench, data, deploy, planning, services
+
+    p = argparse.ArgumentParser(
+        prog="enslsr", description="ENS-LSR visual action planning over Eclipse Zenoh"
+    )
+    sub = p.add_subparsers(dest="command", required=True)
+    for group in (data, planning, services, deploy, bench):
+        group.register(sub)
+    return p
+
+
+def _message(args, e: EnslsrError) -> str:
+    text = " ".join(str(e).split())  # one line, whatever the library put in
+    field = getattr(e, "field", None) if isinstance(e, ConfigError) else None
+    if field and hasattr(args, field):  # the library names the setting, we name its flag
+        flag = f"--{field.replace('_', '-')}"
+        return flag + text[len(field) :] if text.startswith(field + " ") else f"{flag}: {text}"
+    return text
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.fn(args)
+    except EnslsrError as e:
+        print(f"enslsr {args.command}: error: {_message(args, e)}", file=sys.stderr)
+        return 2

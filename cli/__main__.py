@@ -1,0 +1,5 @@
+import sys
+
+from enslsr.cli import main
+
+sys.exit(main())

@@ -1,0 +1,83 @@
+"""``enslsr bench roadmap|select|serve``: benchmarks against baselines of the same run."""
+
+from __future__ import annotations
+
+from enslsr.cli.common import add_output, emit, progress
+
+
+def cmd_roadmap(args) -> int:
+    from enslsr.errors import ConfigError
+    from enslsr.experiments.bench_roadmap import member_latent_map, run_bench
+
+    latent_map = None if args.synthetic else member_latent_map(args.models)
+    if latent_map is None and args.models:
+        raise ConfigError(f"{args.models} holds no trained 2500-tuple stacking member", "models")
+    if latent_map is None:
+        res = run_bench(n_tuples=args.tuples, cmax=args.cmax, seed=args.seed)
+    else:
+        *arrays, directed = latent_map
+        res = run_bench(*arrays, directed=directed, cmax=args.cmax, seed=args.seed)
+    emit(args, res)
+    return 0
+
+
+def cmd_select(args) -> int:
+    from enslsr.experiments.bench_select import run_bench
+
+    res = run_bench(members=args.members, plans=args.plans, repeats=args.repeats, seed=args.seed)
+    emit(args, res)
+    return 0
+
+
+def cmd_serve(args) -> int:
+    from enslsr.experiments.bench_serve import run_bench
+
+    res = run_bench(
+        members=args.members,
+        queries=args.queries,
+        slsr=args.slsr,
+        concurrency=tuple(args.concurrency),
+        cmax=args.cmax,
+        progress=progress(args) and not args.json,
+    )
+    emit(args, res)
+    return 0
+
+
+def register(sub) -> None:
+    be = sub.add_parser("bench", help="benchmarks that print JSON")
+    bsub = be.add_subparsers(dest="bench", required=True)
+    br = bsub.add_parser("roadmap", help="our roadmap build against the published procedure")
+    br.add_argument(
+        "--models",
+        default=None,
+        help="a trained stacking models folder (default: runs/stacking/ens if "
+        "cached, else a synthetic clustered latent map)",
+    )
+    br.add_argument(
+        "--synthetic", action="store_true", help="use the synthetic latent map even if cached"
+    )
+    br.add_argument("--tuples", type=int, default=2500, help="size of the synthetic map")
+    br.add_argument("--cmax", type=int, default=20)
+    br.add_argument("--seed", type=int, default=0)
+    add_output(br, progress=False)
+    br.set_defaults(fn=cmd_roadmap)
+
+    bs = bsub.add_parser("select", help="vectorised Algorithm 1 against a loop transcription")
+    bs.add_argument("--members", type=int, default=10)
+    bs.add_argument("--plans", type=int, default=50, help="candidate plans per member")
+    bs.add_argument("--repeats", type=int, default=5)
+    bs.add_argument("--seed", type=int, default=0)
+    add_output(bs, progress=False)
+    bs.set_defaults(fn=cmd_select)
+
+    sv = bsub.add_parser("serve", help="distributed vs in-process ensemble latency")
+    sv.add_argument("--members", type=int, default=10)
+    sv.add_argument("--queries", type=int, default=200, help="queries per concurrency level")
+    sv.add_argument("--concurrency", type=int, nargs="+", default=[1, 4])
+    sv.add_argument(
+        "--slsr", default=None, help="a folder of S-LSR files (default: the bench's own ensemble)"
+    )
+    sv.add_argument("--cmax", type=int, default=20, help="serve the folder's S-LSRs of this c_max")
+    add_output(sv)
+    sv.set_defaults(fn=cmd_serve)

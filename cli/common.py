@@ -1,0 +1,61 @@
+"""What every command of the ``enslsr`` command line shares: output, flags, images."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import numpy as np
+
+from enslsr.defaults import DEFAULT_ENDPOINT, DEFAULT_ENSEMBLE
+from enslsr.errors import InputError
+
+
+def add_output(p: argparse.ArgumentParser, *, progress: bool = True) -> None:
+    """``--json`` (the result as one JSON line) and ``--quiet`` (no progress output)."""
+    p.add_argument("--json", action="store_true", help="print the result as one JSON line")
+    if progress:
+        p.add_argument("--quiet", action="store_true", help="no progress bars or messages")
+
+
+def add_transport(p: argparse.ArgumentParser, *, ensemble: bool = True) -> None:
+    p.add_argument(
+        "--connect",
+        action="append",
+        default=None,
+        help=f"router endpoint, repeatable (default {DEFAULT_ENDPOINT})",
+    )
+    p.add_argument("--config", default=None, help="a Zenoh JSON5 config file (TLS, ACL, ...)")
+    if ensemble:
+        p.add_argument("--ensemble", default=DEFAULT_ENSEMBLE, help="ensemble name on the wire")
+
+
+def endpoints(args) -> list[str]:
+    """The ``--connect`` endpoints; the default router unless a config file names its own."""
+    return args.connect or ([] if args.config else [DEFAULT_ENDPOINT])
+
+
+def emit(args, result: dict, human: str | None = None) -> None:
+    """Print a command's result: JSON with ``--json``, else ``human`` (or key: value)."""
+    if getattr(args, "json", False):
+        print(json.dumps(result))
+    elif human is not None:
+        print(human)
+    else:
+        width = max((len(k) for k in result), default=0)
+        print("\n".join(f"{k:>{width}}: {v}" for k, v in result.items()))
+
+
+def progress(args) -> bool:
+    return not getattr(args, "quiet", False)
+
+
+def read_png(path: str) -> np.ndarray:
+    """An image file as uint8 RGB (H, W, 3)."""
+    from PIL import Image, UnidentifiedImageError
+
+    try:
+        with Image.open(path) as im:
+            return np.asarray(im.convert("RGB"), dtype=np.uint8)
+    except (OSError, UnidentifiedImageError) as e:
+        raise InputError(f"cannot read image {path}: {e}") from e

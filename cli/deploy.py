@@ -1,0 +1,106 @@
+"""``enslsr deploy up|status|add|remove|down``: an ensemble on this machine."""
+
+from __future__ import annotations
+
+from enslsr.cli.common import add_output, emit
+from enslsr.defaults import DEFAULT_ENSEMBLE, DEFAULT_PORT
+
+
+def _human(st: dict) -> str:
+    workers = ", ".join(f"{n}{'' if up else ' (down)'}" for n, up in st["workers"].items())
+    return (
+        f"endpoint {st['endpoint']} ensemble {st['ensemble']}: router "
+        f"{'up' if st['router'] else 'down'}, aggregator {'up' if st['aggregator'] else 'down'}"
+        f"; workers {workers or 'none'}; live members {', '.join(st['live_members']) or 'none'}"
+    )
+
+
+def cmd_up(args) -> int:
+    from enslsr.deploy.deployment import Deployment
+    from enslsr.errors import ConfigError
+    from enslsr.worker.workspace import slsr_files
+
+    paths = slsr_files(args.slsr)
+    if args.members is not None:
+        if not 1 <= args.members <= len(paths):
+            raise ConfigError(f"members {args.members}: there are {len(paths)} S-LSRs", "members")
+        paths = paths[: args.members]
+    dep = Deployment.up(
+        paths,
+        args.state,
+        ensemble=args.ensemble,
+        port=args.port,
+        members_per_worker=args.members_per_worker,
+        timeout=args.timeout,
+    )
+    st = dep.status()
+    emit(args, st, _human(st))
+    return 0
+
+
+def cmd_status(args) -> int:
+    from enslsr.deploy.deployment import Deployment
+
+    dep = Deployment.load(args.state)
+    st = dep.status()
+    emit(args, st, _human(st))
+    return 0 if dep.healthy(st) else 1
+
+
+def cmd_add(args) -> int:
+    from enslsr.deploy.deployment import Deployment
+
+    dep = Deployment.load(args.state)
+    proc = dep.add(args.slsr, args.member, timeout=args.timeout)
+    st = dep.status()
+    emit(args, {"added": proc.name, "pid": proc.pid, **st}, _human(st))
+    return 0
+
+
+def cmd_remove(args) -> int:
+    from enslsr.deploy.deployment import Deployment
+
+    dep = Deployment.load(args.state)
+    dep.remove(args.member, timeout=args.timeout)
+    st = dep.status()
+    emit(args, {"removed": args.member, **st}, _human(st))
+    return 0
+
+
+def cmd_down(args) -> int:
+    from enslsr.deploy.deployment import Deployment
+
+    dep = Deployment.load(args.state)
+    names = sorted(dep.processes())
+    dep.down()
+    emit(args, {"stopped": names}, f"stopped {', '.join(names)}")
+    return 0
+
+
+def register(sub) -> None:
+    d = sub.add_parser("deploy", help="run a router, the aggregator and workers on this machine")
+    dsub = d.add_subparsers(dest="deploy", required=True)
+    up = dsub.add_parser("up", help="start router, aggregator and the workers, wait until live")
+    up.add_argument(
+        "--slsr", nargs="+", action="extend", required=True, help="S-LSR files or folders"
+    )
+    up.add_argument("--members", type=int, default=None, help="the first N S-LSRs (default all)")
+    up.add_argument("--members-per-worker", type=int, default=1, help="S-LSRs per process")
+    up.add_argument("--ensemble", default=DEFAULT_ENSEMBLE, help="ensemble name on the wire")
+    up.add_argument("--port", type=int, default=DEFAULT_PORT, help="router port (0: a free one)")
+    up.set_defaults(fn=cmd_up)
+    st = dsub.add_parser("status", help="processes and live members (exit 1 if unhealthy)")
+    st.set_defaults(fn=cmd_status)
+    dn = dsub.add_parser("down", help="stop every process of the deployment")
+    dn.set_defaults(fn=cmd_down)
+    ad = dsub.add_parser("add", help="start one more member")
+    ad.add_argument("--slsr", required=True, help="an S-LSR file")
+    ad.add_argument("--member", default=None, help="member id (default: the file's name)")
+    ad.set_defaults(fn=cmd_add)
+    rm = dsub.add_parser("remove", help="stop one member")
+    rm.add_argument("--member", required=True)
+    rm.set_defaults(fn=cmd_remove)
+    for p in (up, st, dn, ad, rm):
+        p.add_argument("--state", default="runs/deploy", help="folder of the state file and logs")
+        p.add_argument("--timeout", type=float, default=120.0, help="health check limit (s)")
+        add_output(p, progress=False)

@@ -1,0 +1,182 @@
+"""``enslsr plan``, ``enslsr evaluate``, ``enslsr experiment``: plans and their scores."""
+
+from __future__ import annotations
+
+from enslsr.cli.common import add_output, add_transport, emit, endpoints, progress, read_png
+from enslsr.defaults import DEFAULT_METHOD, METHODS
+
+
+def _plan_rows(selected) -> list:
+    return [
+        (
+            p.plan.images,
+            p.plan.actions,
+            f"{p.member} plan {p.index + 1}: {len(p.plan.actions)} actions"
+            + ("" if p.score is None else f", score {p.score:.2f}"),
+        )
+        for p in selected
+        if p.plan.images is not None
+    ]
+
+
+def cmd_plan(args) -> int:
+    from enslsr.client.strip import render_plans
+    from enslsr.tasks import get_task
+
+    start, goal = read_png(args.start), read_png(args.goal)
+    if args.slsr:  # in this process: one S-LSR, or the in-process ensemble of several
+        from enslsr.aggregator.ensemble import plan_ensemble
+        from enslsr.worker.slsr import SLSR
+        from enslsr.worker.workspace import slsr_files
+
+        slsrs = [SLSR.load(p) for p in slsr_files(args.slsr)]
+        selected = plan_ensemble(
+            slsrs, start, goal, method=args.method, max_plans=args.max_plans, images=True
+        )
+        task = get_task(slsrs[0].manifest["task"])
+        extra: dict = {"answered": sorted({p.member for p in selected})}
+    else:
+        from enslsr.client.api import Client
+
+        with Client(endpoints(args), ensemble=args.ensemble, config_file=args.config) as c:
+            reply = c.plan(
+                start, goal, deadline=args.deadline, max_plans=args.max_plans, method=args.method
+            )
+            tasks = {i.task for i in c.status().members}
+        selected = reply.plans
+        task = get_task(tasks.pop() if len(tasks) == 1 else "stacking")
+        extra = {"answered": reply.answered, "missing": reply.missing}
+        extra |= {"excluded": reply.excluded, "timings_ms": reply.timings_ms}
+    render_plans(task, start, goal, _plan_rows(selected), args.out)
+    res = {
+        "out": str(args.out),
+        "plans": len(selected),
+        "members": [p.member for p in selected],
+        "actions": [p.plan.actions.round(2).tolist() for p in selected],
+        **extra,
+    }
+    emit(args, res, f"{len(selected)} plans from {', '.join(extra['answered'])}; wrote {args.out}")
+    return 0
+
+
+def _result_line(res: dict) -> str:
+    return (
+        f"{res['task']:<11} {res['method']:<8} {res['member']:<10} pairs={res['pairs']} "
+        f"any={res['any']:.1f}% all={res['all']:.1f}% exists={res['exists']:.1f}%"
+    )
+
+
+def cmd_evaluate(args) -> int:
+    import torch
+
+    from enslsr.errors import ConfigError
+    from enslsr.experiments.evaluate import evaluate_ensemble, evaluate_single, sample_pairs
+    from enslsr.tasks import dataset as D
+    from enslsr.worker.slsr import SLSR
+    from enslsr.worker.workspace import slsr_files
+
+    if args.method == "single" and args.similarity != "s":
+        raise ConfigError("a similarity measure applies to the ensemble method only", "similarity")
+    torch.set_num_threads(args.threads)
+    ds = D.load(args.data)
+    _, hold_states = ds.states()
+    pairs = sample_pairs(ds.task, hold_states, args.pairs, seed=args.seed)
+    slsrs = [SLSR.load(p, dataset_fingerprint=ds.fingerprint) for p in slsr_files(args.slsr)]
+    if args.method == "single":
+        results = [evaluate_single(s, ds, pairs) for s in slsrs]
+    else:
+        results = [evaluate_ensemble(slsrs, ds, pairs, method=args.method, measure=args.similarity)]
+    emit(
+        args,
+        results[0] if len(results) == 1 else {"results": results},
+        "\n".join(_result_line(r) for r in results),
+    )
+    return 0
+
+
+def cmd_experiment(args) -> int:
+    import torch
+
+    from enslsr.experiments.questions import run, table
+
+    torch.set_num_threads(args.threads)
+    res = run(
+        args.experiment,
+        args.task,
+        runs=args.runs,
+        out=args.out,
+        members=args.members,
+        seed=args.seed,
+        pairs=args.pairs,
+        progress=progress(args),
+        scale={"lighting": args.lighting, "contrast": args.contrast, "steps": args.steps},
+    )
+    emit(args, res, table(res))
+    return 0
+
+
+def register(sub) -> None:
+    from enslsr.aggregator.selection import MEASURES
+
+    pl = sub.add_parser("plan", help="plan from a start to a goal image")
+    pl.add_argument("--start", required=True)
+    pl.add_argument("--goal", required=True)
+    pl.add_argument("--out", required=True, help="the PNG strip of the selected plans")
+    pl.add_argument(
+        "--slsr",
+        nargs="+",
+        action="extend",
+        default=None,
+        help="plan in this process with these S-LSR files or folders (default: over Zenoh)",
+    )
+    pl.add_argument("--method", choices=METHODS, default=DEFAULT_METHOD)
+    pl.add_argument("--deadline", type=float, default=2.0, help="seconds (over Zenoh)")
+    pl.add_argument("--max-plans", type=int, default=20, help="candidate plans per member")
+    add_transport(pl)
+    add_output(pl, progress=False)
+    pl.set_defaults(fn=cmd_plan)
+
+    e = sub.add_parser("evaluate", help="the paper's evaluation on holdout pairs")
+    e.add_argument("--data", required=True)
+    e.add_argument(
+        "--slsr", nargs="+", action="extend", required=True, help="S-LSR files or folders"
+    )
+    e.add_argument("--pairs", type=int, default=1000)
+    e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--method", choices=["single", *METHODS], default="single")
+    e.add_argument(
+        "--similarity",
+        choices=MEASURES,
+        default="s",
+        help="ENS-LSR similarity: s (= s^u + s^n), su, sn, su_eucl, su_edit, sn_indiv",
+    )
+    e.add_argument("--threads", type=int, default=2)
+    add_output(e, progress=False)
+    e.set_defaults(fn=cmd_evaluate)
+
+    x = sub.add_parser("experiment", help="the paper's experiments q1, q2, q3 (resumable)")
+    x.add_argument("experiment", choices=["q1", "q2", "q3"])
+    x.add_argument("--task", choices=["stacking", "harvesting"], required=True)
+    x.add_argument("--runs", default="runs", help="cache of data, members and S-LSRs")
+    x.add_argument("--out", default="results", help="where JSON, table and plot go")
+    x.add_argument(
+        "--lighting",
+        type=float,
+        default=None,
+        help="scale of the random lighting of a new dataset (default 1.0; a harder task)",
+    )
+    x.add_argument(
+        "--contrast",
+        type=float,
+        default=None,
+        help="object colour contrast of a new dataset, (0, 1] (default 1.0; lower is harder)",
+    )
+    x.add_argument(
+        "--steps", type=int, default=None, help="optimizer steps per member (default 2400)"
+    )
+    x.add_argument("--members", type=int, default=10)
+    x.add_argument("--pairs", type=int, default=1000)
+    x.add_argument("--seed", type=int, default=0)
+    x.add_argument("--threads", type=int, default=2)
+    add_output(x)
+    x.set_defaults(fn=cmd_experiment)

@@ -1,0 +1,313 @@
+"""A whole ensemble on this machine: a router, the aggregator and the workers.
+
+:class:`Deployment` starts each as its own process (see :mod:`enslsr.deploy.process`),
+records them in ``STATE/deploy.json`` (so a later command acts on exactly those
+processes), keeps one log file per process under ``STATE/logs/``, and waits for members
+through the aggregator's own roster. The command line, the demo, the benchmarks and the
+tests drive deployments through this class.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+from collections.abc import Sequence
+from pathlib import Path
+
+from enslsr import wire
+from enslsr.defaults import DEFAULT_ENSEMBLE, DEFAULT_PORT
+from enslsr.deploy.process import Process, free_port, port_open, spawn, wait_port, wait_until
+from enslsr.errors import ConfigError, EnslsrError, RemoteError, TransportError, WireError
+
+STATE_FILE = "deploy.json"
+READY_TIMEOUT_S = 120.0
+
+
+def dataset_fingerprint(slsrs: Sequence[Path]) -> str:
+    """The one dataset fingerprint the S-LSRs share (a ConfigError naming both otherwise)."""
+    from enslsr.worker.slsr import read_manifest
+
+    seen: dict[str, Path] = {}
+    for p in slsrs:
+        seen.setdefault(str(read_manifest(p)["dataset_fingerprint"]), Path(p))
+    if len(seen) != 1:
+        (fa, pa), (fb, pb) = list(seen.items())[:2]
+        raise ConfigError(f"{pa} was built on dataset {fa} but {pb} on {fb}", "slsr")
+    return next(iter(seen))
+
+
+class Deployment:
+    """Router, aggregator and workers of one ensemble, recorded under ``state``."""
+
+    def __init__(
+        self,
+        state: str | Path,
+        *,
+        ensemble: str = DEFAULT_ENSEMBLE,
+        port: int = DEFAULT_PORT,
+        fingerprint: str | None = None,
+    ) -> None:
+        try:
+            wire.check_name(ensemble, "ensemble")
+        except WireError as e:
+            raise ConfigError(e.message, "ensemble") from None
+        self.state = Path(state)
+        self.ensemble = ensemble
+        self.port = free_port() if port == 0 else int(port)
+        self.endpoint = f"tcp/127.0.0.1:{self.port}"
+        self.fingerprint = fingerprint
+        self.router: Process | None = None
+        self.aggregator: Process | None = None
+        self.workers: dict[str, Process] = {}  # by worker name
+        self.members: dict[str, list[str]] = {}  # worker name -> its member ids
+        self.slsrs: dict[str, list[str]] = {}  # worker name -> its S-LSR files
+
+    # -- the state file ----------------------------------------------------------------------
+    @property
+    def state_file(self) -> Path:
+        return self.state / STATE_FILE
+
+    @property
+    def logs(self) -> Path:
+        return self.state / "logs"
+
+    def save(self) -> None:
+        record = {
+            "ensemble": self.ensemble,
+            "endpoint": self.endpoint,
+            "port": self.port,
+            "fingerprint": self.fingerprint,
+            "router": self.router.to_dict() if self.router else None,
+            "aggregator": self.aggregator.to_dict() if self.aggregator else None,
+            "workers": {
+                n: {**p.to_dict(), "members": self.members[n], "slsr": self.slsrs[n]}
+                for n, p in self.workers.items()
+            },
+        }
+        self.state.mkdir(parents=True, exist_ok=True)
+        tmp = self.state_file.with_suffix(".tmp")
+        tmp.write_text(json.dumps(record, indent=2) + "\n")
+        os.replace(tmp, self.state_file)
+
+    @classmethod
+    def load(cls, state: str | Path) -> Deployment:
+        path = Path(state) / STATE_FILE
+        if not path.is_file():
+            raise ConfigError(f"no deployment recorded in {path}; bring one up first", "state")
+        try:
+            rec = json.loads(path.read_text())
+            dep = cls(state, ensemble=rec["ensemble"], port=rec["port"])
+            dep.fingerprint = rec.get("fingerprint")
+            dep.router = Process.from_dict(rec["router"]) if rec.get("router") else None
+            agg = rec.get("aggregator")
+            dep.aggregator = Process.from_dict(agg) if agg else None
+            for name, w in rec["workers"].items():
+                dep.workers[name] = Process.from_dict(w)
+                dep.members[name] = list(w["members"])
+                dep.slsrs[name] = list(w["slsr"])
+        except (OSError, ValueError, KeyError, TypeError) as e:
+            raise ConfigError(f"{path} is not a deployment record ({e})", "state") from e
+        return dep
+
+    # -- bringing it up ----------------------------------------------------------------------
+    @classmethod
+    def up(
+        cls,
+        slsrs: Sequence[str | Path],
+        state: str | Path,
+        *,
+        ensemble: str = DEFAULT_ENSEMBLE,
+        port: int = DEFAULT_PORT,
+        members_per_worker: int = 1,
+        timeout: float = READY_TIMEOUT_S,
+    ) -> Deployment:
+        """Start a router on 127.0.0.1:``port`` (0: a free port), the aggregator pinned to
+        the S-LSRs' dataset fingerprint, and workers hosting ``members_per_worker`` S-LSRs
+        each; return once every member is live, else stop everything and raise."""
+        paths = [Path(p).resolve() for p in slsrs]
+        if not paths:
+            raise ConfigError("no S-LSR files to deploy", "slsr")
+        if members_per_worker < 1:
+            raise ConfigError(
+                f"members_per_worker must be >= 1, got {members_per_worker}", "members_per_worker"
+            )
+        state_file = Path(state) / STATE_FILE
+        if state_file.is_file():
+            old = cls.load(state)
+            if any(p.alive() for p in old.processes().values()):
+                raise ConfigError(
+                    f"a deployment is running ({state_file}); bring it down first", "state"
+                )
+        dep = cls(state, ensemble=ensemble, port=port, fingerprint=dataset_fingerprint(paths))
+        if port_open(dep.port):
+            raise ConfigError(f"port {dep.port} is taken; choose another (0: any free one)", "port")
+        try:
+            dep.start_router()
+            dep.start_aggregator()
+            for k in range(0, len(paths), members_per_worker):
+                dep.start_worker(paths[k : k + members_per_worker])
+            dep.wait_members(dep.member_ids(), timeout=timeout)
+        except BaseException:
+            dep.down()
+            raise
+        return dep
+
+    def start_router(self, *extra: str) -> Process:
+        """Start the router and wait until it listens."""
+        argv = ["router", "--listen", self.endpoint, *extra]
+        self.router = spawn("router", argv, self.logs / "router.log")
+        self.save()
+        if not wait_port(self.port, 20) or not self.router.alive():
+            raise EnslsrError(
+                f"the router did not listen on {self.endpoint}; see {self.logs / 'router.log'}"
+            )
+        return self.router
+
+    def start_aggregator(self, *extra: str) -> Process:
+        argv = ["aggregator", "--ensemble", self.ensemble, "--connect", self.endpoint]
+        if self.fingerprint:
+            argv += ["--fingerprint", self.fingerprint]
+        self.aggregator = spawn("aggregator", [*argv, *extra], self.logs / "aggregator.log")
+        self.save()
+        return self.aggregator
+
+    def start_worker(
+        self, slsrs: Sequence[str | Path], member: str | None = None, *extra: str
+    ) -> Process:
+        """Start one worker process serving ``slsrs`` (each its own member; ``member``
+        renames a single one) without waiting for it to join."""
+        paths = [str(Path(p).resolve()) for p in slsrs]
+        ids = [member] if member else [Path(p).stem for p in paths]
+        if member and len(paths) != 1:
+            raise ConfigError("a member id names one member; give one S-LSR with it", "member")
+        for m in ids:
+            try:
+                wire.check_name(m, "member")
+            except WireError as e:
+                raise ConfigError(e.message, "member") from None
+            running = self.worker_of(m)
+            if running is not None and self.workers[running].alive():
+                pid = self.workers[running].pid
+                raise ConfigError(f"member {m} already runs (pid {pid})", "member")
+        name = ids[0] if len(ids) == 1 else self._free_worker_name()
+        argv = ["worker", "--slsr", *paths, "--ensemble", self.ensemble]
+        argv += ["--connect", self.endpoint, *(["--member", member] if member else []), *extra]
+        self.workers[name] = spawn(name, argv, self.logs / f"worker-{name}.log")
+        self.members[name], self.slsrs[name] = ids, paths
+        self.save()
+        return self.workers[name]
+
+    def _free_worker_name(self) -> str:
+        k = 0
+        while f"worker-{k:02d}" in self.workers:
+            k += 1
+        return f"worker-{k:02d}"
+
+    # -- changing it while it runs -----------------------------------------------------------
+    def add(self, slsr: str | Path, member: str | None = None, *, timeout=READY_TIMEOUT_S):
+        """Start one more member and wait until the aggregator lists it."""
+        proc = self.start_worker([slsr], member)
+        self.wait_members(self.member_ids(), timeout=timeout)
+        return proc
+
+    def remove(self, member: str, *, timeout: float = READY_TIMEOUT_S) -> None:
+        """Stop the worker of ``member`` (with every member it hosts) and wait until the
+        aggregator no longer lists them."""
+        name = self.worker_of(member)
+        if name is None:
+            raise ConfigError(f"no member {member}; running: {self.member_ids()}", "member")
+        gone = set(self.members[name])
+        self.workers.pop(name).stop()
+        self.members.pop(name), self.slsrs.pop(name)
+        self.save()
+        self.wait_members(self.member_ids(), gone=gone, timeout=timeout)
+
+    def down(self) -> None:
+        """Stop the workers, then the aggregator, then the router; forget the record."""
+        for proc in self.workers.values():
+            proc.stop()
+        for proc in (self.aggregator, self.router):
+            if proc is not None:
+                proc.stop()
+        self.state_file.unlink(missing_ok=True)
+
+    # -- looking at it -----------------------------------------------------------------------
+    def processes(self) -> dict[str, Process]:
+        procs = {"router": self.router, "aggregator": self.aggregator, **self.workers}
+        return {k: v for k, v in procs.items() if v is not None}
+
+    def member_ids(self) -> list[str]:
+        return sorted(m for ids in self.members.values() for m in ids)
+
+    def worker_of(self, member: str) -> str | None:
+        return next((n for n, ids in self.members.items() if member in ids), None)
+
+    def client(self):
+        from enslsr.client.api import Client
+
+        return Client(self.endpoint, ensemble=self.ensemble)
+
+    def roster(self, timeout: float = 2.0) -> wire.Status | None:
+        """The aggregator's status reply, None when it cannot be reached."""
+        try:
+            with self.client() as c:
+                return c.status(timeout=timeout)
+        except (RemoteError, TransportError):
+            return None
+
+    def wait_members(
+        self, want: Sequence[str], gone: Sequence[str] = (), *, timeout: float = READY_TIMEOUT_S
+    ) -> wire.Status:
+        """Wait until the aggregator lists every member of ``want`` and none of ``gone``."""
+        want_s, gone_s = set(want), set(gone)
+        last: list[wire.Status | None] = [None]
+        try:
+            with self.client() as c:
+
+                def ready():
+                    try:
+                        last[0] = c.status(timeout=1.0)
+                    except (RemoteError, TransportError):
+                        return None
+                    have = {i.member for i in last[0].members}
+                    return last[0] if want_s <= have and not (gone_s & have) else None
+
+                st = wait_until(ready, timeout, interval=0.1)
+        except TransportError as e:
+            raise EnslsrError(f"members not ready: {e}; see logs under {self.logs}") from e
+        if st is None:
+            have = sorted(i.member for i in last[0].members) if last[0] else "no aggregator"
+            raise EnslsrError(
+                f"members not ready after {timeout:.0f} s: want {sorted(want_s)}, have "
+                f"{have}; see logs under {self.logs}"
+            )
+        return st
+
+    def status(self) -> dict:
+        """Which processes run and which members the aggregator lists (JSON-ready)."""
+        st = self.roster()
+        return {
+            "endpoint": self.endpoint,
+            "ensemble": self.ensemble,
+            "fingerprint": self.fingerprint,
+            "router": bool(self.router and self.router.alive()),
+            "aggregator": bool(self.aggregator and self.aggregator.alive()),
+            "workers": {n: p.alive() for n, p in self.workers.items()},
+            "live_members": sorted(i.member for i in st.members) if st else [],
+            "excluded": st.excluded if st else [],
+            "counters": st.counters if st else {},
+            **({} if st else {"error": "the aggregator does not answer"}),
+        }
+
+    def healthy(self, status: dict | None = None) -> bool:
+        s = status or self.status()
+        procs = s["router"] and s["aggregator"] and all(s["workers"].values())
+        return bool(procs and set(s["live_members"]) == set(self.member_ids()))
+
+    def signal(self, name: str, sig: int = signal.SIGTERM) -> bool:
+        """Send ``sig`` to one recorded process (router, aggregator or a worker)."""
+        proc = self.processes().get(name)
+        if proc is None:
+            raise ConfigError(f"no process {name}; recorded: {sorted(self.processes())}", "name")
+        return proc.send(sig)

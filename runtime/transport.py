@@ -1,0 +1,81 @@
+"""One transport-config helper for every process: mode, explicit endpoints, no scouting.
+
+Every configuration the project writes disables multicast scouting and names its
+endpoints. Shared memory between local processes is off: with Zenoh's defaults a client
+session's shared-memory segments were mapped by the router and the aggregator and never
+released while they ran, and a query promoted to shared memory can be dropped when its
+receiver stalls (Zenoh issue 2628).
+"""
+
+from __future__ import annotations
+
+import json
+from typing import Any
+
+from enslsr.defaults import LEASE_MS
+from enslsr.errors import Code, ConfigError, TransportError
+
+MODES = ("router", "client", "peer")
+CONNECT_TIMEOUT_MS = 3000  # a client fails within seconds, not never, when no router
+
+
+def transport_settings(
+    mode: str,
+    *,
+    connect: list[str] | None = None,
+    listen: list[str] | None = None,
+    lease_ms: int | None = None,
+) -> dict[str, Any]:
+    """The Zenoh config keys every process of the project sets, as a plain dict so it is
+    testable without Zenoh."""
+    if mode not in MODES:
+        raise ConfigError(f"zenoh mode {mode!r} is not one of {MODES}", "mode")
+    s: dict[str, Any] = {
+        "mode": mode,
+        "scouting/multicast/enabled": False,
+        "listen/endpoints": list(listen or []),
+        "connect/endpoints": list(connect or []),
+        "transport/shared_memory/enabled": False,
+    }
+    if mode == "client":
+        s["connect/timeout_ms"] = CONNECT_TIMEOUT_MS
+    if lease_ms is not None:
+        s["transport/link/tx/lease"] = int(lease_ms)
+    return s
+
+
+def zenoh_config(
+    mode: str,
+    *,
+    connect: list[str] | None = None,
+    listen: list[str] | None = None,
+    config_file: str | None = None,
+    lease_ms: int | None = LEASE_MS,
+):
+    """A ``zenoh.Config``: from ``config_file`` (JSON5, e.g. the deploy configs with TLS
+    and access control) when given, then our settings on top; endpoints given here replace
+    the file's, and multicast scouting is always off."""
+    import zenoh
+
+    try:
+        cfg = zenoh.Config.from_file(config_file) if config_file else zenoh.Config()
+    except zenoh.ZError as e:
+        raise ConfigError(f"cannot read Zenoh config {config_file}: {e}", "config") from e
+    settings = transport_settings(mode, connect=connect, listen=listen, lease_ms=lease_ms)
+    if config_file:  # the file's endpoints win unless given here
+        settings = {k: v for k, v in settings.items() if not (k.endswith("/endpoints") and not v)}
+    for key, value in settings.items():
+        cfg.insert_json5(key, json.dumps(value))
+    return cfg
+
+
+def open_session(config, what: str, code: str = Code.NO_AGGREGATOR):
+    """``zenoh.open`` with Zenoh's failure (no router, port taken, bad TLS files) turned into
+    a :class:`TransportError` whose one-line message says what could not start."""
+    import zenoh
+
+    try:
+        return zenoh.open(config)
+    except zenoh.ZError as e:
+        why = str(e).split(" at /")[0]  # drop Zenoh's source location
+        raise TransportError(code, f"{what} ({why})") from e

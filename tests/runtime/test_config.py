@@ -1,0 +1,67 @@
+"""The services' configurations refuse bad values with a ConfigError naming the setting,
+and the command line turns each into one line naming its flag."""
+
+from __future__ import annotations
+
+import pytest
+
+from enslsr.aggregator.service import AggregatorConfig
+from enslsr.cli import main
+from enslsr.errors import ConfigError
+from enslsr.runtime.transport import transport_settings
+from enslsr.worker.service import WorkerConfig
+
+WORKER_BAD = [
+    ({"slsr": []}, "slsr", "at least one S-LSR"),
+    ({"slsr": ["a", "b"], "member": "m"}, "member", "2 S-LSRs were given"),
+    ({"slsr": ["a"], "member": "a/b"}, "member", "'a/b'"),
+    ({"slsr": ["a"], "ensemble": "*"}, "ensemble", "'*'"),
+    ({"slsr": ["a"], "queue_size": 0}, "queue_size", "queue_size must be an integer >= 1, got 0"),
+    ({"slsr": ["a"], "lease_ms": 50}, "lease_ms", "lease_ms must be an integer >= 100, got 50"),
+    ({"slsr": ["a"], "threads": 0}, "threads", "got 0"),
+]
+
+
+@pytest.mark.parametrize(
+    "kw, field, shown", WORKER_BAD, ids=[f"{f}-{i}" for i, (_, f, _) in enumerate(WORKER_BAD)]
+)
+def test_worker_config_refuses(kw, field, shown):
+    with pytest.raises(ConfigError) as e:
+        WorkerConfig(**kw)
+    assert e.value.field == field and shown in str(e.value)
+
+
+AGG_BAD = [
+    ({"workers": 0}, "workers", "workers must be an integer >= 1, got 0"),
+    ({"queue_size": -1}, "queue_size", "got -1"),
+    ({"workers": True}, "workers", "got True"),
+    ({"ensemble": "a b"}, "ensemble", "'a b'"),
+    ({"lease_ms": 10}, "lease_ms", "got 10"),
+]
+
+
+@pytest.mark.parametrize("kw, field, shown", AGG_BAD, ids=[f for _, f, _ in AGG_BAD])
+def test_aggregator_config_refuses(kw, field, shown):
+    with pytest.raises(ConfigError) as e:
+        AggregatorConfig(**kw)
+    assert e.value.field == field and shown in str(e.value)
+
+
+def test_unknown_zenoh_mode_is_refused():
+    with pytest.raises(ConfigError, match="'broker'"):
+        transport_settings("broker")
+
+
+@pytest.mark.parametrize(
+    "argv, shown",
+    [
+        (["aggregator", "--workers", "0"], "--workers must be an integer >= 1, got 0"),
+        (["aggregator", "--ensemble", "a/b"], "--ensemble 'a/b' must match"),
+        (["worker", "--slsr", "/nowhere.slsr"], "--slsr: no S-LSR file or folder at /nowhere"),
+    ],
+    ids=["workers=0", "ensemble=a/b", "missing-slsr"],
+)
+def test_service_commands_refuse_in_one_line(capsys, argv, shown):
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and shown in err, err

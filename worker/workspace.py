@@ -1,0 +1,172 @@
+"""The on-disk layout of an ensemble's models folder, in one place.
+
+::
+
+    MODELS/train.json              which dataset the members were trained on
+    MODELS/member-00/mapping.pt    a trained mapping module (checkpoint.pt while training)
+    MODELS/slsr/m00-c20.slsr       the S-LSR of member 0 at c_max 20 (min node size 1)
+    MODELS/slsr/m00-c10-n4.slsr    ... at c_max 10, min node size 4
+
+The command line, the experiments, the demo, the benchmarks and the deployment all find
+members, S-LSRs and datasets through these functions.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+
+from enslsr.errors import ArtifactError, ConfigError
+from enslsr.tasks import dataset as D
+from enslsr.worker.roadmap import RoadmapConfig
+from enslsr.worker.slsr import SLSR, build_slsr
+from enslsr.worker.train import TrainConfig, train_member
+
+TRAIN_INFO = "train.json"
+SLSR_DIR = "slsr"
+SLSR_SUFFIX = ".slsr"
+MAPPING = "mapping.pt"
+
+
+def member_dir(models: Path, member: int) -> Path:
+    return Path(models) / f"member-{int(member):02d}"
+
+
+def mapping_path(models: Path, member: int) -> Path:
+    return member_dir(models, member) / MAPPING
+
+
+def slsr_name(member: int, cmax: int, min_node_size: int = 1) -> str:
+    """A member's id: ``m00-c20``, with ``-n4`` when the minimum node size is not 1."""
+    size = f"-n{int(min_node_size)}" if int(min_node_size) != 1 else ""
+    return f"m{int(member):02d}-c{int(cmax)}{size}"
+
+
+def name_of(slsr: SLSR) -> str:
+    """The id of an S-LSR, from what its artifact records."""
+    rc = slsr.manifest.get("roadmap_config", {})
+    return slsr_name(slsr.manifest["member"], slsr.roadmap.cmax, rc.get("min_node_size", 1))
+
+
+def slsr_path(
+    models: Path, member: int, cmax: int, min_node_size: int = 1, folder: Path | None = None
+) -> Path:
+    """Where the S-LSR of ``member`` lives: ``MODELS/slsr/`` unless ``folder`` is given."""
+    folder = Path(models) / SLSR_DIR if folder is None else Path(folder)
+    return folder / f"{slsr_name(member, cmax, min_node_size)}{SLSR_SUFFIX}"
+
+
+def write_train_info(models: Path, ds: D.Dataset, seed: int) -> Path:
+    """Record the dataset and ensemble seed of a models folder (``train.json``)."""
+    if ds.path is None:
+        raise ConfigError("the dataset must be saved before members are trained on it", "data")
+    info = {
+        "data": str(Path(ds.path).resolve()),
+        "dataset_fingerprint": ds.fingerprint,
+        "task": ds.task.name,
+        "seed": int(seed),
+    }
+    path = Path(models) / TRAIN_INFO
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(info, indent=2) + "\n")
+    return path
+
+
+def read_train_info(folder: Path) -> dict:
+    """``train.json`` of a models folder, or of the models folder above an ``slsr/``."""
+    folder = Path(folder)
+    for path in (folder / TRAIN_INFO, folder.parent / TRAIN_INFO):
+        if path.is_file():
+            try:
+                info = json.loads(path.read_text())
+            except (OSError, json.JSONDecodeError) as e:
+                raise ConfigError(f"{path} is not readable JSON ({e})", "models") from e
+            if not isinstance(info, dict) or "data" not in info:
+                raise ConfigError(f"{path} does not name a dataset ('data')", "models")
+            return info
+    raise ConfigError(
+        f"{folder} has no {TRAIN_INFO} (neither has its parent); name the dataset explicitly",
+        "data",
+    )
+
+
+def dataset_for(folder: Path, data: str | Path | None = None) -> D.Dataset:
+    """The dataset ``data``, else the one the models in ``folder`` were trained on."""
+    return D.load(data if data is not None else read_train_info(folder)["data"])
+
+
+def trained_members(models: Path) -> list[int]:
+    """The member index of every trained mapping module in a models folder (as each
+    mapping's manifest records it), ascending."""
+    from enslsr.worker.slsr import load_mapping
+
+    found = sorted(Path(models).glob(f"member-*/{MAPPING}"))
+    return sorted(int(load_mapping(p)[1]["member"]) for p in found)
+
+
+def train_members(
+    ds: D.Dataset,
+    models: Path,
+    members: Iterable[int],
+    *,
+    seed: int,
+    cfg: TrainConfig,
+    progress: bool = True,
+    redo_stale: bool = False,
+) -> list[Path]:
+    """Train (or resume, or reuse) the given members; their ``mapping.pt`` paths. With
+    ``redo_stale`` a member trained with other settings is deleted with its S-LSRs and
+    trained again (for caches that are the caller's own, like the demo's)."""
+    write_train_info(models, ds, seed)
+    out = []
+    for m in members:
+        folder = member_dir(models, m)
+        try:
+            out.append(train_member(ds, folder, member=m, seed=seed, cfg=cfg, progress=progress))
+        except ArtifactError:
+            if not redo_stale:
+                raise
+            for path in [*folder.glob("*.pt"), *Path(models, SLSR_DIR).glob(f"m{m:02d}-*")]:
+                path.unlink()
+            out.append(train_member(ds, folder, member=m, seed=seed, cfg=cfg, progress=progress))
+    return out
+
+
+def load_or_build(
+    models: Path,
+    member: int,
+    ds: D.Dataset,
+    *,
+    cmax: int,
+    min_node_size: int = 1,
+    folder: Path | None = None,
+) -> SLSR:
+    """The S-LSR of ``member`` at (``cmax``, ``min_node_size``): loaded when its file was
+    built on this dataset with today's roadmap settings, else built and saved."""
+    config = RoadmapConfig(cmax=cmax, min_node_size=min_node_size)
+    path = slsr_path(models, member, cmax, min_node_size, folder)
+    if path.is_file():
+        slsr = SLSR.load(path, dataset_fingerprint=ds.fingerprint)
+        if slsr.manifest.get("roadmap_config") == config.to_dict():
+            return slsr
+    slsr = build_slsr(mapping_path(models, member), ds, config=config)
+    slsr.save(path)
+    return slsr
+
+
+def slsr_files(paths: Sequence[str | Path]) -> list[Path]:
+    """S-LSR files from a mix of files and folders (a folder gives its ``*.slsr`` files,
+    sorted by name)."""
+    out: list[Path] = []
+    for p in map(Path, paths):
+        if p.is_dir():
+            found = sorted(p.glob(f"*{SLSR_SUFFIX}"))
+            if not found:
+                raise ConfigError(f"no *{SLSR_SUFFIX} files in {p}", "slsr")
+            out += found
+        elif p.is_file():
+            out.append(p)
+        else:
+            raise ConfigError(f"no S-LSR file or folder at {p}", "slsr")
+    return out
