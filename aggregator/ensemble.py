@@ -46,10 +46,10 @@ def plan_ensemble(
     method: str = DEFAULT_METHOD,
     measure: str = "s",
     max_plans: int = 100,
-    images: bool = False,
+    images: bool | str = False,
 ) -> list[SelectedPlan]:
     """Plan with every S-LSR in turn (sequentially, in this process) and select; only the
-    selected plans are rendered when ``images``."""
+    selected plans get their images (``images``: see :meth:`SLSR.render`)."""
     from enslsr.worker.workspace import name_of
 
     by_name = {name_of(s): s for s in slsrs}
@@ -57,14 +57,7 @@ def plan_ensemble(
         raise ConfigError(f"two S-LSRs share a name: {[name_of(s) for s in slsrs]}")
     sets = [s.plan(start, goal, images=False, max_plans=max_plans) for s in slsrs]
     chosen = select_plans(list(by_name), sets, method=method, measure=measure)
-    if images:
-        chosen = [
-            SelectedPlan(
-                c.member,
-                c.index,
-                c.score,
-                c.plan.with_images(by_name[c.member].decode(c.plan.latents)),
-            )
-            for c in chosen
-        ]
-    return chosen
+    return [
+        SelectedPlan(c.member, c.index, c.score, by_name[c.member].render([c.plan], images)[0])
+        for c in chosen
+    ]

@@ -4,23 +4,11 @@ from __future__ import annotations
 
 from enslsr.cli.common import add_output, add_transport, emit, endpoints, progress, read_png
 from enslsr.defaults import DEFAULT_METHOD, METHODS
-
-
-def _plan_rows(selected) -> list:
-    return [
-        (
-            p.plan.images,
-            p.plan.actions,
-            f"{p.member} plan {p.index + 1}: {len(p.plan.actions)} actions"
-            + ("" if p.score is None else f", score {p.score:.2f}"),
-        )
-        for p in selected
-        if p.plan.images is not None
-    ]
+from enslsr.plan import IMAGE_KINDS
 
 
 def cmd_plan(args) -> int:
-    from enslsr.client.strip import render_plans
+    from enslsr.client.strip import plan_rows, render_plans
     from enslsr.tasks import get_task
 
     start, goal = read_png(args.start), read_png(args.goal)
@@ -31,7 +19,7 @@ def cmd_plan(args) -> int:
 
         slsrs = [SLSR.load(p) for p in slsr_files(args.slsr)]
         selected = plan_ensemble(
-            slsrs, start, goal, method=args.method, max_plans=args.max_plans, images=True
+            slsrs, start, goal, method=args.method, max_plans=args.max_plans, images=args.images
         )
         task = get_task(slsrs[0].manifest["task"])
         extra: dict = {"answered": sorted({p.member for p in selected})}
@@ -40,14 +28,19 @@ def cmd_plan(args) -> int:
 
         with Client(endpoints(args), ensemble=args.ensemble, config_file=args.config) as c:
             reply = c.plan(
-                start, goal, deadline=args.deadline, max_plans=args.max_plans, method=args.method
+                start,
+                goal,
+                deadline=args.deadline,
+                max_plans=args.max_plans,
+                method=args.method,
+                images=args.images,
             )
             tasks = {i.task for i in c.status().members}
         selected = reply.plans
         task = get_task(tasks.pop() if len(tasks) == 1 else "stacking")
         extra = {"answered": reply.answered, "missing": reply.missing}
         extra |= {"excluded": reply.excluded, "timings_ms": reply.timings_ms}
-    render_plans(task, start, goal, _plan_rows(selected), args.out)
+    render_plans(task, start, goal, plan_rows(selected), args.out)
     res = {
         "out": str(args.out),
         "plans": len(selected),
@@ -132,6 +125,12 @@ def register(sub) -> None:
     pl.add_argument("--method", choices=METHODS, default=DEFAULT_METHOD)
     pl.add_argument("--deadline", type=float, default=2.0, help="seconds (over Zenoh)")
     pl.add_argument("--max-plans", type=int, default=20, help="candidate plans per member")
+    pl.add_argument(
+        "--images",
+        choices=[k for k in IMAGE_KINDS if k != "none"],
+        default="both",
+        help="rows of the strip: decoded node images, real node observations, or both",
+    )
     add_transport(pl)
     add_output(pl, progress=False)
     pl.set_defaults(fn=cmd_plan)

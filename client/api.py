@@ -20,6 +20,7 @@ import numpy as np
 from enslsr import wire
 from enslsr.defaults import DEFAULT_ENDPOINT, DEFAULT_ENSEMBLE, DEFAULT_METHOD
 from enslsr.errors import Code, ConfigError, RemoteError, TransportError, WireError
+from enslsr.plan import image_kind
 from enslsr.runtime.transport import open_session, zenoh_config
 from enslsr.wire import PlanReply, PlanRequest, Status
 
@@ -64,18 +65,21 @@ class Client:
         *,
         deadline: float = wire.DEFAULT_DEADLINE_MS / 1e3,
         max_plans: int = wire.DEFAULT_MAX_PLANS,
-        images: bool = True,
+        images: bool | str = "both",
         min_members: int = 1,
         method: str = DEFAULT_METHOD,
     ) -> PlanReply:
         """Plans from ``start`` to ``goal`` (uint8 (S, S, 3) images), answered within about
-        ``deadline`` seconds; raises RemoteError or TransportError with a code otherwise."""
+        ``deadline`` seconds; raises RemoteError or TransportError with a code otherwise.
+        ``images``: which pictures the plans carry, ``decoded`` (the decoder's image of each
+        node), ``observed`` (a real observation of each node), ``both`` (True) or ``none``
+        (False)."""
         req = PlanRequest(
             np.asarray(start),
             np.asarray(goal),
             int(deadline * 1e3),
             max_plans,
-            images,
+            image_kind(images),
             min_members,
             method,
             uuid.uuid4().hex[:16],

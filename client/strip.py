@@ -1,8 +1,9 @@
 """PNG strips of visual action plans, drawn like the paper's figures.
 
-Each row is one plan: the start image, the decoded images of the latent plan and the goal
-image. On every image that precedes an action the pick position is drawn as a ring and the
-place position as a dot, with an arrow between them.
+Each row is one plan: the start image, the images of the plan's nodes and the goal image;
+a plan can have two rows, the decoder's images of its latent plan and a real observation
+of each node. On every image that precedes an action the pick position is drawn as a
+ring and the place position as a dot, with an arrow between them.
 """
 
 from __future__ import annotations
@@ -41,6 +42,20 @@ def draw_action(im: Image.Image, task: Task, action: np.ndarray) -> None:
     draw.ellipse([r[0] - d, r[1] - d, r[0] + d, r[1] + d], fill=PLACE)
 
 
+def plan_rows(selected: Sequence) -> list[tuple[np.ndarray, np.ndarray, str]]:
+    """Strip rows of selected plans (``SelectedPlan``): a row of decoded images and a row of
+    node observations for each plan, as far as the plan carries them."""
+    rows = []
+    for p in selected:
+        head = f"{p.member} plan {p.index + 1}: {len(p.plan.actions)} actions"
+        head += "" if p.score is None else f", score {p.score:.2f}"
+        if p.plan.images is not None:
+            rows.append((p.plan.images, p.plan.actions, f"{head} (decoded)"))
+        if p.plan.observations is not None:
+            rows.append((p.plan.observations, p.plan.actions, f"{head} (node observations)"))
+    return rows
+
+
 def render_plans(
     task: Task,
     start: np.ndarray,
@@ -49,7 +64,7 @@ def render_plans(
     out: str | Path,
     *,
     scale: int = 2,
-    max_rows: int = 6,
+    max_rows: int = 8,
 ) -> Path:
     """Write a PNG: one row per plan (images (k+1, S, S, 3), actions (k, 4), caption).
 

@@ -13,6 +13,12 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+# Two actions are the same action when their Euclidean distance is below this (the paper's
+# equality rule in its weighted edit distance; for grid actions: the same cells).
+SAME_ACTION_TOL = 0.5
+# Which images a plan carries: the decoded latent plan, the nodes' real observations, both.
+IMAGE_KINDS = ("none", "decoded", "observed", "both")
+
 
 @dataclass(frozen=True)
 class Plan:
@@ -22,10 +28,33 @@ class Plan:
     latents: np.ndarray  # (k + 1, d) float32 node centroids
     actions: np.ndarray  # (k, A) float32 actions, node i -> node i + 1
     compositions: tuple[np.ndarray, ...]  # k + 1 arrays of training observation ids
-    images: np.ndarray | None = None  # (k + 1, S, S, 3) uint8, when rendered
+    images: np.ndarray | None = None  # (k + 1, S, S, 3) uint8 decoded node centroids
+    observations: np.ndarray | None = None  # (k + 1, S, S, 3) uint8 a real image per node
 
-    def with_images(self, images: np.ndarray | None) -> Plan:
-        return replace(self, images=images)
+    def with_images(
+        self, images: np.ndarray | None = None, observations: np.ndarray | None = None
+    ) -> Plan:
+        return replace(self, images=images, observations=observations)
+
+
+def image_kind(images: bool | str) -> str:
+    """The image kind a request asks for: one of IMAGE_KINDS (True: both, False: none)."""
+    from enslsr.errors import ConfigError
+
+    if isinstance(images, bool):
+        return "both" if images else "none"
+    if images not in IMAGE_KINDS:
+        raise ConfigError(f"images must be one of {IMAGE_KINDS}, got {images!r}", "images")
+    return images
+
+
+def same_actions(a: np.ndarray, b: np.ndarray, tol: float = SAME_ACTION_TOL) -> bool:
+    """Whether two action plans are the same sequence: equal length, and every pair of
+    actions closer than ``tol`` (Euclidean)."""
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    if a.shape != b.shape:
+        return False
+    return bool(len(a) == 0 or np.all(np.linalg.norm(a - b, axis=-1) < tol))
 
 
 @dataclass(frozen=True)

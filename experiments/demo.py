@@ -72,15 +72,15 @@ def run(
 
         summary["distributed"] = run_distributed(out, models / SLSR_DIR)
     else:
-        from enslsr.client.strip import render_plans
+        from enslsr.aggregator.ensemble import plan_ensemble
+        from enslsr.client.strip import plan_rows, render_plans
         from enslsr.experiments.demo_distributed import far_pair
 
         s, g = far_pair(ds, seed)
-        plans = slsrs[0].plan(ds.holdout[s], ds.holdout[g])
-        name = name_of(slsrs[0])
-        rows = [(p.images, p.actions, f"{name} plan {k + 1}") for k, p in enumerate(plans)]
+        start, goal = ds.holdout[s], ds.holdout[g]
+        chosen = plan_ensemble(slsrs, start, goal, images="both")
         summary["plan_png"] = str(
-            render_plans(ds.task, ds.holdout[s], ds.holdout[g], rows, out / "plan.png")
+            render_plans(ds.task, start, goal, plan_rows(chosen), out / "plan.png")
         )
     summary["wall_s"] = round(time.perf_counter() - t0, 1)
     return summary

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from enslsr.client.strip import render_plans
+from enslsr.client.strip import plan_rows, render_plans
 from enslsr.deploy.deployment import Deployment
 from enslsr.worker.workspace import dataset_for, slsr_files
 
@@ -42,11 +42,7 @@ def run(out_dir: str | Path, slsr_dir: str | Path, *, members: int | None = None
         start, goal = ds.holdout[a], ds.holdout[b]
         with dep.client() as client:
             reply = client.plan(start, goal, deadline=5.0)
-        rows = [
-            (p.plan.images, p.plan.actions, f"{p.member} plan {p.index + 1} (score {p.score:.2f})")
-            for p in reply.plans
-        ]
-        png = render_plans(ds.task, start, goal, rows, out / "plan.png")
+        png = render_plans(ds.task, start, goal, plan_rows(reply.plans), out / "plan.png")
         summary = {
             "plan_png": str(png),
             "plans": len(reply.plans),

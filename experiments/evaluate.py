@@ -122,9 +122,10 @@ def judge_plan_sets(
 
 
 def member_plan_sets(
-    slsr, holdout: np.ndarray, pairs: np.ndarray, *, max_plans: int = 100
+    slsr, holdout: np.ndarray, pairs: np.ndarray, *, max_plans: int = 100, distinct: bool = True
 ) -> list[list[Plan]]:
-    """Every query's plans from one member; the holdout is encoded once, not per query."""
+    """Every query's plans from one member; the holdout is encoded once, not per query.
+    ``distinct=False`` keeps plans that repeat another's actions (for comparisons)."""
     from enslsr.worker.planner import nearest_node, plan_between_nodes
 
     if len(slsr.roadmap.centroids) == 0:
@@ -135,37 +136,109 @@ def member_plan_sets(
     for s, g in pairs:
         key = (nodes[s], nodes[g])
         if key not in cache:
-            cache[key] = plan_between_nodes(slsr.roadmap, *key, max_plans=max_plans)
+            cache[key] = plan_between_nodes(
+                slsr.roadmap, *key, max_plans=max_plans, distinct=distinct
+            )
         out.append(cache[key])
     return out
-
-
-def evaluate_single(slsr, ds, pairs: np.ndarray, *, max_plans: int = 100) -> dict:
-    """The paper's figures for one S-LSR on ``pairs`` of the dataset's holdout set."""
-    obs_states, hold_states = ds.states()
-    ns = node_states(slsr.roadmap.compositions, obs_states)
-    sets = member_plan_sets(slsr, ds.holdout, pairs, max_plans=max_plans)
-    verdicts = judge_plan_sets(
-        ds.task,
-        [[(p, ns) for p in plans] for plans in sets],
-        hold_states[pairs[:, 0]],
-        hold_states[pairs[:, 1]],
-    )
-    return {
-        "task": ds.task.name,
-        "method": "single",
-        "member": name_of(slsr),
-        **verdicts.summary(),
-        "cmax": slsr.roadmap.cmax,
-        "nodes": int(len(slsr.roadmap.centroids)),
-        "edges": int(len(slsr.roadmap.edges)),
-        "training_time_s": slsr.manifest.get("training_time_s"),
-    }
 
 
 def member_node_states(slsrs: Sequence, obs_states: np.ndarray) -> list[np.ndarray]:
     """Each member's node states (majority true state of each node's composition)."""
     return [node_states(s.roadmap.compositions, obs_states) for s in slsrs]
+
+
+def node_purity(compositions: Sequence[np.ndarray], obs_states: np.ndarray) -> np.ndarray:
+    """Whether all the observations of each node show one state."""
+    return np.array([len(np.unique(obs_states[np.asarray(c)])) == 1 for c in compositions])
+
+
+@dataclass(frozen=True)
+class NodeReading:
+    """What the reader sees in one member's node images: per node, whether the decoded
+    image (and the stored observation, when the S-LSR has them) shows the node's state."""
+
+    decoded: np.ndarray  # (nodes,) bool
+    observed: np.ndarray | None  # (nodes,) bool
+    pure: np.ndarray  # (nodes,) bool
+
+    def summary(self) -> dict:
+        def pct(ok):
+            return None if ok is None or not len(ok) else round(100.0 * float(np.mean(ok)), 2)
+
+        return {
+            "decoded_readable_nodes": pct(self.decoded),
+            "decoded_readable_pure_nodes": pct(self.decoded[self.pure]),
+            "observed_readable_pure_nodes": (
+                None if self.observed is None else pct(self.observed[self.pure])
+            ),
+            "pure_nodes": pct(self.pure),
+        }
+
+
+def read_nodes(slsr, ds, states_of_nodes: np.ndarray, reader=None) -> NodeReading | None:
+    """Read every node image of ``slsr`` with the task's reader (:mod:`.reader`); None for
+    a member that renders no images (a test's oracle)."""
+    from enslsr.experiments.reader import reader_for
+
+    if not hasattr(slsr, "decode"):
+        return None
+    obs_states, _ = ds.states()
+    reader = reader or reader_for(ds.task, ds.observations.shape[1])
+    n = len(slsr.roadmap.centroids)
+    pure = node_purity(slsr.roadmap.compositions, obs_states)
+    if n == 0:
+        empty = np.zeros(0, dtype=bool)
+        return NodeReading(empty, empty, empty)
+    decoded = np.concatenate(
+        [reader.read(slsr.decode(slsr.roadmap.centroids[k : k + 512])) for k in range(0, n, 512)]
+    )
+    observed = None
+    if getattr(slsr, "node_images", None) is not None:
+        observed = reader.read(slsr.node_images) == states_of_nodes
+    return NodeReading(decoded == states_of_nodes, observed, pure)
+
+
+@dataclass
+class Quality:
+    """Plan quality accumulated over queries: for correct plans, actions beyond the true
+    shortest sequence and how much of each visual plan the reader recognises; for all
+    plans, how many repeat another plan's actions within one member's answer."""
+
+    plans: int = 0
+    duplicates: int = 0
+    correct: int = 0
+    optimal: int = 0
+    extra: int = 0
+    nodes: int = 0
+    read: int = 0
+    observed_nodes: int = 0
+    observed_read: int = 0
+
+    def summary(self) -> dict:
+        def pct(a, b):
+            return round(100.0 * a / b, 2) if b else None
+
+        return {
+            "optimal": pct(self.optimal, self.correct),
+            "extra_actions": round(self.extra / self.correct, 3) if self.correct else None,
+            "duplicates": pct(self.duplicates, self.plans),
+            "readable": pct(self.read, self.nodes),
+            "readable_observed": pct(self.observed_read, self.observed_nodes),
+        }
+
+
+@dataclass(frozen=True)
+class PlanFacts:
+    """Per candidate plan of one query: correct, extra actions (correct ones), duplicate of
+    an earlier plan of its member, node images read correctly (decoded, observed)."""
+
+    ok: np.ndarray
+    extra: np.ndarray
+    duplicate: np.ndarray
+    nodes: np.ndarray
+    read: np.ndarray  # -1 where the member renders no images
+    observed_read: np.ndarray  # -1 where the member stores no observations
 
 
 @dataclass
@@ -175,17 +248,34 @@ class Grid:
     n: int
     verdicts: dict = field(default_factory=dict)
     failures: dict = field(default_factory=dict)  # key -> {reason: failed queries}
+    quality: dict = field(default_factory=dict)  # key -> Quality
+    readings: list | None = None  # per member: its NodeReading
 
-    def record(self, key, q: int, ok: np.ndarray) -> None:
+    def record(self, key, q: int, ok: np.ndarray, facts: PlanFacts | None = None, idx=None):
         if key not in self.verdicts:
             self.verdicts[key] = tuple(np.zeros(self.n, dtype=bool) for _ in range(3))
         v_any, v_all, v_exists = self.verdicts[key]
         v_exists[q] = len(ok) > 0
         v_any[q] = bool(np.any(ok))
         v_all[q] = len(ok) > 0 and bool(np.all(ok))
+        if facts is not None:
+            qual = self.quality.setdefault(key, Quality())
+            good = idx[facts.ok[idx]]
+            qual.plans += len(idx)
+            qual.duplicates += int(facts.duplicate[idx].sum())
+            qual.correct += len(good)
+            qual.optimal += int((facts.extra[good] == 0).sum())
+            qual.extra += int(facts.extra[good].sum())
+            shown = good[facts.read[good] >= 0]
+            qual.nodes += int(facts.nodes[shown].sum())
+            qual.read += int(facts.read[shown].sum())
+            seen = good[facts.observed_read[good] >= 0]
+            qual.observed_nodes += int(facts.nodes[seen].sum())
+            qual.observed_read += int(facts.observed_read[seen].sum())
 
     def summary(self, key) -> dict:
-        return Verdicts(*self.verdicts[key]).summary()
+        quality = self.quality[key].summary() if key in self.quality else {}
+        return {**Verdicts(*self.verdicts[key]).summary(), **quality}
 
     def explain(self, key, reasons: Sequence[str | None]) -> None:
         """Count a failed query under the commonest reason among its wrong plans."""
@@ -195,6 +285,31 @@ class Grid:
             counts["no plan"] += 1
         elif wrong:
             counts[max(FAILURES[1:], key=wrong.count)] += 1
+
+
+def _facts(task, plan_sets, cands, why, ns, readings, start: int, goal: int) -> PlanFacts:
+    """The facts of every candidate; two plans repeat each other when their actions pick
+    and place on the same cells, step for step (``task.discretize``)."""
+    shortest = int(task.distances[start, goal])
+    n = len(cands)
+    ok = np.array([w is None for w in why], dtype=bool)
+    extra = np.zeros(n, dtype=np.int64)
+    dup = np.zeros(n, dtype=bool)
+    nodes, read, oread = (np.zeros(n, dtype=np.int64) for _ in range(3))
+    seen: set = set()
+    for p, (i, j) in enumerate(zip(cands.member.tolist(), cands.index.tolist(), strict=True)):
+        plan = plan_sets[i][j]
+        extra[p] = len(plan.actions) - shortest
+        key = (i, tuple(task.discretize(a) for a in plan.actions))
+        dup[p] = key in seen
+        seen.add(key)
+        idx = list(plan.nodes)
+        nodes[p] = len(idx)
+        reading = readings[i] if readings else None
+        read[p] = int(reading.decoded[idx].sum()) if reading else -1
+        obs = reading.observed if reading else None
+        oread[p] = -1 if obs is None else int(obs[idx].sum())
+    return PlanFacts(ok, extra, dup, nodes, read, oread)
 
 
 def evaluate_grid(
@@ -208,12 +323,17 @@ def evaluate_grid(
     max_plans: int = 100,
     progress: bool = False,
     explain: Sequence[Sequence[int]] = (),
+    read: bool = True,
+    distinct: bool = True,
 ) -> Grid:
     """Single members, the naive ensemble and ENS-LSR (per similarity measure) over member
     ``subsets`` on the same queries, from one planning pass per member.
 
     For the subsets in ``explain``, ENS-LSR's failed queries are also counted by reason
-    (:func:`plan_failure`, or "no plan") in ``grid.failures``.
+    (:func:`plan_failure`, or "no plan") in ``grid.failures``. Plan quality (optimal
+    length, extra actions, duplicates, readable node images) is recorded for every key;
+    ``read=False`` skips the image reading, ``distinct=False`` lets members answer
+    repeated action sequences (the planner's behaviour before it dropped them).
 
     Keys: ``("single", i)``, ``("naive", subset)``, ``("ensemble", measure, subset)`` with
     ``subset`` a tuple of member positions. Per query every candidate plan is judged once
@@ -229,11 +349,15 @@ def evaluate_grid(
 
     obs_states, hold_states = ds.states()
     ns = member_node_states(slsrs, obs_states)
-    sets = [member_plan_sets(s, ds.holdout, pairs, max_plans=max_plans) for s in slsrs]
+    readings = [read_nodes(s, ds, n) for s, n in zip(slsrs, ns, strict=True)] if read else None
+    sets = [
+        member_plan_sets(s, ds.holdout, pairs, max_plans=max_plans, distinct=distinct)
+        for s in slsrs
+    ]
     starts, goals = hold_states[pairs[:, 0]], hold_states[pairs[:, 1]]
     subsets = [tuple(int(i) for i in sub) for sub in subsets]
     explain = {tuple(int(i) for i in sub) for sub in explain}
-    grid = Grid(len(pairs))
+    grid = Grid(len(pairs), readings=readings)
     queries = range(len(pairs))
     if progress:
         from tqdm import tqdm
@@ -246,23 +370,45 @@ def evaluate_grid(
             plan_failure(ds.task, plan_sets[i][j], ns[i], int(starts[q]), int(goals[q]))
             for i, j in zip(cands.member.tolist(), cands.index.tolist(), strict=True)
         ]
-        ok = np.array([w is None for w in why], dtype=bool)
+        facts = _facts(ds.task, plan_sets, cands, why, ns, readings, starts[q], goals[q])
+        ok = facts.ok
         for i in range(len(slsrs)):
-            grid.record(("single", i), q, ok[cands.member == i])
+            idx = np.flatnonzero(cands.member == i)
+            grid.record(("single", i), q, ok[idx], facts, idx)
         masks = {sub: np.isin(cands.member, sub) for sub in subsets}
         if naive:
             for sub, mask in masks.items():
-                grid.record(("naive", sub), q, ok[mask])
+                idx = np.flatnonzero(mask)
+                grid.record(("naive", sub), q, ok[idx], facts, idx)
         for measure in measures:
             sim = similarity_matrix(cands, measure)
             for sub, mask in masks.items():
                 idx = np.flatnonzero(mask)
                 scores = scores_from_similarity(sim[np.ix_(idx, idx)], cands.member[idx], measure)
                 chosen = idx[argmax_set(scores)]
-                grid.record(("ensemble", measure, sub), q, ok[chosen])
+                grid.record(("ensemble", measure, sub), q, ok[chosen], facts, chosen)
                 if sub in explain and measure == "s":
                     grid.explain(("ensemble", measure, sub), [why[p] for p in chosen])
     return grid
+
+
+def evaluate_single(slsr, ds, pairs: np.ndarray, *, max_plans: int = 100) -> dict:
+    """The paper's figures and the plan quality of one S-LSR on ``pairs`` of the dataset's
+    holdout set, with how readable its node images are."""
+    grid = evaluate_grid(
+        [slsr], ds, pairs, subsets=[], naive=False, measures=[], max_plans=max_plans
+    )
+    return {
+        "task": ds.task.name,
+        "method": "single",
+        "member": name_of(slsr),
+        **grid.summary(("single", 0)),
+        **(grid.readings[0].summary() if grid.readings and grid.readings[0] else {}),
+        "cmax": slsr.roadmap.cmax,
+        "nodes": int(len(slsr.roadmap.centroids)),
+        "edges": int(len(slsr.roadmap.edges)),
+        "training_time_s": slsr.manifest.get("training_time_s"),
+    }
 
 
 def evaluate_ensemble(
@@ -274,7 +420,8 @@ def evaluate_ensemble(
     measure: str = "s",
     max_plans: int = 100,
 ) -> dict:
-    """The paper's figures for the naive ensemble or ENS-LSR over all of ``slsrs``."""
+    """The paper's figures and the plan quality of the naive ensemble or ENS-LSR over all
+    of ``slsrs``."""
     if method not in ("ensemble", "naive"):
         raise ConfigError(f"unknown method {method!r}; choose ensemble or naive", "method")
     sub = tuple(range(len(slsrs)))

@@ -140,6 +140,8 @@ def run_q1(task, runs, members, seed, n_pairs, progress=True, scale=None) -> dic
     )
     single = [grid.summary(("single", i)) for i in range(members)]
     all_single = np.array([s["all"] for s in single])
+    ens = [grid.summary(("ensemble", "s", tuple(range(m)))) for m in ms]
+    nai = [grid.summary(("naive", tuple(range(m)))) for m in ms]
     out = {
         "task": task,
         "experiment": "q1",
@@ -147,17 +149,29 @@ def run_q1(task, runs, members, seed, n_pairs, progress=True, scale=None) -> dic
         "pairs": n_pairs,
         "seed": seed,
         "m": ms,
-        "ensemble_all": [grid.summary(("ensemble", "s", tuple(range(m))))["all"] for m in ms],
-        "ensemble_any": [grid.summary(("ensemble", "s", tuple(range(m))))["any"] for m in ms],
-        "ensemble_exists": [grid.summary(("ensemble", "s", tuple(range(m))))["exists"] for m in ms],
-        "naive_all": [grid.summary(("naive", tuple(range(m))))["all"] for m in ms],
+        "ensemble_all": [e["all"] for e in ens],
+        "ensemble_any": [e["any"] for e in ens],
+        "ensemble_exists": [e["exists"] for e in ens],
+        "ensemble_optimal": [e["optimal"] for e in ens],
+        "ensemble_extra_actions": [e["extra_actions"] for e in ens],
+        "ensemble_duplicates": [e["duplicates"] for e in ens],
+        "ensemble_readable": [e["readable"] for e in ens],
+        "ensemble_readable_observed": [e["readable_observed"] for e in ens],
+        "naive_all": [n["all"] for n in nai],
+        "naive_optimal": [n["optimal"] for n in nai],
         "single_mean_all": [round(float(all_single[:m].mean()), 2) for m in ms],
         "single_min_all": [float(all_single[:m].min()) for m in ms],
         "single_best_all": [float(all_single[:m].max()) for m in ms],
         "ensemble_failures": grid.failures.get(("ensemble", "s", tuple(range(members))), {}),
         "single": [
-            {"member": name_of(s), **r, "training_time_s": s.manifest.get("training_time_s")}
-            for s, r in zip(slsrs, single, strict=True)
+            {
+                "member": name_of(s),
+                **r,
+                "exists_minus_all": round(r["exists"] - r["all"], 2),
+                **(reading.summary() if reading else {}),
+                "training_time_s": s.manifest.get("training_time_s"),
+            }
+            for s, r, reading in zip(slsrs, single, grid.readings or [None] * members, strict=True)
         ],
         "eval_s": round(time.perf_counter() - t0, 1),
     }
@@ -226,24 +240,44 @@ def run_q3(task, runs, members, seed, n_pairs, progress=True, scale=None) -> dic
 RUNNERS = {"q1": run_q1, "q2": run_q2, "q3": run_q3}
 
 
+def _num(v, digits: int = 1) -> str:
+    return "-" if v is None else f"{v:.{digits}f}"
+
+
 def table(res: dict) -> str:
     """The result as a Markdown table."""
     exp = res["experiment"]
     if exp == "q1":
-        head = "| m | ENS-LSR % all | naive % all | single mean | single min | single max |"
+        head = (
+            "| m | ENS-LSR % all | naive % all | single mean | single min | single max "
+            "| ENS-LSR optimal % | ENS-LSR extra actions |"
+        )
         rows = [
-            f"| {m} | {e:.1f} | {n:.1f} | {a:.1f} | {lo:.1f} | {hi:.1f} |"
-            for m, e, n, a, lo, hi in zip(
+            f"| {m} | {e:.1f} | {n:.1f} | {a:.1f} | {lo:.1f} | {hi:.1f} "
+            f"| {_num(o)} | {_num(x, 2)} |"
+            for m, e, n, a, lo, hi, o, x in zip(
                 res["m"],
                 res["ensemble_all"],
                 res["naive_all"],
                 res["single_mean_all"],
                 res["single_min_all"],
                 res["single_best_all"],
+                res.get("ensemble_optimal", [None] * len(res["m"])),
+                res.get("ensemble_extra_actions", [None] * len(res["m"])),
                 strict=True,
             )
         ]
-        return "\n".join([head, "|---|---|---|---|---|---|", *rows])
+        members = [
+            "| member | % all | % exists - % all | optimal % | decoded readable % | "
+            "observed readable % |",
+            "|---|---|---|---|---|---|",
+        ] + [
+            f"| {r['member']} | {r['all']:.1f} | {_num(r.get('exists_minus_all'))} "
+            f"| {_num(r.get('optimal'))} | {_num(r.get('decoded_readable_pure_nodes'))} "
+            f"| {_num(r.get('observed_readable_pure_nodes'))} |"
+            for r in res["single"]
+        ]
+        return "\n".join([head, "|---" * 8 + "|", *rows, "", *members])
     if exp == "q2":
         cols = ["ENS-LSR", *(f"c_max={c}" for c in res["cmax"])]
         return "\n".join(

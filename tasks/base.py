@@ -26,6 +26,8 @@ class Task(ABC):
     name: str = ""
     directed: bool = False
     grid_shape: tuple[int, int] = (0, 0)  # (columns, rows) of the action grid
+    cells: tuple[tuple[int, int], ...] = ()  # grid cell (x, y) of each entry of a state
+    cell_values: tuple[int, ...] = ()  # what one entry can hold (the first: empty)
     lighting: float = 1.0  # strength of the random lighting in render (render.Lighting)
     contrast: float = 1.0  # how far apart the object colours are (render.pull_colors)
 
@@ -48,6 +50,14 @@ class Task(ABC):
     @abstractmethod
     def cell_center(self, x: float, y: float) -> tuple[float, float]:
         """Image position (u, v) in [0, 1] (u right, v down) of grid cell (x, y)."""
+
+    @abstractmethod
+    def empty_scene(self, size: int = 64) -> np.ndarray:
+        """The scene without objects under neutral light and without noise: float (S, S, 3)
+        in [0, 1]. With :attr:`reference_regions` it lets a reader undo the lighting."""
+
+    # (u0, v0, u1, v1) rectangles of the image that no object ever covers
+    reference_regions: tuple[tuple[float, float, float, float], ...] = ()
 
     @cached_property
     def states(self) -> tuple[State, ...]:
@@ -94,17 +104,23 @@ class Task(ABC):
         )
 
     @cached_property
-    def reachability(self) -> np.ndarray:
-        """Boolean matrix R[s, g]: g can be reached from s (s itself included)."""
+    def distances(self) -> np.ndarray:
+        """D[s, g]: the fewest legal actions that take state s to state g (0 on the
+        diagonal, -1 where g cannot be reached), by breadth-first search from every state."""
         n = self.n_states
-        reach = np.zeros((n, n), dtype=bool)
+        dist = np.full((n, n), -1, dtype=np.int16)
         for s in range(n):
-            seen = {s}
+            dist[s, s] = 0
             todo = deque([s])
             while todo:
-                for t in self.successors[todo.popleft()]:
-                    if t not in seen:
-                        seen.add(t)
+                u = todo.popleft()
+                for t in self.successors[u]:
+                    if dist[s, t] < 0:
+                        dist[s, t] = dist[s, u] + 1
                         todo.append(t)
-            reach[s, list(seen)] = True
-        return reach
+        return dist
+
+    @cached_property
+    def reachability(self) -> np.ndarray:
+        """Boolean matrix R[s, g]: g can be reached from s (s itself included)."""
+        return self.distances >= 0

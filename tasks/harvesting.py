@@ -17,6 +17,7 @@ from enslsr.tasks.base import Action, State, Task
 from enslsr.tasks.render import (
     Lighting,
     check_size,
+    downsample,
     fill_disc,
     fill_rect,
     finish,
@@ -55,6 +56,8 @@ class GrapeHarvesting(Task):
     name = "harvesting"
     directed = True
     grid_shape = (N_COLS, 2)
+    cells = tuple((x, VINE_Y) for x in range(N_COLS)) + tuple((x, CRATE_Y) for x in range(N_COLS))
+    cell_values = (0, WHITE, BLACK)
 
     def _enumerate(self) -> list[State]:
         states = []
@@ -94,6 +97,12 @@ class GrapeHarvesting(Task):
     def cell_center(self, x: float, y: float) -> tuple[float, float]:
         v = float(np.interp(y, (CRATE_Y, VINE_Y), (CRATE_V, VINE_V)))
         return (x + 0.5) * CELL, v
+
+    # above the vine's cane, and the band between the vine's bunches and the crate
+    reference_regions = ((0.0, 0.0, 1.0, 0.10), (0.0, 0.50, 1.0, 0.555))
+
+    def empty_scene(self, size: int = 64) -> np.ndarray:
+        return downsample(self._scene(check_size(size)))
 
     def _scene(self, size: int) -> np.ndarray:
         canvas = new_canvas(size, (0.50, 0.66, 0.48), (0.36, 0.48, 0.34))

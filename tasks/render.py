@@ -96,9 +96,14 @@ class Lighting:
         return canvas * gain[..., None] * np.asarray(self.tint, np.float32)
 
 
+def downsample(canvas: np.ndarray) -> np.ndarray:
+    """The supersampled canvas at the output size (box filter), float."""
+    s = canvas.shape[0] // SUPERSAMPLE
+    return canvas.reshape(s, SUPERSAMPLE, s, SUPERSAMPLE, 3).mean(axis=(1, 3))
+
+
 def finish(canvas: np.ndarray, rng: np.random.Generator, noise: float = 0.015) -> np.ndarray:
     """Downsample the supersampled canvas, add pixel noise, return RGB uint8."""
-    s = canvas.shape[0] // SUPERSAMPLE
-    img = canvas.reshape(s, SUPERSAMPLE, s, SUPERSAMPLE, 3).mean(axis=(1, 3))
+    img = downsample(canvas)
     img = img + rng.normal(0.0, noise, img.shape).astype(np.float32)
     return (np.clip(img, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)

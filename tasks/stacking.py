@@ -13,7 +13,15 @@ from itertools import permutations, product
 import numpy as np
 
 from enslsr.tasks.base import Action, State, Task
-from enslsr.tasks.render import Lighting, check_size, fill_rect, finish, new_canvas, pull_colors
+from enslsr.tasks.render import (
+    Lighting,
+    check_size,
+    downsample,
+    fill_rect,
+    finish,
+    new_canvas,
+    pull_colors,
+)
 
 COLUMNS = ROWS = 3
 N_BOXES = 4
@@ -51,6 +59,8 @@ class BoxStacking(Task):
     name = "stacking"
     directed = False
     grid_shape = (COLUMNS, ROWS)
+    cells = tuple((c, r) for c in range(COLUMNS) for r in range(ROWS))
+    cell_values = (-1, *range(N_BOXES))
 
     def _enumerate(self) -> list[State]:
         states = []
@@ -97,11 +107,26 @@ class BoxStacking(Task):
         u = float(np.interp(x, range(COLUMNS), COLUMN_U))
         return u, FLOOR_V - (y + 0.5) * BOX
 
+    # the sky above the highest box, the margins beside the columns, the floor
+    reference_regions = (
+        (0.0, 0.0, 1.0, FLOOR_V - ROWS * BOX - 0.03),
+        (0.0, 0.0, COLUMN_U[0] - BOX / 2 - POSITION_NOISE * CELL - 0.02, FLOOR_V),
+        (COLUMN_U[-1] + BOX / 2 + POSITION_NOISE * CELL + 0.02, 0.0, 1.0, FLOOR_V),
+        (0.0, FLOOR_V + 0.01, 1.0, 1.0),
+    )
+
+    def _scene(self, size: int) -> np.ndarray:
+        canvas = new_canvas(size, (0.55, 0.62, 0.70), (0.42, 0.46, 0.52))
+        fill_rect(canvas, 0.0, FLOOR_V, 1.0, 1.0, (0.35, 0.33, 0.30))
+        return canvas
+
+    def empty_scene(self, size: int = 64) -> np.ndarray:
+        return downsample(self._scene(check_size(size)))
+
     def render(self, state: State, rng: np.random.Generator, size: int = 64) -> np.ndarray:
         size = check_size(size)
         state = self.states[self.state_id(state)]
-        canvas = new_canvas(size, (0.55, 0.62, 0.70), (0.42, 0.46, 0.52))
-        fill_rect(canvas, 0.0, FLOOR_V, 1.0, 1.0, (0.35, 0.33, 0.30))
+        canvas = self._scene(size)
         light = Lighting.sample(rng, self.lighting)
         palette = pull_colors(BOX_COLORS, self.contrast)
         for c in range(COLUMNS):

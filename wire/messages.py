@@ -15,7 +15,7 @@ import numpy as np
 
 from enslsr.defaults import DEFAULT_METHOD, METHODS
 from enslsr.errors import Code, RemoteError, TransportError, WireError
-from enslsr.plan import Plan, SelectedPlan
+from enslsr.plan import IMAGE_KINDS, Plan, SelectedPlan, image_kind
 from enslsr.wire.codec import (
     check_image,
     decode_map,
@@ -46,7 +46,7 @@ class PlanRequest:
     goal: np.ndarray
     deadline_ms: int = DEFAULT_DEADLINE_MS
     max_plans: int = DEFAULT_MAX_PLANS
-    images: bool = True  # members render their plans' images
+    images: str = "both"  # which images members render: one of IMAGE_KINDS
     min_members: int = 1
     method: str = DEFAULT_METHOD
     query_id: str = ""
@@ -62,7 +62,7 @@ class PlanRequest:
                 "goal": pack_array(self.goal),
                 "deadline_ms": int(self.deadline_ms),
                 "max_plans": int(self.max_plans),
-                "images": bool(self.images),
+                "images": image_kind(self.images),
                 "min_members": int(self.min_members),
                 "method": self.method,
             },
@@ -79,11 +79,17 @@ class PlanRequest:
             goal=check_image(unpack_array(m.get("goal"), "goal"), "goal"),
             deadline_ms=get_int(m, "deadline_ms", 1, MAX_DEADLINE_MS, DEFAULT_DEADLINE_MS),
             max_plans=get_int(m, "max_plans", 1, MAX_PLANS, DEFAULT_MAX_PLANS),
-            images=get(m, "images", bool, True),
+            images=_image_kind(get(m, "images", str, "both")),
             min_members=get_int(m, "min_members", 0, MAX_MIN_MEMBERS, 1),
             method=method,
             query_id=get_str(m, "query_id", MAX_QUERY_ID),
         )
+
+
+def _image_kind(value: str) -> str:
+    if value not in IMAGE_KINDS:
+        raise WireError(Code.BAD_MESSAGE, f"images {value!r} not one of {IMAGE_KINDS}")
+    return value
 
 
 @dataclass
@@ -133,6 +139,7 @@ def plan_to_map(p: Plan) -> dict:
         "actions": pack_array(np.asarray(p.actions, np.float32)),
         "compositions": [pack_array(np.asarray(c, np.int64)) for c in p.compositions],
         "images": None if p.images is None else pack_array(p.images),
+        "observations": None if p.observations is None else pack_array(p.observations),
     }
 
 
@@ -155,12 +162,15 @@ def plan_from_map(m: Any) -> Plan:
         raise WireError(Code.BAD_MESSAGE, "a plan needs one 1-D integer composition per node")
     if not np.isfinite(actions).all() or not np.isfinite(latents).all():
         raise WireError(Code.BAD_MESSAGE, "plan actions and latents must be finite")
-    images = m.get("images")
-    if images is not None:
-        images = unpack_array(images, "images")
-        if images.ndim != 4 or len(images) != k + 1 or images.dtype != np.uint8:
-            raise WireError(Code.BAD_MESSAGE, f"plan images {images.shape} do not fit the plan")
-    return Plan(tuple(nodes), latents, actions, comps, images)
+    pictures = []
+    for field_ in ("images", "observations"):
+        arr = m.get(field_)
+        if arr is not None:
+            arr = unpack_array(arr, field_)
+            if arr.ndim != 4 or len(arr) != k + 1 or arr.dtype != np.uint8:
+                raise WireError(Code.BAD_MESSAGE, f"plan {field_} {arr.shape} do not fit the plan")
+        pictures.append(arr)
+    return Plan(tuple(nodes), latents, actions, comps, *pictures)
 
 
 @dataclass

@@ -1,18 +1,23 @@
 """Shortest-path planning on a Latent Space Roadmap.
 
 Start and goal latents snap to their L1-nearest nodes; every shortest path by hop count
-between them is a plan (latent plan, oriented action plan, node compositions). Paths come
-in lexicographic order of their node ids, enumerated directly in that order so the
-``max_plans`` cap bounds the work even when there are exponentially many paths.
+between them is a candidate plan (latent plan, oriented action plan, node compositions),
+and a member answers distinct action sequences only. Paths come in lexicographic order of
+their node ids, enumerated lazily in that order so the ``max_plans`` cap bounds the work
+even when there are exponentially many paths.
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+
 import numpy as np
 
 from enslsr.errors import ConfigError, InputError
-from enslsr.plan import Plan
+from enslsr.plan import Plan, same_actions
 from enslsr.worker.roadmap import UNREACHABLE, Roadmap
+
+ENUMERATE_PER_PLAN = 20  # paths looked at per plan asked for, when many repeat actions
 
 
 def _check_z(roadmap: Roadmap, z: np.ndarray, name: str) -> np.ndarray:
@@ -33,37 +38,36 @@ def nearest_node(roadmap: Roadmap, z: np.ndarray) -> int:
     return int(np.argmin(np.abs(roadmap.centroids64() - z).sum(axis=1)))
 
 
-def _shortest_paths(roadmap: Roadmap, start: int, goal: int, cap: int) -> list[list[int]]:
-    """Up to ``cap`` shortest paths start -> goal, in lexicographic order of node ids."""
+def _shortest_paths(roadmap: Roadmap, start: int, goal: int) -> Iterator[list[int]]:
+    """Every shortest path start -> goal, lazily, in lexicographic order of node ids."""
     if start == goal:
-        return [[start]]
+        yield [start]
+        return
     dist = roadmap.hops_to(goal)  # hops from each node to the goal
     if dist[start] == UNREACHABLE:
-        return []
+        return
 
     def steps(u: int):  # neighbours one hop closer to the goal, in id order
         nb = roadmap.successors(u)
         return iter(nb[dist[nb] == dist[u] - 1].tolist())
 
-    paths: list[list[int]] = []
     path, stack = [start], [steps(start)]
-    while stack and len(paths) < cap:
+    while stack:
         nxt = next(stack[-1], None)
         if nxt is None:
             stack.pop()
             path.pop()
         elif nxt == goal:
-            paths.append([*path, nxt])
+            yield [*path, nxt]
         else:
             path.append(nxt)
             stack.append(steps(nxt))
-    return paths
 
 
 def plan_paths(
     roadmap: Roadmap, z_start: np.ndarray, z_goal: np.ndarray, *, max_plans: int = 100
 ) -> list[Plan]:
-    """All shortest plans between the nodes nearest to z_start and z_goal (at most
+    """The shortest plans between the nodes nearest to z_start and z_goal (at most
     max_plans, deterministic order); an empty list when there is no path or no node."""
     if isinstance(max_plans, bool) or not isinstance(max_plans, (int, np.integer)) or max_plans < 1:
         raise ConfigError(f"max_plans must be an integer >= 1, got {max_plans!r}", "max_plans")
@@ -75,13 +79,24 @@ def plan_paths(
     return plan_between_nodes(roadmap, start, goal, max_plans=int(max_plans))
 
 
-def plan_between_nodes(roadmap: Roadmap, start: int, goal: int, *, max_plans: int) -> list[Plan]:
-    """All shortest plans from node ``start`` to node ``goal`` (at most max_plans)."""
-    plans = []
-    for path in _shortest_paths(roadmap, start, goal, max_plans):
-        acts = np.zeros((len(path) - 1, 4), dtype=np.float32)
+def plan_between_nodes(
+    roadmap: Roadmap, start: int, goal: int, *, max_plans: int, distinct: bool = True
+) -> list[Plan]:
+    """The shortest plans from node ``start`` to node ``goal`` with distinct action
+    sequences (:func:`enslsr.plan.same_actions`): of paths that repeat another's actions
+    through other nodes (several nodes of one scene state), the first in lexicographic node
+    order is kept. At most ``max_plans``, from at most ``ENUMERATE_PER_PLAN * max_plans``
+    paths looked at. ``distinct=False`` keeps every path (the first ``max_plans``)."""
+    plans: list[Plan] = []
+    width = roadmap.action_dim
+    for k, path in enumerate(_shortest_paths(roadmap, start, goal)):
+        if len(plans) >= max_plans or k >= ENUMERATE_PER_PLAN * max_plans:
+            break
+        acts = np.zeros((len(path) - 1, width), dtype=np.float32)
         for i, (u, v) in enumerate(zip(path, path[1:], strict=False)):
             acts[i] = roadmap.step_action(u, v)
+        if distinct and any(same_actions(acts, p.actions) for p in plans):
+            continue
         plans.append(
             Plan(
                 nodes=tuple(int(p) for p in path),

@@ -16,9 +16,10 @@ import numpy as np
 from scipy.cluster.hierarchy import fcluster, linkage
 from scipy.sparse import coo_matrix, csr_matrix
 from scipy.sparse.csgraph import connected_components, shortest_path
-from scipy.spatial.distance import pdist
+from scipy.spatial.distance import cdist, pdist
 
 from enslsr.errors import ConfigError
+from enslsr.plan import SAME_ACTION_TOL
 
 _FLIP = (0, 2, 1, 3)  # edge mask seen from the other end: bit0 X->Y, bit1 Y->X
 _W_DIRECTED = (0, 1, 1, 2)  # number of directed edges a mask stands for
@@ -34,6 +35,12 @@ class RoadmapConfig:
     cmax: int = 20
     min_node_size: int = 1
     metric: str = "cityblock"
+    # infer the edge A -> C wherever A -> B and B -> C move the same object twice (the
+    # second action picks where the first placed): one pick-and-place does the same
+    compose: bool = True
+    # after the cut, merge nodes whose centroids lie closer than this quantile of the
+    # latent distances of no-action pairs (two views of one scene); None: no merging
+    merge_quantile: float | None = 0.99
 
     def __post_init__(self) -> None:
         for name in ("cmax", "min_node_size"):
@@ -42,19 +49,31 @@ class RoadmapConfig:
                 raise ConfigError(f"{name} must be an integer >= 1, got {value!r}", name)
         if not isinstance(self.metric, str) or not self.metric:
             raise ConfigError(f"metric must be a non-empty string, got {self.metric!r}", "metric")
+        q = self.merge_quantile
+        if q is not None and (isinstance(q, bool) or not 0.0 < q <= 1.0):
+            raise ConfigError(
+                f"merge_quantile must be in (0, 1] or None, got {q!r}", "merge_quantile"
+            )
 
     def to_dict(self) -> dict:
         return {
             "cmax": int(self.cmax),
             "min_node_size": int(self.min_node_size),
             "metric": self.metric,
+            "compose": bool(self.compose),
+            "merge_quantile": self.merge_quantile,
         }
 
 
 def reverse_action(actions: np.ndarray) -> np.ndarray:
-    """Swap pick and place, (p_x, p_y, r_x, r_y) -> (r_x, r_y, p_x, p_y): the way back."""
+    """Swap pick and place, (p_x, p_y, r_x, r_y) -> (r_x, r_y, p_x, p_y): the way back. An
+    action vector of width 2h is a pick (first h) and a place (last h)."""
     actions = np.asarray(actions)
-    return np.concatenate([actions[..., 2:4], actions[..., 0:2]], axis=-1)
+    width = actions.shape[-1]
+    if width % 2:
+        raise ValueError(f"an action of width {width} has no pick and place halves to swap")
+    h = width // 2
+    return np.concatenate([actions[..., h:], actions[..., :h]], axis=-1)
 
 
 @dataclass
@@ -107,12 +126,17 @@ class Roadmap:
             self._c64 = np.asarray(self.centroids, dtype=np.float64)
         return self._c64
 
+    @property
+    def action_dim(self) -> int:
+        """Width A of the roadmap's actions."""
+        return int(np.asarray(self.edge_actions).shape[1])
+
     def step_action(self, u: int, v: int) -> np.ndarray:
-        """The action (float32, 4) that takes node ``u`` to node ``v`` along their edge;
+        """The action (float32, A) that takes node ``u`` to node ``v`` along their edge;
         an undirected edge walked from its other end gives the reversed action."""
         if self._steps is None:
             steps: dict = {}
-            acts = np.asarray(self.edge_actions, dtype=np.float32).reshape(-1, 4)
+            acts = np.asarray(self.edge_actions, dtype=np.float32).reshape(-1, self.action_dim)
             for (a, b), act in zip(np.asarray(self.edges).reshape(-1, 2).tolist(), acts):
                 if not self.directed:  # a later duplicate wins, as in graph()
                     steps[b, a] = reverse_action(act)
@@ -204,7 +228,9 @@ class Roadmap:
         ptr = arr("comp_ptr", "iu", 1).astype(np.int64)
         ids = arr("comp_ids", "iu", 1).astype(np.int64)
         edges = arr("edges", "iu", 2, 2).astype(np.int64)
-        actions = arr("edge_actions", "f", 2, 4).astype(np.float32)
+        actions = arr("edge_actions", "f", 2).astype(np.float32)
+        if actions.shape[1] < 1:
+            raise ValueError("roadmap field 'edge_actions' has no action columns")
         counts = arr("edge_counts", "iu", 1).astype(np.int64)
         n = len(centroids)
         if len(ptr) != n + 1 or ptr[0] != 0 or ptr[-1] != len(ids) or np.any(np.diff(ptr) < 1):
@@ -213,7 +239,7 @@ class Roadmap:
             edges.min() < 0 or edges.max() >= n or np.any(edges[:, 0] == edges[:, 1])
         ):
             raise ValueError("roadmap field 'edges' holds an out-of-range node or a self-loop")
-        if len(actions) != len(edges) or len(counts) != len(edges) or np.any(counts < 1):
+        if len(actions) != len(edges) or len(counts) != len(edges) or np.any(counts < 0):
             raise ValueError("roadmap fields 'edge_actions'/'edge_counts' do not match 'edges'")
         if not (np.isfinite(centroids).all() and np.isfinite(actions).all()):
             raise ValueError("roadmap field 'centroids' or 'edge_actions' is not finite")
@@ -228,7 +254,7 @@ class CutGraph:
     labels: np.ndarray  # (n,) cluster label of each observation row, 0..K-1
     kept: np.ndarray  # (N,) cluster label of each kept node, in node order
     edges: np.ndarray  # (E, 2) int64 node indices
-    edge_actions: np.ndarray  # (E, 4) float64 mean action, oriented edges[:,0] -> edges[:,1]
+    edge_actions: np.ndarray  # (E, A) float64 mean action, oriented edges[:,0] -> edges[:,1]
     edge_counts: np.ndarray  # (E,) int64
     n_components: int
 
@@ -268,7 +294,7 @@ def cut_graph(
             acts = np.where(flip[:, None], reverse_action(acts), acts)
     keys, inv = np.unique(su * max(len(kept), 1) + sv, return_inverse=True)
     counts = np.bincount(inv, minlength=len(keys)).astype(np.int64)
-    mean = np.zeros((len(keys), 4))
+    mean = np.zeros((len(keys), 4 if acts is None else acts.shape[1]))
     if acts is not None:
         np.add.at(mean, inv, acts)
         mean /= np.maximum(counts, 1)[:, None]
@@ -450,13 +476,103 @@ def _validate(
         raise ValueError(f"pairs must be (T, 2) integers, got {pairs.dtype} {pairs.shape}")
     if len(pairs) and (pairs.min() < 0 or pairs.max() >= n):
         raise ValueError(f"pairs holds a row index outside [0, {n})")
-    if actions.size == 0:
-        actions = actions.reshape(0, 4)
-    if actions.shape != (len(pairs), 4) or actions.dtype.kind not in "fiu":
-        raise ValueError(f"actions must be ({len(pairs)}, 4) real, got shape {actions.shape}")
+    if actions.ndim != 2 or len(actions) != len(pairs) or actions.shape[1] < 1:
+        raise ValueError(f"actions must be ({len(pairs)}, A) real, got shape {actions.shape}")
+    if actions.dtype.kind not in "fiu":
+        raise ValueError(f"actions must be real numbers, got dtype {actions.dtype}")
     if not np.isfinite(actions).all():
         raise ValueError("actions must be finite")
     return latents.astype(np.float64), obs_ids.astype(np.int64), pairs.astype(np.int64), actions
+
+
+def _pair_distances(latents: np.ndarray, pairs: np.ndarray, metric: str) -> np.ndarray:
+    pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+    if metric == "cityblock":  # the roadmap's metric, without a Python loop
+        return np.abs(latents[pairs[:, 0]] - latents[pairs[:, 1]]).sum(axis=1)
+    return np.array([cdist(latents[[a]], latents[[b]], metric)[0, 0] for a, b in pairs.tolist()])
+
+
+def merge_distance(
+    latents: np.ndarray, same_pairs: np.ndarray, pairs: np.ndarray, q: float, metric: str
+) -> float:
+    """How close two nodes must be to be taken for one scene: the ``q`` quantile of the
+    latent distances between two views of one scene (``same_pairs``), but never more than
+    half the 1 % quantile of the distances across an action (``pairs``): in a latent space
+    that does not yet separate scenes, views of one scene lie as far apart as scenes do."""
+    tau = float(np.quantile(_pair_distances(latents, same_pairs, metric), q))
+    if len(pairs):
+        tau = min(tau, 0.5 * float(np.quantile(_pair_distances(latents, pairs, metric), 0.01)))
+    return tau
+
+
+def merge_clusters(latents: np.ndarray, labels: np.ndarray, tau: float, metric: str) -> np.ndarray:
+    """Labels after joining clusters whose centroids lie within ``tau`` of each other
+    (single linkage over the centroids: the clustering cut, then this scale's repair)."""
+    _, labels = np.unique(np.asarray(labels), return_inverse=True)
+    k = int(labels.max()) + 1 if len(labels) else 0
+    if k < 2:
+        return labels
+    sums = np.zeros((k, latents.shape[1]))
+    np.add.at(sums, labels, latents)
+    centroids = sums / np.bincount(labels, minlength=k)[:, None]
+    groups = fcluster(linkage(pdist(centroids, metric=metric), "single"), tau, "distance")
+    return (groups - 1)[labels]
+
+
+COMPOSE_ROUNDS = 3  # compositions of compositions: an object moved up to 2**3 times in a row
+
+
+def compose_edges(
+    edges: np.ndarray, actions: np.ndarray, *, directed: bool, tol: float = SAME_ACTION_TOL
+) -> tuple[np.ndarray, np.ndarray]:
+    """The edges (and their actions) implied by pick-and-place: where A -> B moves an
+    object to a place and B -> C picks it up there again (the place of the first action
+    within ``tol`` of the pick of the second, Euclidean), one action from the first pick to
+    the second place takes A to C. A composition that puts the object back where it was
+    (A and C one scene) adds nothing, nor does one between nodes already joined. Rounds
+    repeat until nothing new appears (at most ``COMPOSE_ROUNDS``)."""
+    edges = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
+    actions = np.asarray(actions, dtype=np.float64)
+    width = actions.shape[-1] if actions.ndim == 2 else 0
+    if width % 2 or len(edges) == 0:
+        return np.zeros((0, 2), np.int64), np.zeros((0, width))
+    h = width // 2
+    step: dict[tuple[int, int], np.ndarray] = {}
+    for (a, b), u in zip(edges.tolist(), actions):
+        step[a, b] = u
+        if not directed:
+            step[b, a] = reverse_action(u)
+    new_e: list[tuple[int, int]] = []
+    new_u: list[np.ndarray] = []
+    for _ in range(COMPOSE_ROUNDS):
+        out: dict[int, list[tuple[int, np.ndarray]]] = {}
+        for (a, b), u in step.items():
+            out.setdefault(a, []).append((b, u))
+        found: dict[tuple[int, int], np.ndarray] = {}
+        for (a, b), u1 in step.items():
+            for c, u2 in out.get(b, ()):
+                if c == a or (a, c) in step or (a, c) in found:
+                    continue
+                if np.linalg.norm(u1[h:] - u2[:h]) >= tol:  # not the same object again
+                    continue
+                comp = np.concatenate([u1[:h], u2[h:]])
+                if np.linalg.norm(comp[:h] - comp[h:]) < tol:  # put back: no action
+                    continue
+                if not directed and (c, a) in found:
+                    continue
+                found[a, c] = comp
+        if not found:
+            break
+        for (a, c), u in found.items():
+            step[a, c] = u
+            if not directed:
+                step[c, a] = reverse_action(u)
+            lo, hi = (a, c) if directed or a < c else (c, a)
+            new_e.append((lo, hi))
+            new_u.append(u if (lo, hi) == (a, c) else reverse_action(u))
+    if not new_e:
+        return np.zeros((0, 2), np.int64), np.zeros((0, width))
+    return np.asarray(new_e, dtype=np.int64), np.asarray(new_u, dtype=np.float64)
 
 
 def build_roadmap(
@@ -467,8 +583,12 @@ def build_roadmap(
     *,
     directed: bool,
     config: RoadmapConfig = RoadmapConfig(),
+    same_pairs: np.ndarray | None = None,
 ) -> Roadmap:
-    """Build the roadmap at the exactly optimal cut of one average-linkage clustering."""
+    """Build the roadmap at the exactly optimal cut of one average-linkage clustering.
+
+    ``same_pairs`` (row pairs of two views of one scene, the no-action tuples) set the
+    merge distance (``config.merge_quantile``); without them nothing is merged."""
     latents, obs_ids, pairs, actions = _validate(latents, obs_ids, pairs, actions)
     z = compute_linkage(latents, config.metric)
     thr, n_e, n_c = sweep_cuts(z, pairs, directed=directed, min_node_size=config.min_node_size)
@@ -486,6 +606,16 @@ def build_roadmap(
             f"rebuild at {threshold} gives {len(g.edges)} edges/"
             f"{g.n_components} components, sweep said {n_e[best]}/{n_c[best]}"
         )
+    if config.merge_quantile is not None and same_pairs is not None and len(same_pairs):
+        tau = merge_distance(latents, same_pairs, pairs, config.merge_quantile, config.metric)
+        merged = merge_clusters(latents, g.labels, tau, config.metric)
+        g = cut_graph(merged, pairs, actions, directed=directed, min_node_size=config.min_node_size)
+    edges, edge_actions, counts = g.edges, g.edge_actions, g.edge_counts
+    if config.compose:  # inferred edges carry count 0: no tuple crossed them
+        more, more_u = compose_edges(edges, edge_actions, directed=directed)
+        edges = np.concatenate([edges, more])
+        edge_actions = np.concatenate([edge_actions, more_u])
+        counts = np.concatenate([counts, np.zeros(len(more), np.int64)])
     order = np.argsort(g.labels, kind="stable")
     bounds = np.searchsorted(g.labels[order], np.arange(int(g.labels.max()) + 2))
     centroids = np.zeros((len(g.kept), latents.shape[1]), dtype=np.float32)
@@ -500,7 +630,7 @@ def build_roadmap(
         threshold,
         centroids,
         compositions,
-        g.edges,
-        g.edge_actions.astype(np.float32),
-        g.edge_counts,
+        edges,
+        edge_actions.astype(np.float32),
+        counts,
     )

@@ -14,7 +14,7 @@ import numpy as np
 import torch
 
 from enslsr.errors import ArtifactError, InputError
-from enslsr.plan import Plan
+from enslsr.plan import Plan, image_kind
 from enslsr.tasks.dataset import Dataset
 from enslsr.worker import artifact
 from enslsr.worker.model import VAE, ModelConfig, to_tensor
@@ -50,10 +50,13 @@ def _model_from(data: dict, path) -> VAE:
 class SLSR:
     """A single Latent Space Roadmap system {xi, G, omega}."""
 
-    def __init__(self, model: VAE, roadmap: Roadmap, manifest: dict) -> None:
+    def __init__(
+        self, model: VAE, roadmap: Roadmap, manifest: dict, node_images: np.ndarray | None = None
+    ) -> None:
         self.model = model
         self.roadmap = roadmap
         self.manifest = manifest
+        self.node_images = node_images  # (nodes, S, S, 3) uint8: a real observation per node
 
     @property
     def cfg(self) -> ModelConfig:
@@ -96,15 +99,35 @@ class SLSR:
         return plan_paths(self.roadmap, z_start, z_goal, max_plans=max_plans)
 
     def plan(
-        self, start: np.ndarray, goal: np.ndarray, *, images: bool = True, max_plans: int = 100
+        self,
+        start: np.ndarray,
+        goal: np.ndarray,
+        *,
+        images: bool | str = "both",
+        max_plans: int = 100,
     ) -> list[Plan]:
         """All shortest visual action plans from ``start`` to ``goal`` ([] when there is
-        none), with their decoded images when ``images``."""
+        none), with the images ``images`` asks for (see :meth:`render`)."""
         z = self.encode(
             np.stack([self.check_images(start, "start")[0], self.check_images(goal, "goal")[0]])
         )
-        plans = self.plan_latent(z[0], z[1], max_plans=max_plans)
-        return [p.with_images(self.decode(p.latents)) for p in plans] if images else plans
+        return self.render(self.plan_latent(z[0], z[1], max_plans=max_plans), images)
+
+    def render(self, plans: list[Plan], images: bool | str = "both") -> list[Plan]:
+        """The plans with their images: ``decoded`` (the decoder's image of each node's
+        centroid), ``observed`` (each node's stored real observation), ``both`` or
+        ``none``; True means both, False none."""
+        kind = image_kind(images)
+        if kind == "none":
+            return plans
+        out = []
+        for p in plans:
+            dec = self.decode(p.latents) if kind in ("decoded", "both") else None
+            obs = None
+            if kind in ("observed", "both") and self.node_images is not None:
+                obs = self.node_images[list(p.nodes)]
+            out.append(p.with_images(dec, obs))
+        return out
 
     def save(self, path: str | Path) -> Path:
         return artifact.write(
@@ -117,6 +140,11 @@ class SLSR:
                     k: (torch.as_tensor(v) if isinstance(v, np.ndarray) else v)
                     for k, v in self.roadmap.to_arrays().items()
                 },
+                **(
+                    {"node_images": torch.as_tensor(self.node_images)}
+                    if self.node_images is not None
+                    else {}
+                ),
             },
         )
 
@@ -140,7 +168,29 @@ class SLSR:
             roadmap = Roadmap.from_arrays(arrays)
         except (KeyError, ValueError, TypeError) as e:
             raise ArtifactError(f"{path}: malformed roadmap ({e})") from e
-        return cls(_model_from(data, path), roadmap, manifest)
+        model = _model_from(data, path)
+        node_images = data.get("node_images")
+        if node_images is not None:
+            node_images = node_images.numpy()
+            s = model.cfg.image_size
+            if node_images.dtype != np.uint8 or node_images.shape != (
+                len(roadmap.centroids),
+                s,
+                s,
+                3,
+            ):
+                raise ArtifactError(f"{path}: node images do not fit the roadmap")
+        return cls(model, roadmap, manifest, node_images)
+
+
+def nearest_members(roadmap: Roadmap, latents: np.ndarray) -> np.ndarray:
+    """For each node, the observation of its composition nearest to its centroid (L1, the
+    roadmap's metric): the real image that shows the node to a person."""
+    out = np.empty(len(roadmap.centroids), dtype=np.int64)
+    for k, comp in enumerate(roadmap.compositions):
+        d = np.abs(latents[comp] - roadmap.centroids[k]).sum(axis=1)
+        out[k] = comp[int(np.argmin(d))]
+    return out
 
 
 def build_slsr(
@@ -165,7 +215,9 @@ def build_slsr(
         ds.u[act],
         directed=ds.task.directed,
         config=config,
+        same_pairs=np.stack([ds.i[~act], ds.j[~act]], axis=1),
     )
+    member.node_images = ds.observations[nearest_members(member.roadmap, latents)]
     member.manifest.update(
         {
             "cmax": int(config.cmax),

@@ -53,7 +53,9 @@ def test_run_bench_on_given_latents_and_published_build():
     lat, ids, pairs, acts, _ = synthetic_latent_map(150, n_states=20, seed=1)
     r = run_bench(lat, ids, pairs, acts, directed=True, cmax=3)
     assert r["source"] == "member" and r["points"] == 300
-    ours = build_roadmap(lat, ids, pairs, acts, directed=True, config=RoadmapConfig(cmax=3))
+    ours = build_roadmap(
+        lat, ids, pairs, acts, directed=True, config=RoadmapConfig(cmax=3, compose=False)
+    )
     assert r["edges_ours"] == len(ours.edges)
     pub = published_build(lat, ids, pairs, acts, directed=True, cmax=3, min_node_size=1)
     assert set(pub) == {"threshold", "edges", "components", "evaluations"}

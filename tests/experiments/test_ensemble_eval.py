@@ -108,3 +108,31 @@ def test_failures_are_explained_per_query(setup):
     counts = grid.failures[("ensemble", "s", everyone)]
     failed = round(len(pairs) * (1 - grid.summary(("ensemble", "s", everyone))["all"] / 100))
     assert sum(counts.values()) == failed
+
+
+def test_plan_quality_matches_a_direct_count(setup):
+    """optimal / extra_actions / duplicates of a single member, counted by hand."""
+    ds, members, pairs = setup
+    obs_states, hold = ds.states()
+    grid = evaluate_grid(members[:1], ds, pairs, subsets=[], naive=False, measures=[])
+    sets = member_plan_sets(members[0], ds.holdout, pairs)
+    ns = node_states(members[0].roadmap.compositions, obs_states)
+    correct = optimal = extra = plans = dups = 0
+    for (s, g), ps in zip(pairs, sets):
+        seen = set()
+        for p in ps:
+            plans += 1
+            key = tuple(ds.task.discretize(a) for a in p.actions)
+            dups += key in seen
+            seen.add(key)
+            if plan_correct(ds.task, p, ns, hold[s], hold[g]):
+                correct += 1
+                e = len(p.actions) - ds.task.distances[hold[s], hold[g]]
+                optimal += e == 0
+                extra += e
+    got = grid.summary(("single", 0))
+    assert correct > 50
+    assert got["optimal"] == pytest.approx(100 * optimal / correct, abs=0.01)
+    assert got["extra_actions"] == pytest.approx(extra / correct, abs=1e-3)
+    assert got["duplicates"] == pytest.approx(100 * dups / plans, abs=0.01) and dups == 0
+    assert got["readable"] is None  # the oracle renders no images

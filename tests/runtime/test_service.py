@@ -55,13 +55,20 @@ def test_distributed_equals_in_process_over_200_queries(up):
 def test_images_come_decoded_by_their_member(up):
     ds, paths, _, client = up
     slsrs = {name_of(s): s for s in map(SLSR.load, paths)}
-    for s, g in pairs(ds, 40, seed=2):
-        res = client.plan(s, g, deadline=10.0)
+    for k, (s, g) in enumerate(pairs(ds, 40, seed=2)):
+        kind = ("both", "decoded", "observed")[k % 3]
+        res = client.plan(s, g, deadline=10.0, images=kind)
         for sp in res.plans:
             p = sp.plan
-            assert p.images.shape == (len(p.nodes), 32, 32, 3) and p.images.dtype == np.uint8
-            ref = slsrs[sp.member].decode(p.latents)
-            assert np.abs(p.images.astype(int) - ref.astype(int)).max() <= 1
+            assert (p.images is None) == (kind == "observed")
+            assert (p.observations is None) == (kind == "decoded")
+            if p.images is not None:
+                assert p.images.shape == (len(p.nodes), 32, 32, 3) and p.images.dtype == np.uint8
+                ref = slsrs[sp.member].decode(p.latents)
+                assert np.abs(p.images.astype(int) - ref.astype(int)).max() <= 1
+            if p.observations is not None:  # the member's stored real image of each node
+                want = slsrs[sp.member].node_images[list(p.nodes)]
+                assert np.array_equal(p.observations, want)
 
 
 def _raw(**over) -> bytes:

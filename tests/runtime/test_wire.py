@@ -40,10 +40,10 @@ def test_array_round_trip(dtype):
 
 
 def test_request_round_trip():
-    req = PlanRequest(IMG, IMG[::-1].copy(), 1500, 7, False, 2, "naive", "q1")
+    req = PlanRequest(IMG, IMG[::-1].copy(), 1500, 7, "observed", 2, "naive", "q1")
     back = PlanRequest.decode(req.encode())
     assert np.array_equal(back.start, IMG) and np.array_equal(back.goal, IMG[::-1])
-    assert (back.deadline_ms, back.max_plans, back.images) == (1500, 7, False)
+    assert (back.deadline_ms, back.max_plans, back.images) == (1500, 7, "observed")
     assert (back.min_members, back.method, back.query_id) == (2, "naive", "q1")
 
 
@@ -95,6 +95,8 @@ BAD = {
     "deadline-big": (_req_map(deadline_ms=10**9), Code.BAD_MESSAGE),
     "plans-bool": (_req_map(max_plans=True), Code.BAD_MESSAGE),
     "method": (_req_map(method="vote"), Code.BAD_MESSAGE),
+    "images-kind": (_req_map(images="thumbnails"), Code.BAD_MESSAGE),
+    "images-bool": (_req_map(images=True), Code.BAD_MESSAGE),
 }
 BAD["short-data"] = (BAD["short-data"][0], Code.BAD_MESSAGE)
 BAD["huge-side"] = (BAD["huge-side"][0], Code.TOO_LARGE)

@@ -129,7 +129,12 @@ def test_build_is_exact_optimum_and_well_formed(params, data):
         connected=connected,
     )
     rm = build_roadmap(
-        lat, ids, pairs, acts, directed=directed, config=RoadmapConfig(cmax=cmax, min_node_size=m)
+        lat,
+        ids,
+        pairs,
+        acts,
+        directed=directed,
+        config=RoadmapConfig(cmax=cmax, min_node_size=m, compose=False),
     )
     z = compute_linkage(lat)
     best = brute_best(z, pairs, directed=directed, min_node_size=m, cmax=cmax)
@@ -169,7 +174,7 @@ def test_undirected_actions_are_oriented(params, data):
     flip = np.random.default_rng(seed + 1).random(len(pairs)) < 0.5
     pairs2 = np.where(flip[:, None], pairs[:, ::-1], pairs)
     acts2 = np.where(flip[:, None], reverse_action(acts), acts)
-    cfg = RoadmapConfig(cmax=cmax, min_node_size=m)
+    cfg = RoadmapConfig(cmax=cmax, min_node_size=m, compose=False)
     a = build_roadmap(lat, ids, pairs, acts, directed=False, config=cfg)
     b = build_roadmap(lat, ids, pairs2, acts2, directed=False, config=cfg)
     np.testing.assert_array_equal(a.edges, b.edges)
@@ -185,7 +190,12 @@ def test_well_separated_clusters_recovered_exactly(seed, k, m, directed):
         seed, k, [m] * k, directed=directed, tuples_per_edge=1
     )
     rm = build_roadmap(
-        lat, ids, pairs, acts, directed=directed, config=RoadmapConfig(cmax=1, min_node_size=m)
+        lat,
+        ids,
+        pairs,
+        acts,
+        directed=directed,
+        config=RoadmapConfig(cmax=1, min_node_size=m, compose=False),
     )
     want = sorted(tuple(np.sort(ids[truth == s]).tolist()) for s in range(k))
     assert sorted(tuple(c.tolist()) for c in rm.compositions) == want

@@ -196,3 +196,32 @@ def test_plan_along_an_edge_both_ways(two_islands, ds):
 def test_no_path_between_islands_is_an_empty_list(two_islands, ds, s, g):
     slsr, _, _ = two_islands
     assert slsr.plan(ds.holdout[s], ds.holdout[g]) == []
+
+
+def test_each_node_keeps_its_nearest_real_observation(member, ds, saved):
+    rm = member.roadmap
+    assert member.node_images.shape == (len(rm.centroids), SIZE, SIZE, 3)
+    lat = member.encode(ds.observations)
+    for k, comp in enumerate(rm.compositions):
+        d = np.abs(lat[comp] - rm.centroids[k]).sum(axis=1)
+        np.testing.assert_array_equal(member.node_images[k], ds.observations[comp[np.argmin(d)]])
+    back = SLSR.load(saved)
+    np.testing.assert_array_equal(back.node_images, member.node_images)
+
+
+@pytest.mark.parametrize("kind", ["none", "decoded", "observed", "both", True, False])
+def test_plans_carry_the_images_asked_for(member, ds, kind):
+    plans = member.plan(ds.holdout[0], ds.holdout[3], images=kind, max_plans=2)
+    want_dec = kind in ("decoded", "both", True)
+    want_obs = kind in ("observed", "both", True)
+    for p in plans:
+        assert (p.images is not None) == want_dec and (p.observations is not None) == want_obs
+        if want_obs:
+            np.testing.assert_array_equal(p.observations, member.node_images[list(p.nodes)])
+
+
+def test_an_unknown_image_kind_is_refused(member, ds):
+    from enslsr.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="'thumbnails'"):
+        member.plan(ds.holdout[0], ds.holdout[1], images="thumbnails")

@@ -1,0 +1,145 @@
+"""Plan quality on toy roadmaps: distinct action sequences, composed pick-and-place edges
+(a detour removed), nodes of one scene merged."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from enslsr.plan import same_actions
+from enslsr.worker.planner import plan_between_nodes, plan_paths
+from enslsr.worker.roadmap import (
+    Roadmap,
+    RoadmapConfig,
+    build_roadmap,
+    compose_edges,
+    merge_clusters,
+)
+
+
+def roadmap(edges, actions, n, *, directed=False) -> Roadmap:
+    cent = np.zeros((n, 2), dtype=np.float32)
+    cent[:, 0] = np.arange(n) * 10
+    return Roadmap(
+        directed,
+        1,
+        0.5,
+        cent,
+        [np.array([100 + i]) for i in range(n)],
+        np.array(edges, dtype=np.int64).reshape(-1, 2),
+        np.array(actions, dtype=np.float32).reshape(-1, 4),
+        np.ones(len(edges), dtype=np.int64),
+    )
+
+
+def at(node: int) -> np.ndarray:
+    return np.array([node * 10 + 1.0, 0.5])
+
+
+def test_paths_that_repeat_actions_through_other_nodes_are_answered_once():
+    # nodes 1 and 2 show one scene: both routes 0 -> {1, 2} -> 3 move the same boxes
+    rm = roadmap(
+        [(0, 1), (0, 2), (1, 3), (2, 3)],
+        [[0, 0, 1, 0], [0, 0, 1, 0.1], [2, 0, 1, 1]] + [[2, 0.1, 1, 1]],
+        4,
+    )
+    every = plan_between_nodes(rm, 0, 3, max_plans=10, distinct=False)
+    assert [p.nodes for p in every] == [(0, 1, 3), (0, 2, 3)]
+    distinct = plan_paths(rm, at(0), at(3))
+    assert [p.nodes for p in distinct] == [(0, 1, 3)]  # the first in node order is kept
+    # a different action on one step is a different plan
+    rm2 = roadmap(
+        [(0, 1), (0, 2), (1, 3), (2, 3)],
+        [[0, 0, 1, 0], [0, 0, 2, 0], [2, 0, 1, 1]] + [[2, 0, 1, 1]],
+        4,
+    )
+    assert len(plan_paths(rm2, at(0), at(3))) == 2
+
+
+def test_no_member_answer_repeats_an_action_sequence():
+    """A wide random roadmap with many parallel nodes: every answer is distinct."""
+    rng = np.random.default_rng(0)
+    n, layers = 24, 4
+    edges, acts = [], []
+    for a in range(n - layers):
+        for b in range(a + 1, min(a + 6, n)):
+            edges.append((a, b))
+            acts.append(rng.integers(0, 2, 4).astype(float))
+    rm = roadmap(edges, acts, n)
+    for s in range(0, 6):
+        for g in range(n - 6, n):
+            plans = plan_between_nodes(rm, s, g, max_plans=50)
+            for i, p in enumerate(plans):
+                assert not any(same_actions(p.actions, q.actions) for q in plans[:i])
+
+
+def test_composed_edge_removes_a_known_detour():
+    """A -> B moves a box from cell (0, 0) to (1, 0); B -> C moves it on to (2, 0). No tuple
+    links A and C, so the plan A -> C took two actions; the composed edge takes one."""
+    rm = roadmap([(0, 1), (1, 2)], [[0, 0, 1, 0], [1, 0, 2, 0]], 3)
+    assert [len(p.actions) for p in plan_paths(rm, at(0), at(2))] == [2]
+    more, more_u = compose_edges(rm.edges, rm.edge_actions, directed=False)
+    assert more.tolist() == [[0, 2]]
+    np.testing.assert_allclose(more_u, [[0, 0, 2, 0]])
+    short = roadmap([(0, 1), (1, 2), (0, 2)], [[0, 0, 1, 0], [1, 0, 2, 0], [0, 0, 2, 0]], 3)
+    [plan] = plan_paths(short, at(0), at(2))
+    assert plan.nodes == (0, 2)
+    np.testing.assert_allclose(plan.actions, [[0, 0, 2, 0]])
+    np.testing.assert_allclose(plan_paths(short, at(2), at(0))[0].actions, [[2, 0, 0, 0]])
+
+
+def test_composition_leaves_alone_what_it_must():
+    # moving the box there and straight back is no action: nothing is added
+    assert len(compose_edges(np.array([[0, 1]]), np.array([[0, 0, 1, 0]]), directed=False)[0]) == 0
+    # the second action picks elsewhere: another object, no composition
+    edges, acts = np.array([[0, 1], [1, 2]]), np.array([[0, 0, 1, 0], [2, 1, 0, 1]])
+    assert len(compose_edges(edges, acts, directed=True)[0]) == 0
+    # directed: only along the arrows (C -> B -> A is not there)
+    edges, acts = np.array([[0, 1], [1, 2]]), np.array([[0, 0, 1, 0], [1, 0, 2, 0]])
+    more, _ = compose_edges(edges, acts, directed=True)
+    assert more.tolist() == [[0, 2]]
+    # an action vector without pick and place halves is left alone
+    assert len(compose_edges(np.array([[0, 1]]), np.zeros((1, 3)), directed=True)[0]) == 0
+
+
+def test_merge_joins_the_clusters_of_one_scene_and_nothing_else():
+    lat = np.array([[0.0, 0], [0.1, 0], [0.3, 0], [0.4, 0], [5, 0], [5.1, 0]])
+    labels = np.array([0, 0, 1, 1, 2, 2])  # clusters 0 and 1 are one scene split in two
+    merged = merge_clusters(lat, labels, tau=0.5, metric="cityblock")
+    assert merged[0] == merged[2] and merged[4] != merged[0]
+    assert len(set(merge_clusters(lat, labels, tau=0.1, metric="cityblock"))) == 3
+
+
+def test_build_merges_split_scenes_and_keeps_the_cut_otherwise():
+    """Six scenes in a chain, each rendered as two tight blobs far enough apart that the
+    c_max cut splits them: merging at the views' own spread gives one node per scene."""
+    rng = np.random.default_rng(1)
+    centres = np.arange(6)[:, None] * np.array([[3.0, 0.0]])
+    lat, scene = [], []
+    for s, c in enumerate(centres):
+        for blob in (0.0, 0.35):
+            lat.append(c + [blob, 0] + rng.normal(0, 0.02, (4, 2)))
+            scene += [s] * 4
+    lat, scene = np.concatenate(lat), np.array(scene)
+    pairs, acts, same = [], [], []
+    for s in range(5):  # action tuples between neighbouring scenes, from both blobs
+        a, b = np.flatnonzero(scene == s), np.flatnonzero(scene == s + 1)
+        pairs += [(a[0], b[0]), (a[5], b[5])]
+        acts += [[s, 0, s + 1, 0]] * 2
+    for s in range(6):  # two views of one scene: one in each blob
+        a = np.flatnonzero(scene == s)
+        same += [(a[0], a[4]), (a[1], a[5]), (a[2], a[6])]
+    args = (lat, np.arange(len(lat)), np.array(pairs), np.array(acts, float))
+    split = build_roadmap(*args, directed=False, config=RoadmapConfig(cmax=2, merge_quantile=None))
+    whole = build_roadmap(*args, directed=False, config=RoadmapConfig(cmax=2), same_pairs=same)
+    assert len(split.centroids) > 6 and len(whole.centroids) == 6
+    for comp in whole.compositions:
+        assert len(set(scene[comp])) == 1
+
+
+@pytest.mark.parametrize("q", [0.0, 1.5, True])
+def test_merge_quantile_is_checked(q):
+    from enslsr.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="merge_quantile"):
+        RoadmapConfig(merge_quantile=q)
