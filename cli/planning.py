@@ -72,6 +72,10 @@ def cmd_evaluate(args) -> int:
         raise ConfigError("a similarity measure applies to the ensemble method only", "similarity")
     torch.set_num_threads(args.threads)
     ds = D.load(args.data)
+    if args.holdout_seed is not None:
+        from enslsr.tasks.holdout import render_holdout, with_holdout
+
+        ds = with_holdout(ds, render_holdout(ds, args.holdout_seed))
     _, hold_states = ds.states()
     pairs = sample_pairs(ds.task, hold_states, args.pairs, seed=args.seed)
     slsrs = [SLSR.load(p, dataset_fingerprint=ds.fingerprint) for p in slsr_files(args.slsr)]
@@ -102,7 +106,12 @@ def cmd_experiment(args) -> int:
         seed=args.seed,
         pairs=args.pairs,
         progress=progress(args),
-        scale={"lighting": args.lighting, "contrast": args.contrast, "steps": args.steps},
+        scale={
+            "lighting": args.lighting,
+            "contrast": args.contrast,
+            "steps": args.steps,
+            "holdout_seed": args.holdout_seed,
+        },
     )
     emit(args, res, table(res))
     return 0
@@ -141,6 +150,12 @@ def register(sub) -> None:
         "--slsr", nargs="+", action="extend", required=True, help="S-LSR files or folders"
     )
     e.add_argument("--pairs", type=int, default=1000)
+    e.add_argument(
+        "--holdout-seed",
+        type=int,
+        default=None,
+        help="query the holdout states rendered anew with this seed (fresh nuisance)",
+    )
     e.add_argument("--seed", type=int, default=0)
     e.add_argument("--method", choices=["single", *METHODS], default="single")
     e.add_argument(
@@ -172,6 +187,12 @@ def register(sub) -> None:
     )
     x.add_argument(
         "--steps", type=int, default=None, help="optimizer steps per member (default 2400)"
+    )
+    x.add_argument(
+        "--holdout-seed",
+        type=int,
+        default=None,
+        help="evaluate on the holdout states rendered anew with this seed (fresh nuisance)",
     )
     x.add_argument("--members", type=int, default=10)
     x.add_argument("--pairs", type=int, default=1000)

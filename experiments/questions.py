@@ -46,6 +46,7 @@ SCALE = {
     "lighting": None,  # None: the task's own lighting range
     "contrast": None,  # None: the task's own object colours
     "steps": None,  # None: worker.train's default training budget
+    "holdout_seed": None,  # None: the dataset's own holdout; else one rendered anew (seeded)
 }
 
 
@@ -90,7 +91,18 @@ def prepare(task: str, runs: Path, members: int, seed: int, progress: bool = Tru
     )
     models = runs / task / "ens"
     train_members(ds, models, range(members), seed=seed, cfg=cfg, progress=progress)
+    if sc["holdout_seed"] is not None:
+        ds = fresh_holdout(ds, runs / task / f"holdout-{int(sc['holdout_seed'])}.npz", sc)
     return ds, models
+
+
+def fresh_holdout(ds, path: Path, sc: dict):
+    """``ds`` with its holdout states rendered again from ``sc['holdout_seed']`` (cached)."""
+    from enslsr.tasks.holdout import load_holdout, render_holdout, save_holdout, with_holdout
+
+    if not path.is_file():
+        save_holdout(render_holdout(ds, int(sc["holdout_seed"])), path)
+    return with_holdout(ds, load_holdout(path, ds))
 
 
 def slsr_at(models: Path, member: int, ds, cmax: int):
@@ -364,9 +376,13 @@ def run(
     if members < 3:
         raise ConfigError(f"members must be >= 3 (m runs from 3), got {members}", "members")
     res = RUNNERS[experiment](task, Path(runs), members, seed, pairs, progress, scale)
+    holdout_seed = (scale or {}).get("holdout_seed")
+    if holdout_seed is not None:
+        res["holdout_seed"] = int(holdout_seed)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    stem = out / f"{experiment}-{task}"
+    suffix = "" if holdout_seed is None else f"-holdout-{int(holdout_seed)}"
+    stem = out / f"{experiment}-{task}{suffix}"
     stem.with_suffix(".json").write_text(json.dumps(res, indent=1) + "\n")
     stem.with_suffix(".md").write_text(table(res) + "\n")
     plot(res, stem.with_suffix(".png"))
