@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml $(CONSTRAINTS)
 venv: $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/python -m experiments.demo --out $(DEMO_DIR)
+	$(BIN)/enslsr demo --out $(DEMO_DIR)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest

@@ -8,9 +8,7 @@ S-LSR artifacts), so a second run takes seconds. Sized to finish in under 10 min
 
 from __future__ import annotations
 
-import argparse
 import json
-import sys
 import time
 from pathlib import Path
 
@@ -63,9 +61,11 @@ def run(
     _, hold_states = ds.states()
     query = sample_pairs(ds.task, hold_states, pairs, seed=seed)
     summary = {
-        "single_all": [evaluate_single(s, ds, query)["all"] for s in slsrs],
+        "pairs": pairs,
+        "cmax": cmax,
+        "single": [evaluate_single(s, ds, query) for s in slsrs],
+        "naive": evaluate_ensemble(slsrs, ds, query, method="naive"),
         "ensemble": evaluate_ensemble(slsrs, ds, query),
-        "naive_all": evaluate_ensemble(slsrs, ds, query, method="naive")["all"],
     }
     if distributed:
         from enslsr.experiments.demo_distributed import run as run_distributed
@@ -83,31 +83,29 @@ def run(
             render_plans(ds.task, start, goal, plan_rows(chosen), out / "plan.png")
         )
     summary["wall_s"] = round(time.perf_counter() - t0, 1)
+    (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
     return summary
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--out", default="demo-out")
-    p.add_argument("--task", default="stacking", choices=["stacking", "harvesting"])
-    p.add_argument("--tuples", type=int, default=2500)
-    p.add_argument("--members", type=int, default=3)
-    p.add_argument("--steps", type=int, default=DEMO_STEPS, help="training steps per member")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--in-process", action="store_true", help="skip the Zenoh deployment")
-    args = p.parse_args(argv)
-    summary = run(
-        Path(args.out),
-        task=args.task,
-        tuples=args.tuples,
-        members=args.members,
-        seed=args.seed,
-        steps=args.steps,
-        distributed=not args.in_process,
-    )
-    print(json.dumps(summary))
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())
+def report(summary: dict) -> str:
+    """The demo's summary for a person: single members, the naive ensemble, ENS-LSR."""
+    lines = [f"on {summary['pairs']} holdout pairs, c_max {summary['cmax']}:"]
+    for r in summary["single"]:
+        lines.append(
+            f"  single {r['member']:<8} % all {r['all']:5.1f}   % exists {r['exists']:5.1f}"
+        )
+    for name, key in (("naive ensemble", "naive"), ("ENS-LSR", "ensemble")):
+        r = summary[key]
+        lines.append(f"  {name:<15} % all {r['all']:5.1f}   % exists {r['exists']:5.1f}")
+    ens, nai = summary["ensemble"]["all"], summary["naive"]["all"]
+    lines.append(f"  ENS-LSR {'above' if ens > nai else 'not above'} the naive ensemble")
+    d = summary.get("distributed")
+    if d:
+        lines.append(
+            f"over Zenoh: {len(d['answered'])} members answered ({', '.join(d['answered'])}), "
+            f"{d['plans']} plans in {d['query_ms']} ms; picture {d['plan_png']}"
+        )
+    elif "plan_png" in summary:
+        lines.append(f"picture {summary['plan_png']}")
+    lines.append(f"{summary['wall_s']} s")
+    return "\n".join(lines)

@@ -9,7 +9,10 @@ KW = {"tuples": 20, "members": 1, "pairs": 5, "distributed": False}
 
 
 def test_the_demo_reuses_its_cache_and_redoes_a_stale_member(tmp_path):
-    demo.run(tmp_path, steps=2, **KW)
+    summary = demo.run(tmp_path, steps=2, **KW)
+    text = demo.report(summary)
+    assert "single m00-c20" in text and "naive ensemble" in text and "ENS-LSR" in text
+    assert (tmp_path / "summary.json").is_file()
     mapping = tmp_path / "models" / "member-00" / "mapping.pt"
     slsr = tmp_path / "models" / "slsr" / "m00-c20.slsr"
     first = (mapping.stat().st_mtime_ns, slsr.stat().st_mtime_ns)

@@ -1,0 +1,36 @@
+"""``enslsr demo``: the main job on built-in defaults (what ``make demo`` runs)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from enslsr.cli.common import add_output, emit
+
+
+def cmd_demo(args) -> int:
+    from enslsr.experiments.demo import DEMO_STEPS, report, run
+
+    summary = run(
+        Path(args.out),
+        task=args.task,
+        tuples=args.tuples,
+        members=args.members,
+        seed=args.seed,
+        steps=args.steps or DEMO_STEPS,
+        distributed=not args.in_process,
+    )
+    emit(args, summary, report(summary))
+    return 0
+
+
+def register(sub) -> None:
+    d = sub.add_parser("demo", help="data, a small ensemble, a plan over Zenoh, a picture")
+    d.add_argument("--out", default="demo-out", help="the demo's own cache and outputs")
+    d.add_argument("--task", default="stacking", choices=["stacking", "harvesting"])
+    d.add_argument("--tuples", type=int, default=2500)
+    d.add_argument("--members", type=int, default=3)
+    d.add_argument("--steps", type=int, default=None, help="training steps per member")
+    d.add_argument("--seed", type=int, default=0)
+    d.add_argument("--in-process", action="store_true", help="skip the Zenoh deployment")
+    add_output(d, progress=False)
+    d.set_defaults(fn=cmd_demo)
