@@ -169,7 +169,7 @@ def register(sub) -> None:
     e.set_defaults(fn=cmd_evaluate)
 
     x = sub.add_parser("experiment", help="the paper's experiments q1, q2, q3 (resumable)")
-    x.add_argument("experiment", choices=["q1", "q2", "q3"])
+    x.add_argument("experiment", choices=["q1", "q2", "q3", "quality"])
     x.add_argument("--task", choices=["stacking", "harvesting"], required=True)
     x.add_argument("--runs", default="runs", help="cache of data, members and S-LSRs")
     x.add_argument("--out", default="results", help="where JSON, table and plot go")

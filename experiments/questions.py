@@ -249,7 +249,62 @@ def run_q3(task, runs, members, seed, n_pairs, progress=True, scale=None) -> dic
     }
 
 
-RUNNERS = {"q1": run_q1, "q2": run_q2, "q3": run_q3}
+# The roadmap and planner options compared by the quality experiment (the last is the
+# default): (name, compose pick-and-place edges, merge quantile, distinct action sequences)
+QUALITY_OPTIONS = (
+    ("published: shortest paths of the c_max cut", False, None, False),
+    ("distinct action sequences", False, None, True),
+    ("+ composed edges", True, None, True),
+    ("+ merged nodes", False, 0.99, True),
+    ("+ composed edges + merged nodes", True, 0.99, True),
+)
+
+
+def run_quality(task, runs, members, seed, n_pairs, progress=True, scale=None) -> dict:
+    """Plan quality under each roadmap/planner option on the q1 members (c_max 20):
+    single members (mean) and ENS-LSR over all of them; the S-LSRs are built in memory."""
+    from enslsr.experiments.evaluate import evaluate_grid
+    from enslsr.worker.roadmap import RoadmapConfig
+    from enslsr.worker.slsr import build_slsr
+    from enslsr.worker.workspace import mapping_path
+
+    ds, models = prepare(task, runs, members, seed, progress, scale)
+    pairs = _pairs(ds, n_pairs, seed)
+    everyone = tuple(range(members))
+    rows = []
+    t0 = time.perf_counter()
+    for name, compose, merge, distinct in QUALITY_OPTIONS:
+        config = RoadmapConfig(cmax=CMAX, compose=compose, merge_quantile=merge)
+        slsrs = [build_slsr(mapping_path(models, m), ds, config=config) for m in everyone]
+        grid = evaluate_grid(slsrs, ds, pairs, subsets=[everyone], distinct=distinct, read=False)
+        single = [grid.summary(("single", i)) for i in everyone]
+        row = {"option": name, "compose": compose, "merge_quantile": merge, "distinct": distinct}
+        for key, val in (
+            ("ensemble", grid.summary(("ensemble", "s", everyone))),
+            ("naive", grid.summary(("naive", everyone))),
+        ):
+            row |= {
+                f"{key}_{k}": val[k]
+                for k in ("all", "exists", "optimal", "extra_actions", "duplicates")
+            }
+        for k in ("all", "exists", "optimal", "extra_actions", "duplicates"):
+            vals = [s[k] for s in single if s[k] is not None]
+            row[f"single_mean_{k}"] = round(float(np.mean(vals)), 2) if vals else None
+        row["nodes_mean"] = round(float(np.mean([len(s.roadmap.centroids) for s in slsrs])), 1)
+        rows.append(row)
+    return {
+        "task": task,
+        "experiment": "quality",
+        "cmax": CMAX,
+        "pairs": n_pairs,
+        "seed": seed,
+        "members": members,
+        "options": rows,
+        "eval_s": round(time.perf_counter() - t0, 1),
+    }
+
+
+RUNNERS = {"q1": run_q1, "q2": run_q2, "q3": run_q3, "quality": run_quality}
 
 
 def _num(v, digits: int = 1) -> str:
@@ -259,6 +314,19 @@ def _num(v, digits: int = 1) -> str:
 def table(res: dict) -> str:
     """The result as a Markdown table."""
     exp = res["experiment"]
+    if exp == "quality":
+        head = (
+            "| option | ENS-LSR % all | % exists | optimal % | extra actions | duplicates % "
+            "| single mean % all | single optimal % | nodes |"
+        )
+        rows = [
+            f"| {r['option']} | {r['ensemble_all']:.1f} | {r['ensemble_exists']:.1f} "
+            f"| {_num(r['ensemble_optimal'])} | {_num(r['ensemble_extra_actions'], 2)} "
+            f"| {_num(r['ensemble_duplicates'])} | {_num(r['single_mean_all'])} "
+            f"| {_num(r['single_mean_optimal'])} | {r['nodes_mean']:.0f} |"
+            for r in res["options"]
+        ]
+        return "\n".join([head, "|---" * 9 + "|", *rows])
     if exp == "q1":
         head = (
             "| m | ENS-LSR % all | naive % all | single mean | single min | single max "
@@ -321,7 +389,15 @@ def plot(res: dict, path: Path) -> None:
 
     fig, ax = plt.subplots(figsize=(5.5, 3.6), dpi=120)
     exp = res["experiment"]
-    if exp == "q1":
+    if exp == "quality":
+        x = np.arange(len(res["options"]))
+        ens = [r["ensemble_all"] for r in res["options"]]
+        opt = [r["ensemble_optimal"] or 0.0 for r in res["options"]]
+        ax.bar(x - 0.2, ens, 0.4, color="tab:blue", label="ENS-LSR % all")
+        ax.bar(x + 0.2, opt, 0.4, color="tab:green", label="ENS-LSR % optimal length")
+        ax.set_xticks(x, [str(k + 1) for k in x])
+        ax.set_xlabel("option (see the table)")
+    elif exp == "q1":
         m = res["m"]
         # naive first and wider, so ENS-LSR stays visible where the two coincide
         ax.plot(m, res["naive_all"], "s-", color="tab:orange", lw=4, ms=9, label="naive ensemble")
@@ -372,7 +448,9 @@ def run(
 ) -> dict:
     """Run one experiment (resuming cached steps) and write its JSON, table and plot."""
     if experiment not in RUNNERS:
-        raise ConfigError(f"unknown experiment {experiment!r}; choose q1, q2 or q3", "experiment")
+        raise ConfigError(
+            f"unknown experiment {experiment!r}; choose one of {sorted(RUNNERS)}", "experiment"
+        )
     if members < 3:
         raise ConfigError(f"members must be >= 3 (m runs from 3), got {members}", "members")
     res = RUNNERS[experiment](task, Path(runs), members, seed, pairs, progress, scale)

@@ -18,7 +18,7 @@ def ran(tmp_path_factory):
     runs, out = root / "runs", root / "results"
     res = {
         q: Q.run(q, "stacking", runs=runs, out=out, members=3, pairs=15, progress=False, scale=TINY)
-        for q in ("q1", "q2", "q3")
+        for q in ("q1", "q2", "q3", "quality")
     }
     return runs, out, res
 
@@ -32,6 +32,12 @@ def test_q1_keys_and_files(ran):
         assert len(q1[key]) == 1 and 0.0 <= q1[key][0] <= 100.0
     assert q1["single_min_all"][0] <= q1["single_mean_all"][0] <= q1["single_best_all"][0]
     assert len(q1["single"]) == 3
+    for key in ("ensemble_optimal", "ensemble_duplicates", "ensemble_extra_actions"):
+        assert len(q1[key]) == 1
+    assert q1["ensemble_duplicates"] in ([0.0], [None])  # members answer distinct sequences
+    for r in q1["single"]:
+        assert r["exists_minus_all"] == pytest.approx(r["exists"] - r["all"], abs=0.01)
+        assert "decoded_readable_pure_nodes" in r and "observed_readable_pure_nodes" in r
     assert (out / "q1-stacking.md").read_text().startswith("| m |")
     assert (out / "q1-stacking.png").read_bytes()[:4] == b"\x89PNG"
 
@@ -44,6 +50,16 @@ def test_q2_has_every_cmax(ran):
     assert (out / "q2-stacking.png").is_file() and "% exists" in (
         out / "q2-stacking.md"
     ).read_text()
+
+
+def test_quality_compares_every_option(ran):
+    _, out, res = ran
+    rows = res["quality"]["options"]
+    assert [r["option"] for r in rows] == [o[0] for o in Q.QUALITY_OPTIONS]
+    assert rows[0]["distinct"] is False and rows[-1]["compose"] and rows[-1]["merge_quantile"]
+    for r in rows[1:]:
+        assert r["ensemble_duplicates"] in (0.0, None)
+    assert (out / "quality-stacking.md").read_text().startswith("| option |")
 
 
 def test_q3_has_every_measure(ran):
