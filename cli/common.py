@@ -59,3 +59,27 @@ def read_png(path: str) -> np.ndarray:
             return np.asarray(im.convert("RGB"), dtype=np.uint8)
     except (OSError, UnidentifiedImageError) as e:
         raise InputError(f"cannot read image {path}: {e}") from e
+
+
+RENDER_OPTIONS = (
+    ("lighting", "scale of the random lighting range (task default 1.0; higher is harder)"),
+    (
+        "contrast",
+        "how far apart the object colours are, (0, 1] (task default 1.0; lower is harder)",
+    ),
+    ("noise", "scale of the pixel noise (task default 1.0)"),
+    ("jitter", "scale of the random object position offsets (task default 1.0)"),
+    ("harsh", "fraction of images rendered under harsh lighting, [0, 1]"),
+    ("harsh_lighting", "lighting scale of the harsh images, times --lighting"),
+)
+
+
+def add_render(p: argparse.ArgumentParser) -> None:
+    """The render settings of a new dataset (each left out: the task's default)."""
+    for name, text in RENDER_OPTIONS:
+        p.add_argument("--" + name.replace("_", "-"), type=float, default=None, help=text)
+
+
+def render_kwargs(args) -> dict:
+    """The render settings given on the command line, by name (None: the task's default)."""
+    return {name: getattr(args, name) for name, _ in RENDER_OPTIONS}

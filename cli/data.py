@@ -5,7 +5,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from enslsr.cli.common import add_output, emit, progress
+from enslsr.cli.common import add_output, add_render, emit, progress, render_kwargs
 
 
 def cmd_data(args) -> int:
@@ -19,8 +19,7 @@ def cmd_data(args) -> int:
         size=args.size,
         action_fraction=args.action_fraction,
         progress=progress(args),
-        lighting=args.lighting,
-        contrast=args.contrast,
+        **render_kwargs(args),
     )
     D.save(ds, args.out)
     if args.preview:
@@ -104,15 +103,7 @@ def register(sub) -> None:
         "--action-fraction", type=float, default=0.7, help="share of tuples with an action (a = 1)"
     )
     d.add_argument("--preview", default=None, help="write a contact sheet PNG of sample tuples")
-    d.add_argument(
-        "--lighting", type=float, default=None, help="scale of the random lighting (default 1.0)"
-    )
-    d.add_argument(
-        "--contrast",
-        type=float,
-        default=None,
-        help="how far apart the object colours are, (0, 1] (default 1.0; lower is harder)",
-    )
+    add_render(d)
     add_output(d)
     d.set_defaults(fn=cmd_data)
 

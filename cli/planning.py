@@ -2,7 +2,16 @@
 
 from __future__ import annotations
 
-from enslsr.cli.common import add_output, add_transport, emit, endpoints, progress, read_png
+from enslsr.cli.common import (
+    add_output,
+    add_render,
+    add_transport,
+    emit,
+    endpoints,
+    progress,
+    read_png,
+    render_kwargs,
+)
 from enslsr.defaults import DEFAULT_METHOD, METHODS
 from enslsr.plan import IMAGE_KINDS
 
@@ -107,8 +116,7 @@ def cmd_experiment(args) -> int:
         pairs=args.pairs,
         progress=progress(args),
         scale={
-            "lighting": args.lighting,
-            "contrast": args.contrast,
+            **render_kwargs(args),
             "steps": args.steps,
             "holdout_seed": args.holdout_seed,
         },
@@ -173,18 +181,7 @@ def register(sub) -> None:
     x.add_argument("--task", choices=["stacking", "harvesting"], required=True)
     x.add_argument("--runs", default="runs", help="cache of data, members and S-LSRs")
     x.add_argument("--out", default="results", help="where JSON, table and plot go")
-    x.add_argument(
-        "--lighting",
-        type=float,
-        default=None,
-        help="scale of the random lighting of a new dataset (default 1.0; a harder task)",
-    )
-    x.add_argument(
-        "--contrast",
-        type=float,
-        default=None,
-        help="object colour contrast of a new dataset, (0, 1] (default 1.0; lower is harder)",
-    )
+    add_render(x)
     x.add_argument(
         "--steps", type=int, default=None, help="optimizer steps per member (default 2400)"
     )

@@ -45,6 +45,10 @@ SCALE = {
     "width": 32,
     "lighting": None,  # None: the task's own lighting range
     "contrast": None,  # None: the task's own object colours
+    "noise": None,  # None: the task's own pixel noise
+    "jitter": None,  # None: the task's own position offsets
+    "harsh": None,  # None: no harsh-lighting images
+    "harsh_lighting": None,  # None: the default scale of harsh images
     "steps": None,  # None: worker.train's default training budget
     "holdout_seed": None,  # None: the dataset's own holdout; else one rendered anew (seeded)
 }
@@ -65,13 +69,18 @@ def prepare(task: str, runs: Path, members: int, seed: int, progress: bool = Tru
     data = runs / task / "data"
     if (data / "manifest.json").is_file():
         ds = D.load(data)
-        for name, made in ds.task.render_params.items():
+        for name in ("lighting", "contrast", "noise", "jitter", "harsh", "harsh_lighting"):
+            made = float(getattr(ds.task, name))
             if sc[name] is not None and made != sc[name]:
                 raise ConfigError(
                     f"{data} was rendered with {name} {made}, not {sc[name]}; "
                     "use another runs folder",
                     "runs",
                 )
+        if sc["tuples"] is not None and ds.n_tuples != sc["tuples"]:
+            raise ConfigError(
+                f"{data} holds {ds.n_tuples} tuples, not {sc['tuples']}; use another --runs folder"
+            )
     else:
         ds = D.generate(
             task,
@@ -82,6 +91,10 @@ def prepare(task: str, runs: Path, members: int, seed: int, progress: bool = Tru
             progress=progress,
             lighting=sc["lighting"],
             contrast=sc["contrast"],
+            noise=sc["noise"],
+            jitter=sc["jitter"],
+            harsh=sc["harsh"],
+            harsh_lighting=sc["harsh_lighting"],
         )
         D.save(ds, data)
     cfg = TrainConfig(

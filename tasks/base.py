@@ -16,6 +16,8 @@ import numpy as np
 
 from enslsr.errors import ConfigError
 
+EXTRA_RENDER_DEFAULTS = {"noise": 1.0, "jitter": 1.0, "harsh": 0.0, "harsh_lighting": 2.5}
+
 State = tuple[int, ...]
 Action = tuple[int, int, int, int]
 
@@ -30,6 +32,10 @@ class Task(ABC):
     cell_values: tuple[int, ...] = ()  # what one entry can hold (the first: empty)
     lighting: float = 1.0  # strength of the random lighting in render (render.Lighting)
     contrast: float = 1.0  # how far apart the object colours are (render.pull_colors)
+    noise: float = 1.0  # scale of the pixel noise in render (render.finish)
+    jitter: float = 1.0  # scale of the random object position offsets in render
+    harsh: float = 0.0  # fraction of images lit with ``harsh_lighting`` times the range
+    harsh_lighting: float = 2.5  # lighting scale of those harsh images
 
     @abstractmethod
     def _enumerate(self) -> list[State]:
@@ -66,7 +72,21 @@ class Task(ABC):
     @property
     def render_params(self) -> dict:
         """The rendering settings a dataset records, so its loaded task renders the same way."""
-        return {"lighting": float(self.lighting), "contrast": float(self.contrast)}
+        params = {"lighting": float(self.lighting), "contrast": float(self.contrast)}
+        # the later settings only where they differ from their defaults, so manifests of
+        # datasets rendered without them stay as they were
+        for key, default in EXTRA_RENDER_DEFAULTS.items():
+            if float(getattr(self, key)) != default:
+                params[key] = float(getattr(self, key))
+        return params
+
+    def light_strength(self, rng: np.random.Generator) -> float:
+        """The lighting scale of one image: ``lighting``, or for a random ``harsh`` fraction
+        of images ``lighting * harsh_lighting`` (no random draw at all when harsh is 0, so
+        default renders stay as they were)."""
+        if self.harsh > 0 and rng.random() < self.harsh:
+            return min(self.lighting * self.harsh_lighting, 4.0)
+        return self.lighting
 
     @cached_property
     def _index(self) -> dict[State, int]:

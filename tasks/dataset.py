@@ -31,7 +31,14 @@ FORMAT = "enslsr.dataset"
 VERSION = 1
 # Datasets written before the manifest recorded render settings (or one of them) were
 # rendered with these.
-OLD_RENDER = {"lighting": 1.0, "contrast": 1.0}
+OLD_RENDER = {
+    "lighting": 1.0,
+    "contrast": 1.0,
+    "noise": 1.0,
+    "jitter": 1.0,
+    "harsh": 0.0,
+    "harsh_lighting": 2.5,
+}
 DEFAULT_TUPLES = {"stacking": 2500, "harvesting": 5000}
 DEFAULT_HOLDOUT = 1000
 DEFAULT_ACTION_FRACTION = 0.7
@@ -91,14 +98,18 @@ def generate(
     progress: bool = False,
     lighting: float | None = None,
     contrast: float | None = None,
+    noise: float | None = None,
+    jitter: float | None = None,
+    harsh: float | None = None,
+    harsh_lighting: float | None = None,
 ) -> Dataset:
     """Render a dataset for ``task``; the same arguments give the same bytes. ``lighting``
     scales the random lighting range and ``contrast`` sets how far apart the object colours
     are (see :func:`tasks.get_task`); both are recorded in the manifest, and the loaded
     dataset's task renders the same way."""
     if isinstance(task, str):
-        task = get_task(task, lighting, contrast)
-    elif lighting is not None or contrast is not None:
+        task = get_task(task, lighting, contrast, noise, jitter, harsh, harsh_lighting)
+    elif any(v is not None for v in (lighting, contrast, noise, jitter, harsh, harsh_lighting)):
         raise ConfigError("pass lighting and contrast with a task name, not with a Task object")
     n_tuples = DEFAULT_TUPLES[task.name] if n_tuples is None else n_tuples
     for name, value, lo in (("tuples", n_tuples, 1), ("holdout", n_holdout, 2)):
@@ -189,7 +200,13 @@ def load(path: str | Path, *, verify: bool = True) -> Dataset:
         if not isinstance(made, dict) or not set(made) <= set(OLD_RENDER):
             raise DatasetError(f"{mpath}: unknown render settings {made!r}")
         made = {**OLD_RENDER, **made}
-        task = get_task(manifest["task"], made["lighting"], made["contrast"])
+        task = get_task(
+            manifest["task"],
+            *(
+                made[k]
+                for k in ("lighting", "contrast", "noise", "jitter", "harsh", "harsh_lighting")
+            ),
+        )
         obs = np.load(path / "observations.npy", allow_pickle=False)
         holdout = np.load(path / "holdout.npy", allow_pickle=False)
         with np.load(path / "tuples.npz", allow_pickle=False) as f:

@@ -116,7 +116,7 @@ class GrapeHarvesting(Task):
         size = check_size(size)
         state = self.states[self.state_id(state)]
         canvas = self._scene(size)
-        light = Lighting.sample(rng, self.lighting)
+        light = Lighting.sample(rng, self.light_strength(rng))
         palette = dict(zip(GRAPE_COLORS, pull_colors(tuple(GRAPE_COLORS.values()), self.contrast)))
         for y in (VINE_Y, CRATE_Y):
             for x in range(N_COLS):
@@ -124,8 +124,8 @@ class GrapeHarvesting(Task):
                 if kind == 0:
                     continue
                 u, v = self.cell_center(x, y)
-                u += rng.uniform(-0.125, 0.125) * CELL
-                v += rng.uniform(-0.125, 0.125) * CELL
+                u += rng.uniform(-0.125, 0.125) * CELL * self.jitter
+                v += rng.uniform(-0.125, 0.125) * CELL * self.jitter
                 scale = rng.uniform(0.9, 1.1)
                 offsets = OFFSETS[int(rng.integers(len(OFFSETS)))]
                 angle = rng.uniform(-np.pi, np.pi) if y == CRATE_Y else rng.uniform(-0.15, 0.15)
@@ -137,4 +137,4 @@ class GrapeHarvesting(Task):
                 for du, dv in (offsets * r) @ rot.T:
                     jitter = 1.0 + rng.uniform(-0.06, 0.06)
                     fill_disc(canvas, u + du, v + dv, r, color * jitter)
-        return finish(light.apply(canvas), rng)
+        return finish(light.apply(canvas), rng, 0.015 * self.noise)

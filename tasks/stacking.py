@@ -127,14 +127,14 @@ class BoxStacking(Task):
         size = check_size(size)
         state = self.states[self.state_id(state)]
         canvas = self._scene(size)
-        light = Lighting.sample(rng, self.lighting)
+        light = Lighting.sample(rng, self.light_strength(rng))
         palette = pull_colors(BOX_COLORS, self.contrast)
         for c in range(COLUMNS):
             for r in range(ROWS):
                 box = state[c * ROWS + r]
                 if box < 0:
                     continue
-                du = rng.uniform(-POSITION_NOISE, POSITION_NOISE) * CELL
+                du = rng.uniform(-POSITION_NOISE, POSITION_NOISE) * CELL * self.jitter
                 u, v = self.cell_center(c, r)
                 u += du
                 color = palette[box]
@@ -148,4 +148,4 @@ class BoxStacking(Task):
 
                 half = BOX / 2
                 fill_rect(canvas, u - half, v - half, u + half, v + half, paint)
-        return finish(light.apply(canvas), rng)
+        return finish(light.apply(canvas), rng, 0.015 * self.noise)

@@ -290,3 +290,43 @@ def test_preview_writes_a_png_pillow_opens(tmp_path):
         assert im.size == (3 * (2 * s + 12), 4 * (s + 16))  # 12 tuples, 3 per row
         pixels = np.asarray(im).reshape(-1, 3)
         assert len(np.unique(pixels, axis=0)) > 2  # images and labels, not a blank sheet
+
+
+@pytest.mark.parametrize("task", ALL)
+@pytest.mark.parametrize(
+    "setting", [{"noise": 2.0}, {"jitter": 0.5}, {"harsh": 0.5, "harsh_lighting": 3.0}]
+)
+def test_extra_render_settings_are_recorded_and_reproduced(tmp_path, task, setting):
+    base, hard = small(task, seed=8), small(task, seed=8, **setting)
+    # the later settings appear in the manifest only where they differ from their defaults
+    assert base.manifest["render"] == {"lighting": 1.0, "contrast": 1.0}
+    assert hard.manifest["render"] == {"lighting": 1.0, "contrast": 1.0, **setting}
+    assert not np.array_equal(base.observations, hard.observations)
+    again = small(task, seed=8, **setting)
+    assert np.array_equal(again.observations, hard.observations)
+    back = D.load(D.save(hard, tmp_path / "d"))
+    for key, value in setting.items():
+        assert getattr(back.task, key) == value
+    assert back.fingerprint == hard.fingerprint
+
+
+def test_harsh_lighting_touches_only_its_share_of_images():
+    """harsh 0 draws nothing extra (default renders stay as they were); a harsh share
+    renders about that share of images with the wider lighting."""
+    plain = small(seed=3, n_tuples=200)
+    zero = small(seed=3, n_tuples=200, harsh=0.0, harsh_lighting=3.0)
+    assert np.array_equal(plain.observations, zero.observations)
+    task = small(seed=3, harsh=0.25, harsh_lighting=3.0).task
+    rng = np.random.default_rng(5)
+    draws = [task.light_strength(rng) for _ in range(2000)]
+    assert set(draws) == {1.0, 3.0}
+    assert 0.2 < draws.count(3.0) / 2000 < 0.3
+
+
+@pytest.mark.parametrize(
+    "bad", [{"noise": -1.0}, {"jitter": 9.0}, {"harsh": 1.5}, {"harsh_lighting": 99.0}]
+)
+def test_bad_extra_render_settings_name_the_value(bad):
+    (name,) = bad
+    with pytest.raises(ConfigError, match=name):
+        small(seed=1, **bad)
