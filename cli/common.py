@@ -75,11 +75,37 @@ RENDER_OPTIONS = (
 
 
 def add_render(p: argparse.ArgumentParser) -> None:
-    """The render settings of a new dataset (each left out: the task's default)."""
+    """The preset and render settings of a new dataset (each setting left out: the
+    preset's, else the task's own)."""
+    from enslsr.defaults import DEFAULT_PRESET, PRESETS
+
+    p.add_argument(
+        "--preset",
+        choices=sorted(PRESETS),
+        default=DEFAULT_PRESET,
+        help=f"task settings: paper = the paper's regime, easy = the tasks' own rendering "
+        f"(default {DEFAULT_PRESET})",
+    )
     for name, text in RENDER_OPTIONS:
         p.add_argument("--" + name.replace("_", "-"), type=float, default=None, help=text)
 
 
-def render_kwargs(args) -> dict:
-    """The render settings given on the command line, by name (None: the task's default)."""
-    return {name: getattr(args, name) for name, _ in RENDER_OPTIONS}
+def render_kwargs(args, task: str) -> dict:
+    """The render settings of a new ``task`` dataset: the ones given on the command line,
+    the rest from ``--preset`` (None: the task's own)."""
+    from enslsr.defaults import preset
+
+    chosen = preset(args.preset, task)
+    return {
+        name: getattr(args, name) if getattr(args, name) is not None else chosen.get(name)
+        for name, _ in RENDER_OPTIONS
+    }
+
+
+def preset_steps(args, task: str) -> int | None:
+    """The members' optimizer steps: ``--steps`` if given, else the preset's."""
+    from enslsr.defaults import preset
+
+    if getattr(args, "steps", None) is not None:
+        return args.steps
+    return preset(args.preset, task).get("steps")

@@ -6,6 +6,7 @@ import time
 from pathlib import Path
 
 from enslsr.cli.common import add_output, add_render, emit, progress, render_kwargs
+from enslsr.defaults import PRESETS
 
 
 def cmd_data(args) -> int:
@@ -19,7 +20,7 @@ def cmd_data(args) -> int:
         size=args.size,
         action_fraction=args.action_fraction,
         progress=progress(args),
-        **render_kwargs(args),
+        **render_kwargs(args, args.task),
     )
     D.save(ds, args.out)
     if args.preview:
@@ -31,6 +32,7 @@ def cmd_data(args) -> int:
 def cmd_train(args) -> int:
     import torch
 
+    from enslsr.defaults import preset, preset_of
     from enslsr.tasks import dataset as D
     from enslsr.worker.model import ModelConfig
     from enslsr.worker.train import TrainConfig
@@ -38,11 +40,17 @@ def cmd_train(args) -> int:
 
     torch.set_num_threads(args.threads)
     ds = D.load(args.data)
+    steps = args.steps
+    if steps is None and args.epochs is None:
+        # the budget of the preset the data was rendered with (--preset, else recognised
+        # from the dataset's render settings)
+        name = args.preset or preset_of(ds.task.name, ds.manifest.get("render", {}))
+        steps = preset(name, ds.task.name).get("steps") if name else None
     cfg = TrainConfig(
         subset=args.subset,
         model=ModelConfig(image_size=ds.manifest["size"], width=args.width),
         epochs=args.epochs,
-        **({"steps": args.steps} if args.steps is not None else {}),
+        **({"steps": steps} if steps is not None else {}),
     )
     rows = []
     for m in range(args.first_member, args.first_member + args.members):
@@ -115,7 +123,17 @@ def register(sub) -> None:
     t.add_argument("--out", required=True, help="the models folder")
     t.add_argument("--epochs", type=int, default=None, help="default: from --steps")
     t.add_argument(
-        "--steps", type=int, default=None, help="optimizer steps per member (default 2400)"
+        "--steps",
+        type=int,
+        default=None,
+        help="optimizer steps per member (default: the preset's; paper: 3000 stacking, "
+        "2400 harvesting)",
+    )
+    t.add_argument(
+        "--preset",
+        choices=sorted(PRESETS),
+        default=None,
+        help="training budget of this preset (default: the preset the data was rendered with)",
     )
     t.add_argument("--subset", type=float, default=0.85)
     t.add_argument("--width", type=int, default=32, help="channels of the first convolution")

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from enslsr.cli.common import add_output, emit
+from enslsr.cli.common import add_output, add_render, emit, render_kwargs
 
 
 def cmd_demo(args) -> int:
@@ -17,6 +17,7 @@ def cmd_demo(args) -> int:
         members=args.members,
         seed=args.seed,
         steps=args.steps or DEMO_STEPS,
+        render=render_kwargs(args, args.task),
         distributed=not args.in_process,
     )
     emit(args, summary, report(summary))
@@ -31,6 +32,7 @@ def register(sub) -> None:
     d.add_argument("--members", type=int, default=3)
     d.add_argument("--steps", type=int, default=None, help="training steps per member")
     d.add_argument("--seed", type=int, default=0)
+    add_render(d)
     d.add_argument("--in-process", action="store_true", help="skip the Zenoh deployment")
     add_output(d, progress=False)
     d.set_defaults(fn=cmd_demo)

@@ -8,6 +8,7 @@ from enslsr.cli.common import (
     add_transport,
     emit,
     endpoints,
+    preset_steps,
     progress,
     read_png,
     render_kwargs,
@@ -116,8 +117,8 @@ def cmd_experiment(args) -> int:
         pairs=args.pairs,
         progress=progress(args),
         scale={
-            **render_kwargs(args),
-            "steps": args.steps,
+            **render_kwargs(args, args.task),
+            "steps": preset_steps(args, args.task),
             "holdout_seed": args.holdout_seed,
         },
     )
@@ -183,7 +184,11 @@ def register(sub) -> None:
     x.add_argument("--out", default="results", help="where JSON, table and plot go")
     add_render(x)
     x.add_argument(
-        "--steps", type=int, default=None, help="optimizer steps per member (default 2400)"
+        "--steps",
+        type=int,
+        default=None,
+        help="optimizer steps per member (default: the preset's; paper: 3000 stacking, "
+        "2400 harvesting)",
     )
     x.add_argument(
         "--holdout-seed",

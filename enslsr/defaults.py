@@ -13,3 +13,45 @@ DEFAULT_ENSEMBLE = "default"  # the ensemble name on the wire
 METHODS = ("ensemble", "naive")  # ENS-LSR (Algorithm 1) or the union of every member's plans
 DEFAULT_METHOD = "ensemble"
 LEASE_MS = 2000  # a hung service is declared gone after this (Zenoh's link lease)
+
+# Task presets: the render settings of a new dataset and the members' training budget.
+# "paper" is the regime the ENS-LSR paper measures (members that propose wrong plans on
+# part of the queries, so the selection has something to filter): stacking under a wider
+# random lighting range (x1.6) with 3000 optimizer steps per member, harvesting with the
+# white and black grapes' colours pulled 22 % toward each other. "easy" is the tasks'
+# own rendering (no member ever proposes a wrong plan there). Anything given explicitly on
+# the command line wins over the preset.
+RENDER_KEYS = ("lighting", "contrast", "noise", "jitter", "harsh", "harsh_lighting")
+PRESETS: dict[str, dict[str, dict[str, float]]] = {
+    "paper": {
+        "stacking": {"lighting": 1.6, "steps": 3000},
+        "harvesting": {"contrast": 0.78, "steps": 2400},
+    },
+    "easy": {"stacking": {"steps": 2400}, "harvesting": {"steps": 2400}},
+}
+DEFAULT_PRESET = "paper"
+
+
+def preset(name: str, task: str) -> dict[str, float]:
+    """The settings of preset ``name`` for ``task``: render settings (keys of RENDER_KEYS,
+    only those the preset changes) and ``steps``."""
+    from enslsr.errors import ConfigError
+
+    if name not in PRESETS:
+        raise ConfigError(f"unknown preset {name!r}; choose one of {sorted(PRESETS)}", "preset")
+    if task not in PRESETS[name]:
+        raise ConfigError(f"unknown task {task!r}; choose one of {sorted(PRESETS[name])}", "task")
+    return dict(PRESETS[name][task])
+
+
+def preset_of(task: str, render: dict) -> str | None:
+    """The preset whose render settings ``render`` (a dataset manifest's) are, if any."""
+    base = {"lighting": 1.0, "contrast": 1.0, "noise": 1.0, "jitter": 1.0, "harsh": 0.0}
+
+    def full(settings: dict) -> dict:
+        return {k: float(settings.get(k, v)) for k, v in base.items()}
+
+    for name, tasks in PRESETS.items():
+        if task in tasks and full(tasks[task]) == full(render):
+            return name
+    return None

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import torch
 
+from enslsr.errors import ConfigError
 from enslsr.experiments.evaluate import evaluate_ensemble, evaluate_single, sample_pairs
 from enslsr.tasks import dataset as D
 from enslsr.worker.train import TrainConfig
@@ -32,16 +33,27 @@ def run(
     cmax: int = 20,
     pairs: int = 300,
     steps: int = DEMO_STEPS,
+    render: dict | None = None,
     distributed: bool = True,
 ) -> dict:
+    """``render``: the dataset's render settings (see :func:`tasks.dataset.generate`; None
+    or a missing key: the task's own)."""
     torch.set_num_threads(2)
     t0 = time.perf_counter()
+    render = {k: v for k, v in (render or {}).items() if v is not None}
     data_dir = out / f"data-{task}"
     if (data_dir / "manifest.json").is_file():
         ds = D.load(data_dir)
+        for key, value in render.items():
+            if float(getattr(ds.task, key)) != float(value):
+                raise ConfigError(
+                    f"{data_dir} was rendered with {key} {getattr(ds.task, key)}, not {value}; "
+                    "use another --out folder",
+                    "out",
+                )
     else:
         print(f"[demo] rendering {tuples} {task} tuples -> {data_dir}", flush=True)
-        ds = D.generate(task, tuples, seed=seed, progress=True)
+        ds = D.generate(task, tuples, seed=seed, progress=True, **render)
         D.save(ds, data_dir)
         D.preview(ds, out / "preview.png", seed=seed)
     models = out / "models"
@@ -61,6 +73,9 @@ def run(
     _, hold_states = ds.states()
     query = sample_pairs(ds.task, hold_states, pairs, seed=seed)
     summary = {
+        "task": task,
+        "render": ds.task.render_params,
+        "steps": steps,
         "pairs": pairs,
         "cmax": cmax,
         "single": [evaluate_single(s, ds, query) for s in slsrs],

@@ -24,3 +24,14 @@ def test_the_demo_reuses_its_cache_and_redoes_a_stale_member(tmp_path):
     demo.run(tmp_path, steps=3, **KW)
     assert artifact.read(mapping, "mapping")["manifest"]["config"]["steps"] == 3
     assert slsr.stat().st_mtime_ns != first[1]
+
+
+def test_the_demo_renders_with_its_settings_and_refuses_a_cache_of_others(tmp_path):
+    import pytest
+
+    from enslsr.errors import ConfigError
+
+    summary = demo.run(tmp_path, steps=2, render={"lighting": 1.6, "contrast": None}, **KW)
+    assert summary["render"]["lighting"] == 1.6 and summary["steps"] == 2
+    with pytest.raises(ConfigError, match="lighting 1.6, not 1.0"):
+        demo.run(tmp_path, steps=2, render={"lighting": 1.0}, **KW)

@@ -1,0 +1,70 @@
+"""Task presets: the paper's regime by default, the tasks' own rendering by name."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from enslsr.cli import main
+from enslsr.defaults import DEFAULT_PRESET, PRESETS, preset, preset_of
+from enslsr.errors import ConfigError
+
+
+def test_the_default_preset_is_the_papers_regime():
+    assert DEFAULT_PRESET == "paper"
+    assert preset("paper", "stacking")["lighting"] > 1.0
+    assert preset("paper", "harvesting")["contrast"] < 1.0
+    assert {k for k in preset("easy", "stacking") if k != "steps"} == set()
+
+
+@pytest.mark.parametrize("task", ["stacking", "harvesting"])
+@pytest.mark.parametrize("name", sorted(PRESETS))
+def test_a_presets_render_settings_are_recognised(task, name):
+    render = {k: v for k, v in preset(name, task).items() if k != "steps"}
+    assert preset_of(task, {"lighting": 1.0, "contrast": 1.0, **render}) == name
+
+
+def test_other_settings_match_no_preset():
+    assert preset_of("stacking", {"lighting": 1.3, "contrast": 1.0}) is None
+    assert preset_of("stacking", {"lighting": 1.6, "contrast": 1.0, "harsh": 0.1}) is None
+
+
+@pytest.mark.parametrize(
+    ("name", "task", "field"), [("hard", "stacking", "preset"), ("paper", "folding", "task")]
+)
+def test_an_unknown_preset_or_task_names_the_value(name, task, field):
+    with pytest.raises(ConfigError, match=repr(name if field == "preset" else task)) as err:
+        preset(name, task)
+    assert err.value.field == field
+
+
+def _data(tmp_path, capsys, *args):
+    out = tmp_path / "d"
+    rc = main(
+        [
+            "data",
+            "--task",
+            "stacking",
+            "--tuples",
+            "8",
+            "--holdout",
+            "4",
+            "--size",
+            "16",
+            "--out",
+            str(out),
+            "--json",
+            "--quiet",
+            *args,
+        ]
+    )
+    assert rc == 0
+    return json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+
+
+def test_enslsr_data_renders_the_paper_preset_unless_told(tmp_path, capsys):
+    assert _data(tmp_path, capsys)["render"]["lighting"] == 1.6
+    assert _data(tmp_path, capsys, "--preset", "easy")["render"]["lighting"] == 1.0
+    # an explicit setting wins over the preset
+    assert _data(tmp_path, capsys, "--lighting", "1.2")["render"]["lighting"] == 1.2
