@@ -19,6 +19,7 @@ import logging
 import queue
 import threading
 import time
+from collections import Counter
 from dataclasses import dataclass, field
 
 from enslsr import wire
@@ -31,6 +32,7 @@ from enslsr.wire import MemberInfo, MemberReply, PlanReply, PlanRequest
 
 log = logging.getLogger("enslsr.aggregator")
 RESERVE_MS = 30  # of each deadline kept for selection and the reply
+INFO_WAIT_S = 2.0  # at start, how long to wait for the info of the members already live
 
 
 @dataclass
@@ -40,7 +42,7 @@ class AggregatorConfig:
     ensemble: str = DEFAULT_ENSEMBLE
     connect: list[str] = field(default_factory=lambda: [DEFAULT_ENDPOINT])
     config_file: str | None = None
-    fingerprint: str | None = None  # default: that of the first member to join
+    fingerprint: str | None = None  # default: decided by the live members (Roster)
     workers: int = 8  # queries handled at once
     queue_size: int = 64  # queries waiting before OVERLOADED
     lease_ms: int = LEASE_MS
@@ -61,16 +63,35 @@ class AggregatorConfig:
 class Roster:
     """The live members and what they said about themselves (thread-safe).
 
-    The ensemble's dataset fingerprint is the configured one, else the first known
-    member's; members built on other data are live but excluded from every query.
+    The ensemble's dataset fingerprint is the configured one (``deploy up`` pins it from
+    the S-LSR files); without one it is decided by the live members: the fingerprint that
+    most live members with known info share, decided again whenever a member joins, leaves
+    or tells its info (a tie keeps the current choice, else takes the smallest
+    fingerprint; no live member with known info: undecided). So one member built on other
+    data can never lock the ensemble out, and a fingerprint leaves with its last member.
+    Members built on other data are live but excluded from every query.
     """
 
     def __init__(self, fingerprint: str | None = None) -> None:
         self._lock = threading.Lock()
         self._live: dict[str, MemberInfo | None] = {}
-        self._fixed = fingerprint
-        self._first: str | None = fingerprint
+        self._pinned = fingerprint
+        self._decided: str | None = fingerprint
         self.version = 0  # bumped on every change, so waiters can notice
+
+    def _decide(self) -> None:  # with the lock held
+        if self._pinned is not None:
+            return
+        counts = Counter(i.dataset_fingerprint for i in self._live.values() if i is not None)
+        if not counts:
+            self._decided = None
+            return
+        top = max(counts.values())
+        best = sorted(fp for fp, n in counts.items() if n == top)
+        if self._decided not in best:
+            if self._decided is not None:
+                log.warning("ensemble fingerprint now %s (was %s)", best[0], self._decided)
+            self._decided = best[0]
 
     def join(self, member: str) -> None:
         with self._lock:
@@ -80,19 +101,28 @@ class Roster:
     def leave(self, member: str) -> None:
         with self._lock:
             self._live.pop(member, None)
+            self._decide()
             self.version += 1
 
     def set_info(self, info: MemberInfo) -> None:
+        """Record a live member's info (that of a member not live is ignored)."""
         with self._lock:
             if info.member in self._live:
                 self._live[info.member] = info
-            if self._first is None:
-                self._first = info.dataset_fingerprint
+                self._decide()
+
+    def has_info(self, member: str) -> bool:
+        with self._lock:
+            return self._live.get(member) is not None
 
     @property
     def fingerprint(self) -> str | None:
         with self._lock:
-            return self._first
+            return self._decided
+
+    @property
+    def pinned(self) -> bool:
+        return self._pinned is not None
 
     def live(self) -> list[str]:
         with self._lock:
@@ -110,7 +140,7 @@ class Roster:
         """(expected, excluded): live members of the ensemble's data (or not yet known)
         and live members built on other data."""
         with self._lock:
-            fp = self._first
+            fp = self._decided
             items = sorted(self._live.items())
         bad = [m for m, i in items if i and fp and i.dataset_fingerprint != fp]
         return [m for m, _ in items if m not in bad], bad
@@ -164,6 +194,35 @@ def combine(
 
 
 _DONE = object()
+COUNTERS = (
+    "queries",  # plan queries taken up
+    "answered",  # ... answered with a plan_reply
+    "errors",  # ... answered with an error
+    "overloaded",  # plan queries refused with OVERLOADED (the work queue was full)
+    "fanouts",  # gets sent to the members
+    "member_overloaded",  # OVERLOADED error replies received from members
+    "dropped_replies",  # member replies dropped: bad key, no token, info of another member
+)
+
+
+class Tally:
+    """Counts an event and logs it at most once per ``every`` seconds, with how many
+    happened since the last line, so a flood leaves a trace but cannot fill the log."""
+
+    def __init__(self, what: str, every: float = 10.0) -> None:
+        self.what, self.every = what, every
+        self._lock = threading.Lock()
+        self._last = -float("inf")
+        self._since = 0
+
+    def hit(self, detail: str) -> None:
+        now = time.monotonic()
+        with self._lock:
+            self._since += 1
+            if now - self._last < self.every:
+                return
+            n, self._since, self._last = self._since, 0, now
+        log.warning("%s %d time(s) in the last %.0f s, e.g. %s", self.what, n, self.every, detail)
 
 
 class Aggregator:
@@ -175,34 +234,61 @@ class Aggregator:
         self.z, self.session, self.cfg = zenoh, session, cfg
         self.ens = cfg.ensemble
         self.roster = Roster(cfg.fingerprint)
-        self.counters = {"queries": 0, "answered": 0, "errors": 0, "overloaded": 0, "fanouts": 0}
+        self.counters = dict.fromkeys(COUNTERS, 0)
         self._lock = threading.Lock()
+        self._overloaded = Tally("answered OVERLOADED (work queue full)")
+        self._member_overloaded = Tally("members answered OVERLOADED")
         self.work: queue.Queue = queue.Queue(cfg.queue_size)
         self.info_todo: queue.Queue = queue.Queue()
         fifo = zenoh.handlers.FifoChannel
         self.live_sub = session.liveliness().declare_subscriber(
             wire.member_token_pattern(self.ens), fifo(1024), history=True
         )
+        self.threads = [
+            threading.Thread(target=self._roster_loop, daemon=True),
+            threading.Thread(target=self._info_loop, daemon=True),
+        ]
+        for t in self.threads:
+            t.start()
+        self._learn_members(INFO_WAIT_S)
         self.plan_q = session.declare_queryable(wire.PLAN_KEY_ANY, fifo(1024))
         self.status_q = session.declare_queryable(wire.status_key(self.ens), fifo(64))
         self.result_pub = session.declare_publisher(
             wire.result_key(self.ens), congestion_control=zenoh.CongestionControl.BLOCK
         )
-        self.threads = [
-            threading.Thread(target=self._roster_loop, daemon=True),
-            threading.Thread(target=self._info_loop, daemon=True),
+        more = [
             threading.Thread(target=self._receive_loop, daemon=True),
             threading.Thread(target=self._status_loop, daemon=True),
         ] + [threading.Thread(target=self._work_loop, daemon=True) for _ in range(cfg.workers)]
-        for t in self.threads:
+        for t in more:
             t.start()
+        self.threads += more
         self.token = session.liveliness().declare_token(wire.aggregator_token_key(self.ens))
 
     def _count(self, key: str) -> None:
         with self._lock:
             self.counters[key] += 1
 
+    def _drop(self, key_expr, why: str) -> None:
+        """A member reply that is not taken: counted and logged, one line per reply."""
+        self._count("dropped_replies")
+        log.warning("reply on %s dropped: %s", key_expr, why)
+
     # -- roster ------------------------------------------------------------------------------
+    def _learn_members(self, wait_s: float) -> None:
+        """Before taking queries: wait (up to ``wait_s``) until the info of every member
+        live now is known, so the first query already sees the ensemble's data."""
+        pattern = wire.member_token_pattern(self.ens)
+        now = {
+            wire.member_of_token(str(r.ok.key_expr))
+            for r in self.session.liveliness().get(pattern, timeout=wait_s)
+            if r.ok is not None
+        }
+        t_end = time.monotonic() + wait_s
+        while not all(self.roster.has_info(m) for m in now) and time.monotonic() < t_end:
+            time.sleep(0.01)
+        log.info("%d members live at start, fingerprint %s", len(now), self.roster.fingerprint)
+
     def _roster_loop(self) -> None:
         for sample in self.live_sub.handler:
             member = wire.member_of_token(str(sample.key_expr))
@@ -216,13 +302,39 @@ class Aggregator:
         self.info_todo.put(None)
 
     def _info_loop(self) -> None:
-        while (member := self.info_todo.get()) is not None:
+        """Ask each member that joins for its info without waiting for the answer (a hung
+        member delays nobody else's); the answers come back through the same queue."""
+        while (item := self.info_todo.get()) is not None:
+            if isinstance(item, str):
+                self._ask_info(item)
+                continue
+            member, r = item
+            if r.ok is None:
+                continue
+            key = str(r.ok.key_expr)
+            if key != wire.member_info_key(self.ens, member):
+                self._drop(key, f"not the info key of member {member}")
+                continue
             try:
-                for r in self.session.get(wire.member_info_key(self.ens, member), timeout=2.0):
-                    if r.ok is not None:
-                        self.roster.set_info(MemberInfo.decode(r.ok.payload.to_bytes()))
-            except Exception as e:  # an info failure only delays exclusion checks
-                log.warning("no info from member %s: %s", member, e)
+                info = MemberInfo.decode(r.ok.payload.to_bytes())
+            except WireError as e:
+                self._drop(key, f"bad member_info: {e.message}")
+                continue
+            if info.member != member:
+                self._drop(key, f"member_info names {info.member!r}, not {member!r}")
+                continue
+            self.roster.set_info(info)
+
+    def _ask_info(self, member: str) -> None:
+        put = self.info_todo.put
+        try:
+            self.session.get(
+                wire.member_info_key(self.ens, member),
+                self.z.handlers.Callback(lambda r: put((member, r))),
+                timeout=2.0,
+            )
+        except Exception as e:  # an info failure only delays exclusion checks
+            log.warning("no info from member %s: %s", member, e)
 
     # -- client queries ----------------------------------------------------------------------
     def _receive_loop(self) -> None:
@@ -238,42 +350,55 @@ class Aggregator:
                 self.work.put_nowait((query, time.perf_counter()))
             except queue.Full:
                 self._count("overloaded")
+                msg = f"{self.work.maxsize} queries already waiting; retry later"
+                self._overloaded.hit(msg)
                 with query:
-                    msg = f"{self.work.maxsize} queries already waiting; retry later"
                     query.reply_err(wire.error_reply(Code.OVERLOADED, msg))
         for _ in range(self.cfg.workers):
             self.work.put(None)
 
+    def status(self) -> wire.Status:
+        """The status reply: roster, fingerprint (``""`` while undecided), excluded members
+        and counters."""
+        with self._lock:
+            counters = dict(self.counters, live=len(self.roster.live()))
+        _, excluded = self.roster.split()
+        fp = self.roster.fingerprint or ""
+        return wire.Status(self.ens, self.roster.infos(), counters, excluded, fp)
+
     def _status_loop(self) -> None:
         for query in self.status_q.handler:
             with query:
-                with self._lock:
-                    counters = dict(self.counters, live=len(self.roster.live()))
-                body = wire.Status(self.ens, self.roster.infos(), counters).encode()
-                query.reply(str(query.key_expr), body)
+                query.reply(str(query.key_expr), self.status().encode())
 
     def _work_loop(self) -> None:
         while (item := self.work.get()) is not None:
-            query, t_in = item
-            with query:
-                self._count("queries")
-                payload = query.payload.to_bytes() if query.payload is not None else b""
-                try:
-                    reply = self.handle(payload, t_in)
-                    body = reply.encode()
-                except (WireError, RemoteError) as e:
-                    self._count("errors")
-                    log.warning("query refused: %s %s", e.code, e.message)
-                    query.reply_err(wire.error_reply(e.code, e.message))
-                    continue
-                except Exception as e:
-                    self._count("errors")
-                    log.exception("query failed")
-                    query.reply_err(wire.error_reply(Code.INTERNAL, f"{type(e).__name__}: {e}"))
-                    continue
-                query.reply(str(query.key_expr), body, express=True)
-                self._count("answered")
-            self.result_pub.put(body)
+            self._serve(*item)
+            item = None  # an idle thread holds no query (nor its payload)
+
+    def _serve(self, query, t_in: float) -> None:
+        """Answer one client query. Everything it holds (payload, reply) is local, so it is
+        freed when the answer is sent, not when this thread takes up its next query."""
+        with query:
+            self._count("queries")
+            payload = query.payload.to_bytes() if query.payload is not None else b""
+            try:
+                reply = self.handle(payload, t_in)
+                body = reply.encode()
+            except (WireError, RemoteError) as e:
+                self._count("errors")
+                log.warning("query refused: %s %s", e.code, e.message)
+                query.reply_err(wire.error_reply(e.code, e.message))
+                return
+            except Exception as e:
+                self._count("errors")
+                log.exception("query failed")
+                query.reply_err(wire.error_reply(Code.INTERNAL, f"{type(e).__name__}: {e}"))
+                return
+            del payload
+            query.reply(str(query.key_expr), body, express=True)
+            self._count("answered")
+        self.result_pub.put(body)
 
     def handle(self, payload: bytes, t_in: float) -> PlanReply:
         """Answer one plan request (raises WireError / RemoteError for error replies)."""
@@ -290,10 +415,16 @@ class Aggregator:
         if budget_ms < 1:
             raise RemoteError(Code.DEADLINE, f"deadline {req.deadline_ms} ms passed in the queue")
         fwd = dataclasses.replace(req, deadline_ms=int(budget_ms))
-        replies, failed, left, strangers = self._gather(fwd, expected, deadline - RESERVE_MS / 1e3)
+        replies, failed, left = self._gather(fwd, expected, deadline - RESERVE_MS / 1e3)
         t_sel = time.perf_counter()
-        expected = [m for m in expected if m not in strangers]
-        excluded = sorted(set(excluded) | strangers)
+        # the fingerprint is decided again with what the replies said (each carries its
+        # member's info): members of other data are excluded only now, by the final choice
+        strangers = {m for m, r in replies.items() if not self.roster.matches(r.info)}
+        replies = {m: r for m, r in replies.items() if m not in strangers}
+        _, excluded_now = self.roster.split()
+        excluded = sorted((set(excluded_now) | strangers) - set(replies))
+        expected = [m for m in expected if m not in excluded]
+        failed = {m: e for m, e in failed.items() if m not in excluded}
         out = combine(req, self.ens, expected, replies, failed, excluded, left)
         t_end = time.perf_counter()
         out.timings_ms = {
@@ -308,10 +439,11 @@ class Aggregator:
 
     def _gather(
         self, fwd: PlanRequest, expected: list[str], until: float
-    ) -> tuple[dict[str, MemberReply], dict[str, RemoteError], frozenset[str], set[str]]:
+    ) -> tuple[dict[str, MemberReply], dict[str, RemoteError], frozenset[str]]:
         """Fan out and collect until every expected member answered, failed or left, the
-        get ended, or ``until`` passed. Also returns the members that turned out to be
-        built on other data (their info arrived with the reply)."""
+        get ended, or ``until`` passed. The replies are every live member's, whatever its
+        data (the caller sorts them by fingerprint); a reply is taken only on a live
+        member's own plan key, and carrying that member's info."""
         inbox: queue.Queue = queue.Queue()
         handler = self.z.handlers.Callback(inbox.put, lambda: inbox.put(_DONE))
         self.session.get(
@@ -326,7 +458,6 @@ class Aggregator:
         self._count("fanouts")  # the request is on its way to every member
         replies: dict[str, MemberReply] = {}
         failed: dict[str, RemoteError] = {}
-        strangers: set[str] = set()
         waiting = set(expected)
         version = self.roster.version
         while waiting and (remain := until - time.perf_counter()) > 0:
@@ -343,30 +474,48 @@ class Aggregator:
                 self._await_departures(waiting, min(until, time.perf_counter() + 0.5))
                 break
             if r.ok is not None:
-                member = wire.member_of_reply(str(r.ok.key_expr), self.ens)
-                if member is None or member not in self.roster.live():
-                    log.warning("reply on %s dropped: no live member's plan key", r.ok.key_expr)
-                    continue
-                try:
-                    mr = MemberReply.decode(r.ok.payload.to_bytes())
-                except WireError as e:
-                    log.warning("bad reply from member %s: %s", member, e.message)
-                    failed[member] = RemoteError(e.code, f"bad reply: {e.message}", member)
-                    waiting.discard(member)
-                    continue
-                self.roster.set_info(mr.info)
-                if self.roster.matches(mr.info):
-                    replies[member] = mr
-                else:
-                    strangers.add(member)
-                waiting.discard(member)
+                self._take_reply(r.ok, replies, failed, waiting)
             else:
-                err = wire.decode_error(r.err.payload.to_bytes())
-                if isinstance(err, RemoteError) and err.member:
-                    failed[err.member] = err
-                    waiting.discard(err.member)
+                self._take_error(r.err, replies, failed, waiting)
+            r = None
         live = set(self.roster.live())
-        return replies, failed, frozenset(m for m in expected if m not in live), strangers
+        return replies, failed, frozenset(m for m in expected if m not in live)
+
+    def _take_reply(self, sample, replies, failed, waiting) -> None:
+        key = str(sample.key_expr)
+        member = wire.member_of_reply(key, self.ens)
+        if member is None:
+            return self._drop(key, "not a member's plan key")
+        if member not in self.roster.live():
+            return self._drop(key, f"member {member} holds no liveliness token")
+        if member in replies or member in failed:
+            return self._drop(key, f"member {member} already answered this query")
+        try:
+            mr = MemberReply.decode(sample.payload.to_bytes())
+        except WireError as e:
+            log.warning("bad reply from member %s: %s", member, e.message)
+            failed[member] = RemoteError(e.code, f"bad reply: {e.message}", member)
+            waiting.discard(member)
+            return None
+        if mr.info.member != member:
+            return self._drop(key, f"its info names member {mr.info.member!r}")
+        self.roster.set_info(mr.info)
+        replies[member] = mr
+        waiting.discard(member)
+        return None
+
+    def _take_error(self, err, replies, failed, waiting) -> None:
+        e = wire.decode_error(err.payload.to_bytes())
+        if not isinstance(e, RemoteError) or not e.member:
+            return  # Zenoh's own (e.g. the get's timeout): the members stay missing
+        if e.member not in self.roster.live() or e.member in replies or e.member in failed:
+            self._drop("(error reply)", f"member {e.member!r} is not live or already answered")
+            return
+        if e.code == Code.OVERLOADED:
+            self._count("member_overloaded")
+            self._member_overloaded.hit(f"{e.member}: {e.message}")
+        failed[e.member] = e
+        waiting.discard(e.member)
 
     def _await_departures(self, members: set[str], until: float) -> None:
         """Give liveliness a moment to report members whose get ended without a reply

@@ -146,8 +146,8 @@ def test_roster_excludes_other_data():
     r.set_info(info("a", "fp0"))
     r.set_info(info("b", "fp1"))
     assert r.split() == (["a", "c"], ["b"])  # c's info not known yet: still asked
-    r.leave("a")
-    assert r.live() == ["b", "c"] and r.fingerprint == "fp0"
+    r.leave("a")  # decided again by who is live: never stuck on a member that left
+    assert r.live() == ["b", "c"] and r.fingerprint == "fp1"
     assert Roster("fp1").split() == ([], [])
 
 
