@@ -117,6 +117,28 @@ def warm_up(slsr) -> None:
         log.warning("warm-up plan failed: %s", e)
 
 
+class Tally:
+    """Counts an event and logs it at most once per ``every`` seconds, with how many
+    happened since the last line, so a flood leaves a trace but cannot fill the log."""
+
+    def __init__(self, what: str, every: float = 10.0) -> None:
+        self.what, self.every = what, every
+        self._lock = threading.Lock()
+        self._last = -float("inf")
+        self._since = 0
+        self.total = 0
+
+    def hit(self) -> None:
+        now = time.monotonic()
+        with self._lock:
+            self.total += 1
+            self._since += 1
+            if now - self._last < self.every:
+                return
+            n, self._since, self._last = self._since, 0, now
+        log.warning("%s %d time(s) in the last %.0f s", self.what, n, self.every)
+
+
 class Member:
     """One served S-LSR: token, queryables, the receiver and planner threads."""
 
@@ -128,6 +150,7 @@ class Member:
         warm_up(slsr)
         self.key = wire.member_plan_key(info.ensemble, info.member)
         self.work: queue.Queue = queue.Queue(cfg.queue_size)
+        self.overloaded = Tally(f"{info.member}: queue full, answered OVERLOADED")
         self.plan_q = session.declare_queryable(self.key, zenoh.handlers.FifoChannel(256))
         self.info_q = session.declare_queryable(
             wire.member_info_key(info.ensemble, info.member), zenoh.handlers.FifoChannel(16)
@@ -149,8 +172,8 @@ class Member:
             try:
                 self.work.put_nowait((query, time.perf_counter()))
             except queue.Full:
+                self.overloaded.hit()
                 with query:
-                    log.warning("%s: queue full, answering OVERLOADED", self.info.member)
                     msg = f"member {self.info.member} has {self.work.maxsize} queries waiting"
                     query.reply_err(wire.error_reply(Code.OVERLOADED, msg, "", self.info.member))
         self.work.put(None)
@@ -160,16 +183,20 @@ class Member:
 
         torch.set_num_threads(self.threads_torch)  # OpenMP settings are per thread
         while (item := self.work.get()) is not None:
-            query, t_in = item
-            with query:
-                payload = query.payload.to_bytes() if query.payload is not None else b""
-                waited = (time.perf_counter() - t_in) * 1e3
-                ok, body = answer(self.slsr, self.info, payload, waited)
-                if ok:
-                    query.reply(self.key, body, express=True)
-                else:
-                    query.reply_err(body)
-            self.served += 1
+            self._serve(*item)
+            item = None  # an idle planner holds no query (nor its payload)
+
+    def _serve(self, query, t_in: float) -> None:
+        """Plan and answer one query; the payload and the reply are freed on return."""
+        with query:
+            payload = query.payload.to_bytes() if query.payload is not None else b""
+            waited = (time.perf_counter() - t_in) * 1e3
+            ok, body = answer(self.slsr, self.info, payload, waited)
+            if ok:
+                query.reply(self.key, body, express=True)
+            else:
+                query.reply_err(body)
+        self.served += 1
 
     def _info(self) -> None:
         body = self.info.encode()
@@ -219,7 +246,9 @@ def serve(cfg: WorkerConfig, stop: StopSignal, ready: threading.Event | None = N
         stop.wait()
         for m in members:
             m.withdraw()
-        log.info("stopped after %d queries", sum(m.served for m in members))
+        served = sum(m.served for m in members)
+        overloaded = sum(m.overloaded.total for m in members)
+        log.info("stopped after %d queries (%d answered OVERLOADED)", served, overloaded)
     return 0
 
 
