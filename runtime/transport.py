@@ -4,7 +4,16 @@ Every configuration the project writes disables multicast scouting and names its
 endpoints. Shared memory between local processes is off: with Zenoh's defaults a client
 session's shared-memory segments were mapped by the router and the aggregator and never
 released while they ran, and a query promoted to shared memory can be dropped when its
-receiver stalls (Zenoh issue 2628).
+receiver stalls (Zenoh issue 2628). A peer that keeps Zenoh's default shared-memory
+settings then talks to our processes over the network transport only.
+
+Sizes are bounded by Zenoh itself, before a message is held in full: every process
+refuses to reassemble a message over :data:`MAX_MESSAGE_BYTES` (the largest reply the
+protocol allows, plus framing; ``transport/link/rx/max_message_size``, whose default is
+1 GiB), and a router drops any query on ``enslsr/**`` whose payload is over
+:data:`MAX_QUERY_PAYLOAD` (``low_pass_filter``), so an oversized plan request never
+reaches the aggregator; one that gets there anyway (a router configured otherwise) is
+refused with ``TOO_LARGE``.
 """
 
 from __future__ import annotations
@@ -14,9 +23,26 @@ from typing import Any
 
 from enslsr.defaults import LEASE_MS
 from enslsr.errors import Code, ConfigError, TransportError
+from enslsr.wire.limits import MAX_REPLY_BYTES, MAX_REQUEST_BYTES
 
 MODES = ("router", "client", "peer")
 CONNECT_TIMEOUT_MS = 3000  # a client fails within seconds, not never, when no router
+MAX_MESSAGE_BYTES = MAX_REPLY_BYTES + 1024 * 1024  # largest reply plus message framing
+MAX_QUERY_PAYLOAD = MAX_REQUEST_BYTES + 64 * 1024  # a router drops larger plan requests
+
+
+def request_filter() -> list[dict]:
+    """The routers' ``low_pass_filter``: queries on the project's keys carry at most
+    :data:`MAX_QUERY_PAYLOAD` bytes of payload."""
+    return [
+        {
+            "id": "enslsr-request-size",
+            "flows": ["ingress"],
+            "messages": ["query"],
+            "key_exprs": ["enslsr/**"],
+            "size_limit": MAX_QUERY_PAYLOAD,
+        }
+    ]
 
 
 def transport_settings(
@@ -36,7 +62,10 @@ def transport_settings(
         "listen/endpoints": list(listen or []),
         "connect/endpoints": list(connect or []),
         "transport/shared_memory/enabled": False,
+        "transport/link/rx/max_message_size": MAX_MESSAGE_BYTES,
     }
+    if mode == "router":
+        s["low_pass_filter"] = request_filter()
     if mode == "client":
         s["connect/timeout_ms"] = CONNECT_TIMEOUT_MS
     if lease_ms is not None:

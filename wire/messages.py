@@ -54,7 +54,9 @@ class PlanRequest:
     KIND = "plan_request"
 
     def encode(self) -> bytes:
-        return encode_map(
+        """The request's bytes; a request over the limit is refused here (``TOO_LARGE``),
+        since the routers drop it without a reply."""
+        body = encode_map(
             self.KIND,
             {
                 "query_id": self.query_id,
@@ -67,6 +69,14 @@ class PlanRequest:
                 "method": self.method,
             },
         )
+        if len(body) > MAX_REQUEST_BYTES:
+            shapes = f"start {np.shape(self.start)}, goal {np.shape(self.goal)}"
+            raise WireError(
+                Code.TOO_LARGE,
+                f"plan request of {len(body)} bytes ({shapes}) is over the "
+                f"{MAX_REQUEST_BYTES}-byte limit",
+            )
+        return body
 
     @classmethod
     def decode(cls, payload: bytes) -> PlanRequest:

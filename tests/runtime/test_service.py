@@ -77,9 +77,12 @@ BAD_INPUT = {
     "wrong-shape": (_raw(start=wire.pack_array(np.zeros((16, 16, 3), np.uint8))), Code.BAD_IMAGE),
     "wrong-dtype": (_raw(goal=wire.pack_array(np.zeros((32, 32, 3), np.int64))), Code.BAD_IMAGE),
     "nan": (_raw(goal=wire.pack_array(np.full((32, 32, 3), np.nan, np.float32))), Code.BAD_IMAGE),
-    "far-over-size": (_raw(start=wire.pack_array(np.zeros((2048, 2048, 3), np.uint8))), None),
+    # over 4 MiB, under the routers' drop limit: refused by whoever gets it
+    "over-size": (
+        _raw(start=wire.pack_array(np.zeros(wire.MAX_REQUEST_BYTES, np.uint8))),
+        Code.TOO_LARGE,
+    ),
 }
-BAD_INPUT["far-over-size"] = (BAD_INPUT["far-over-size"][0], Code.TOO_LARGE)
 
 
 @pytest.mark.parametrize("name", list(BAD_INPUT))
