@@ -8,11 +8,18 @@ from enslsr.defaults import DEFAULT_ENSEMBLE, DEFAULT_PORT
 
 def _human(st: dict) -> str:
     workers = ", ".join(f"{n}{'' if up else ' (down)'}" for n, up in st["workers"].items())
-    return (
+    line = (
         f"endpoint {st['endpoint']} ensemble {st['ensemble']}: router "
         f"{'up' if st['router'] else 'down'}, aggregator {'up' if st['aggregator'] else 'down'}"
         f"; workers {workers or 'none'}; live members {', '.join(st['live_members']) or 'none'}"
     )
+    if st.get("excluded"):
+        line += f"; excluded (other data) {', '.join(st['excluded'])}"
+    if st.get("secure"):
+        line += f"\nsecure: clients connect with --config {st['client_config']}"
+    else:
+        line += "\nnot secure: anyone who reaches the router can serve or steer plans (--secure)"
+    return line
 
 
 def cmd_up(args) -> int:
@@ -32,6 +39,7 @@ def cmd_up(args) -> int:
         port=args.port,
         members_per_worker=args.members_per_worker,
         timeout=args.timeout,
+        secure=args.secure,
     )
     st = dep.status()
     emit(args, st, _human(st))
@@ -88,6 +96,12 @@ def register(sub) -> None:
     up.add_argument("--members-per-worker", type=int, default=1, help="S-LSRs per process")
     up.add_argument("--ensemble", default=DEFAULT_ENSEMBLE, help="ensemble name on the wire")
     up.add_argument("--port", type=int, default=DEFAULT_PORT, help="router port (0: a free one)")
+    up.add_argument(
+        "--secure",
+        action="store_true",
+        help="fresh credentials per role (client, worker, aggregator) in STATE/secure/ and "
+        "router access control that admits each role only its part of the protocol",
+    )
     up.set_defaults(fn=cmd_up)
     st = dsub.add_parser("status", help="processes and live members (exit 1 if unhealthy)")
     st.set_defaults(fn=cmd_status)

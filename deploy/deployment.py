@@ -5,12 +5,20 @@ records them in ``STATE/deploy.json`` (so a later command acts on exactly those
 processes), keeps one log file per process under ``STATE/logs/``, and waits for members
 through the aggregator's own roster. The command line, the demo, the benchmarks and the
 tests drive deployments through this class.
+
+Unless ``secure``, the router admits anyone who reaches its port (loopback) to do anything
+on the project's keys: serve a member, answer plan queries, publish results. With
+``secure`` (``enslsr deploy up --secure``) the deployment writes fresh credentials under
+``STATE/secure/`` (:func:`enslsr.deploy.roles.write_secure`) and every process logs in
+with its role's: the router's access control admits each role only its part of the
+protocol. Clients then use ``STATE/secure/client.json5``.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 from collections.abc import Sequence
 from pathlib import Path
@@ -21,6 +29,7 @@ from enslsr.deploy.process import Process, free_port, port_open, spawn, wait_por
 from enslsr.errors import ConfigError, EnslsrError, RemoteError, TransportError, WireError
 
 STATE_FILE = "deploy.json"
+SECURE_DIR = "secure"
 READY_TIMEOUT_S = 120.0
 
 
@@ -47,6 +56,7 @@ class Deployment:
         ensemble: str = DEFAULT_ENSEMBLE,
         port: int = DEFAULT_PORT,
         fingerprint: str | None = None,
+        secure: bool = False,
     ) -> None:
         try:
             wire.check_name(ensemble, "ensemble")
@@ -57,6 +67,7 @@ class Deployment:
         self.port = free_port() if port == 0 else int(port)
         self.endpoint = f"tcp/127.0.0.1:{self.port}"
         self.fingerprint = fingerprint
+        self.secure = bool(secure)
         self.router: Process | None = None
         self.aggregator: Process | None = None
         self.workers: dict[str, Process] = {}  # by worker name
@@ -72,12 +83,32 @@ class Deployment:
     def logs(self) -> Path:
         return self.state / "logs"
 
+    @property
+    def secure_dir(self) -> Path:
+        return self.state / SECURE_DIR
+
+    def config(self, role: str) -> str | None:
+        """The Zenoh config file of ``role`` (router, client, worker, aggregator) in a
+        secure deployment, None otherwise."""
+        return str(self.secure_dir / f"{role}.json5") if self.secure else None
+
+    def write_credentials(self) -> None:
+        """Fresh credentials and role configs under ``STATE/secure/`` (secure only)."""
+        from enslsr.deploy.roles import write_secure
+
+        write_secure(self.secure_dir, self.endpoint)
+
+    def _transport(self, role: str) -> list[str]:
+        cfg = self.config(role)
+        return ["--config", cfg] if cfg else []
+
     def save(self) -> None:
         record = {
             "ensemble": self.ensemble,
             "endpoint": self.endpoint,
             "port": self.port,
             "fingerprint": self.fingerprint,
+            "secure": self.secure,
             "router": self.router.to_dict() if self.router else None,
             "aggregator": self.aggregator.to_dict() if self.aggregator else None,
             "workers": {
@@ -99,6 +130,7 @@ class Deployment:
             rec = json.loads(path.read_text())
             dep = cls(state, ensemble=rec["ensemble"], port=rec["port"])
             dep.fingerprint = rec.get("fingerprint")
+            dep.secure = bool(rec.get("secure", False))
             dep.router = Process.from_dict(rec["router"]) if rec.get("router") else None
             agg = rec.get("aggregator")
             dep.aggregator = Process.from_dict(agg) if agg else None
@@ -121,10 +153,13 @@ class Deployment:
         port: int = DEFAULT_PORT,
         members_per_worker: int = 1,
         timeout: float = READY_TIMEOUT_S,
+        secure: bool = False,
     ) -> Deployment:
         """Start a router on 127.0.0.1:``port`` (0: a free port), the aggregator pinned to
         the S-LSRs' dataset fingerprint, and workers hosting ``members_per_worker`` S-LSRs
-        each; return once every member is live, else stop everything and raise."""
+        each; return once every member is live, else stop everything and raise.
+        ``secure``: every process logs in with its role's fresh credentials (see the
+        module's docstring)."""
         paths = [Path(p).resolve() for p in slsrs]
         if not paths:
             raise ConfigError("no S-LSR files to deploy", "slsr")
@@ -139,10 +174,13 @@ class Deployment:
                 raise ConfigError(
                     f"a deployment is running ({state_file}); bring it down first", "state"
                 )
-        dep = cls(state, ensemble=ensemble, port=port, fingerprint=dataset_fingerprint(paths))
+        fp = dataset_fingerprint(paths)
+        dep = cls(state, ensemble=ensemble, port=port, fingerprint=fp, secure=secure)
         if port_open(dep.port):
             raise ConfigError(f"port {dep.port} is taken; choose another (0: any free one)", "port")
         try:
+            if dep.secure:
+                dep.write_credentials()
             dep.start_router()
             dep.start_aggregator()
             for k in range(0, len(paths), members_per_worker):
@@ -155,7 +193,7 @@ class Deployment:
 
     def start_router(self, *extra: str) -> Process:
         """Start the router and wait until it listens."""
-        argv = ["router", "--listen", self.endpoint, *extra]
+        argv = ["router", "--listen", self.endpoint, *self._transport("router"), *extra]
         self.router = spawn("router", argv, self.logs / "router.log")
         self.save()
         if not wait_port(self.port, 20) or not self.router.alive():
@@ -166,6 +204,7 @@ class Deployment:
 
     def start_aggregator(self, *extra: str) -> Process:
         argv = ["aggregator", "--ensemble", self.ensemble, "--connect", self.endpoint]
+        argv += self._transport("aggregator")
         if self.fingerprint:
             argv += ["--fingerprint", self.fingerprint]
         self.aggregator = spawn("aggregator", [*argv, *extra], self.logs / "aggregator.log")
@@ -192,7 +231,8 @@ class Deployment:
                 raise ConfigError(f"member {m} already runs (pid {pid})", "member")
         name = ids[0] if len(ids) == 1 else self._free_worker_name()
         argv = ["worker", "--slsr", *paths, "--ensemble", self.ensemble]
-        argv += ["--connect", self.endpoint, *(["--member", member] if member else []), *extra]
+        argv += ["--connect", self.endpoint, *self._transport("worker")]
+        argv += [*(["--member", member] if member else []), *extra]
         self.workers[name] = spawn(name, argv, self.logs / f"worker-{name}.log")
         self.members[name], self.slsrs[name] = ids, paths
         self.save()
@@ -231,6 +271,8 @@ class Deployment:
             if proc is not None:
                 proc.stop()
         self.state_file.unlink(missing_ok=True)
+        if self.secure:  # the credentials were made for this deployment only
+            shutil.rmtree(self.secure_dir, ignore_errors=True)
 
     # -- looking at it -----------------------------------------------------------------------
     def processes(self) -> dict[str, Process]:
@@ -246,7 +288,7 @@ class Deployment:
     def client(self):
         from enslsr.client.api import Client
 
-        return Client(self.endpoint, ensemble=self.ensemble)
+        return Client(self.endpoint, ensemble=self.ensemble, config_file=self.config("client"))
 
     def roster(self, timeout: float = 2.0) -> wire.Status | None:
         """The aggregator's status reply, None when it cannot be reached."""
@@ -291,6 +333,8 @@ class Deployment:
             "endpoint": self.endpoint,
             "ensemble": self.ensemble,
             "fingerprint": self.fingerprint,
+            "secure": self.secure,
+            **({"client_config": self.config("client")} if self.secure else {}),
             "router": bool(self.router and self.router.alive()),
             "aggregator": bool(self.aggregator and self.aggregator.alive()),
             "workers": {n: p.alive() for n, p in self.workers.items()},
