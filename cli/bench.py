@@ -1,4 +1,5 @@
-"""``enslsr bench roadmap|select|serve``: benchmarks against baselines of the same run."""
+"""``enslsr bench roadmap|select|serve|soak``: benchmarks against baselines of the same run,
+and a soak run of the deployed ensemble."""
 
 from __future__ import annotations
 
@@ -44,6 +45,25 @@ def cmd_serve(args) -> int:
     return 0
 
 
+def cmd_soak(args) -> int:
+    from enslsr.experiments.bench_soak import run_soak
+
+    res = run_soak(
+        queries=args.queries,
+        sessions=args.sessions,
+        members=args.members,
+        slsr=args.slsr,
+        cmax=args.cmax,
+        bad_every=args.bad_every,
+        far_every=args.far_every,
+        max_seconds=args.max_seconds,
+        secure=args.secure,
+        progress=progress(args) and not args.json,
+    )
+    emit(args, res)
+    return 0
+
+
 def register(sub) -> None:
     be = sub.add_parser("bench", help="benchmarks that print JSON")
     bsub = be.add_subparsers(dest="bench", required=True)
@@ -81,3 +101,20 @@ def register(sub) -> None:
     sv.add_argument("--cmax", type=int, default=20, help="serve the folder's S-LSRs of this c_max")
     add_output(sv)
     sv.set_defaults(fn=cmd_serve)
+
+    so = bsub.add_parser(
+        "soak", help="many default-settings client sessions, valid and bad requests, RSS"
+    )
+    so.add_argument("--queries", type=int, default=20000, help="requests in all")
+    so.add_argument("--sessions", type=int, default=20, help="client sessions at once")
+    so.add_argument("--members", type=int, default=4)
+    so.add_argument(
+        "--slsr", default=None, help="a folder of S-LSR files (default: the bench's own ensemble)"
+    )
+    so.add_argument("--cmax", type=int, default=20, help="serve the folder's S-LSRs of this c_max")
+    so.add_argument("--bad-every", type=int, default=5, help="one bad request in this many")
+    so.add_argument("--far-every", type=int, default=2000, help="one 48 MiB request in this many")
+    so.add_argument("--max-seconds", type=float, default=3600.0, help="no new request after this")
+    so.add_argument("--secure", action="store_true", help="deploy with per-role credentials")
+    add_output(so)
+    so.set_defaults(fn=cmd_soak)
