@@ -27,7 +27,7 @@ from enslsr.aggregator.ensemble import select_plans
 from enslsr.defaults import DEFAULT_ENDPOINT, DEFAULT_ENSEMBLE, LEASE_MS
 from enslsr.errors import Code, ConfigError, RemoteError, WireError
 from enslsr.runtime.signals import StopSignal
-from enslsr.runtime.transport import open_session, zenoh_config
+from enslsr.runtime.transport import limit_heap_growth, open_session, zenoh_config
 from enslsr.wire import MemberInfo, MemberReply, PlanReply, PlanRequest
 
 log = logging.getLogger("enslsr.aggregator")
@@ -537,6 +537,7 @@ def serve(cfg: AggregatorConfig, stop: StopSignal) -> int:
 
     single_thread_blas()  # selection runs on many query threads; spinning BLAS threads steal CPU
     log.info("BLAS threads: %s", blas_threads())
+    limit_heap_growth()  # large requests and replies must not fragment the thread heaps
     zcfg = zenoh_config(
         "client", connect=cfg.connect, config_file=cfg.config_file, lease_ms=cfg.lease_ms
     )

@@ -20,7 +20,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TypeVar
 
+from enslsr.runtime.transport import MMAP_THRESHOLD
+
 T = TypeVar("T")
+# unbuffered logs; the C allocator maps blocks of 256 KiB and more on their own and returns
+# them when freed (see enslsr.runtime.transport.limit_heap_growth), in every process
+SERVICE_ENV = {"PYTHONUNBUFFERED": "1", "MALLOC_MMAP_THRESHOLD_": str(MMAP_THRESHOLD)}
 
 
 def start_time(pid: int) -> str | None:
@@ -106,7 +111,7 @@ def spawn(name: str, argv: list[str], log_path: Path, *, env: dict | None = None
             stderr=subprocess.STDOUT,
             stdin=subprocess.DEVNULL,
             start_new_session=True,
-            env={**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})},
+            env={**os.environ, **SERVICE_ENV, **(env or {})},
         )
     return Process(name, p.pid, start_time(p.pid), str(log_path), list(argv), p)
 

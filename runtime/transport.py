@@ -18,7 +18,9 @@ refused with ``TOO_LARGE``.
 
 from __future__ import annotations
 
+import ctypes
 import json
+import platform
 from typing import Any
 
 from enslsr.defaults import LEASE_MS
@@ -29,6 +31,26 @@ MODES = ("router", "client", "peer")
 CONNECT_TIMEOUT_MS = 3000  # a client fails within seconds, not never, when no router
 MAX_MESSAGE_BYTES = MAX_REPLY_BYTES + 1024 * 1024  # largest reply plus message framing
 MAX_QUERY_PAYLOAD = MAX_REQUEST_BYTES + 64 * 1024  # a router drops larger plan requests
+
+
+MMAP_THRESHOLD = 256 * 1024  # bytes; see limit_heap_growth
+_M_MMAP_THRESHOLD = -3  # glibc's mallopt parameter
+
+
+def limit_heap_growth() -> bool:
+    """Have the C allocator map every block of :data:`MMAP_THRESHOLD` bytes or more on its
+    own and unmap it when freed (glibc only; True when set). By default glibc raises that
+    threshold, up to 32 MiB, each time such a block is freed, after which requests and
+    replies with images (hundreds of KiB to 4 MiB, in Python and in Zenoh alike) come from
+    the per-thread heaps, whose free space is not returned and fragments: a long-running
+    service's RSS then creeps up. ``deploy`` also sets ``MALLOC_MMAP_THRESHOLD_`` for every
+    process it starts, the router included."""
+    if platform.libc_ver()[0] != "glibc":
+        return False
+    try:
+        return bool(ctypes.CDLL(None).mallopt(_M_MMAP_THRESHOLD, MMAP_THRESHOLD))
+    except (OSError, AttributeError):
+        return False
 
 
 def request_filter() -> list[dict]:
