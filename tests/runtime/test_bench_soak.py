@@ -1,0 +1,25 @@
+"""``enslsr bench soak`` on the tiny ensemble, small (the 20 000-query run is in
+results/README.md): every valid query gets a plan_reply, every bad one the outcome the
+protocol names, every process keeps running; the figures are only checked for presence."""
+
+from __future__ import annotations
+
+import json
+
+from enslsr.cli import main as cli_main
+
+
+def test_bench_soak_answers_every_valid_query_and_refuses_every_bad_one(ensemble, capsys):
+    _, folder = ensemble
+    argv = ["bench", "soak", "--slsr", str(folder), "--members", "2", "--queries", "300"]
+    argv += ["--sessions", "4", "--far-every", "150", "--max-seconds", "240", "--json"]
+    assert cli_main(argv) == 0
+    res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert res["queries"] == 300 and res["valid"] > 0 and res["bad"] > 0
+    assert res["unanswered"] == 0 and res["bad_unexpected"] == 0, res["outcomes"]
+    assert res["outcomes"]["far-over-size"] == {"no reply": 2}
+    assert all(res["processes_alive_at_end"].values())
+    procs = {"router", "aggregator", "worker-m00-c20", "worker-m01-c20"}
+    assert set(res["rss_growth_mb"]) == procs
+    assert set(res["rss_mb"]) == {"start", "after_1000", "middle", "end"}
+    assert res["client_shared_memory"] == "zenoh default (enabled)"
