@@ -245,6 +245,7 @@ def run_soak(
         "rss_peak_mb": peak,
         "aggregator_counters": counters,
         "processes_alive_at_end": alive,
+        "logs": str(dep.logs),
         "members": len(paths),
         "images": True,
         "client_shared_memory": "zenoh default (enabled)",

@@ -46,6 +46,15 @@ def test_router_configs_carry_the_role_rules_and_the_size_limits(router):
     assert json.loads(cfg.get_json("scouting/multicast/enabled")) is False
 
 
+def test_the_local_router_config_carries_the_size_limits():
+    cfg = zenoh.Config.from_file(str(HOSTS.parent / "local" / "router.json5"))
+    assert json.loads(cfg.get_json("low_pass_filter")) == normalised(
+        "low_pass_filter", request_filter()
+    )
+    assert json.loads(cfg.get_json("transport/link/rx/max_message_size")) == MAX_MESSAGE_BYTES
+    assert json.loads(cfg.get_json("transport/shared_memory/enabled")) is False
+
+
 @pytest.mark.parametrize("role", ROLES)
 def test_each_role_has_its_own_client_config(role):
     cfg = zenoh.Config.from_file(str(HOSTS / f"{role}.json5"))
