@@ -181,7 +181,7 @@ def run_soak(
         def client_loop(i: int) -> None:
             with zenoh.open(config()) as s:
                 while (k := take()) is not None:
-                    if far_every and k % far_every == far_every // 2:
+                    if far_every and k % far_every == far_every // 4:  # off the snapshots
                         kind, payload, key = "far-over-size", far, wire.plan_key("default")
                     elif bad_every and k % bad_every == bad_every - 1:
                         kind = kinds[(k // bad_every) % len(kinds)]

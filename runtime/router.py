@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 from enslsr.defaults import DEFAULT_ENDPOINT
 from enslsr.errors import Code
 from enslsr.runtime.signals import StopSignal
-from enslsr.runtime.transport import open_session, zenoh_config
+from enslsr.runtime.transport import limit_heap_growth, open_session, zenoh_config
 
 
 @dataclass
@@ -21,6 +21,7 @@ class RouterConfig:
 
 def serve(cfg: RouterConfig, stop: StopSignal) -> int:
     """Run the router until ``stop`` is set."""
+    limit_heap_growth()  # an oversized request it drops must not stay in its heap
     zcfg = zenoh_config(
         "router", listen=cfg.listen, connect=cfg.connect, config_file=cfg.config_file, lease_ms=None
     )

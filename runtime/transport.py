@@ -21,6 +21,8 @@ from __future__ import annotations
 import ctypes
 import json
 import platform
+import threading
+import time
 from typing import Any
 
 from enslsr.defaults import LEASE_MS
@@ -34,23 +36,41 @@ MAX_QUERY_PAYLOAD = MAX_REQUEST_BYTES + 64 * 1024  # a router drops larger plan 
 
 
 MMAP_THRESHOLD = 256 * 1024  # bytes; see limit_heap_growth
+TRIM_EVERY_S = 10.0  # see limit_heap_growth
 _M_MMAP_THRESHOLD = -3  # glibc's mallopt parameter
+_trimming: list[threading.Thread] = []
 
 
-def limit_heap_growth() -> bool:
-    """Have the C allocator map every block of :data:`MMAP_THRESHOLD` bytes or more on its
-    own and unmap it when freed (glibc only; True when set). By default glibc raises that
-    threshold, up to 32 MiB, each time such a block is freed, after which requests and
-    replies with images (hundreds of KiB to 4 MiB, in Python and in Zenoh alike) come from
-    the per-thread heaps, whose free space is not returned and fragments: a long-running
-    service's RSS then creeps up. ``deploy`` also sets ``MALLOC_MMAP_THRESHOLD_`` for every
-    process it starts, the router included."""
+def limit_heap_growth(trim_every_s: float = TRIM_EVERY_S) -> bool:
+    """Keep a long-running process's heap from holding on to what large messages left
+    behind (glibc only; True when set).
+
+    The C allocator maps every block of :data:`MMAP_THRESHOLD` bytes or more on its own and
+    unmaps it when freed: by default glibc raises that threshold, up to 32 MiB, each time
+    such a block is freed, after which requests and replies with images (hundreds of KiB to
+    4 MiB, in Python and in Zenoh alike) come from the per-thread heaps and fragment them.
+    And every ``trim_every_s`` a daemon thread hands the heaps' free pages back to the
+    system (``malloc_trim``): a message Zenoh reassembles from 64 KiB fragments (a
+    router checking an oversized request) is freed in pieces that the heap keeps
+    otherwise. ``deploy`` also sets ``MALLOC_MMAP_THRESHOLD_`` for every process it
+    starts."""
     if platform.libc_ver()[0] != "glibc":
         return False
     try:
-        return bool(ctypes.CDLL(None).mallopt(_M_MMAP_THRESHOLD, MMAP_THRESHOLD))
+        libc = ctypes.CDLL(None)
+        ok = bool(libc.mallopt(_M_MMAP_THRESHOLD, MMAP_THRESHOLD))
     except (OSError, AttributeError):
         return False
+    if trim_every_s > 0 and not _trimming:
+
+        def trim() -> None:
+            while True:
+                time.sleep(trim_every_s)
+                libc.malloc_trim(0)
+
+        _trimming.append(threading.Thread(target=trim, name="heap-trim", daemon=True))
+        _trimming[0].start()
+    return ok
 
 
 def request_filter() -> list[dict]:

@@ -162,3 +162,15 @@ def test_default_shared_memory_clients_leave_no_shared_memory_in_our_processes(s
         pid = c.procs[name].pid
         assert proc_status(pid).get("RssShmem", 0) == 0, name
         assert shared_maps(pid) == [], (name, shared_maps(pid))
+
+
+def test_heap_growth_is_limited_once_per_process():
+    import platform
+    import threading
+
+    from enslsr.runtime.transport import limit_heap_growth
+
+    if platform.libc_ver()[0] != "glibc":
+        pytest.skip("the allocator settings are glibc's")
+    assert limit_heap_growth() and limit_heap_growth()
+    assert [t.name for t in threading.enumerate()].count("heap-trim") == 1
