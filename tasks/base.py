@@ -16,6 +16,8 @@ import numpy as np
 
 from enslsr.errors import ConfigError
 
+EXTRA_RENDER_DEFAULTS = {"noise": 1.0, "jitter": 1.0, "harsh": 0.0, "harsh_lighting": 2.5}
+
 State = tuple[int, ...]
 Action = tuple[int, int, int, int]
 
@@ -26,8 +28,14 @@ class Task(ABC):
     name: str = ""
     directed: bool = False
     grid_shape: tuple[int, int] = (0, 0)  # (columns, rows) of the action grid
+    cells: tuple[tuple[int, int], ...] = ()  # grid cell (x, y) of each entry of a state
+    cell_values: tuple[int, ...] = ()  # what one entry can hold (the first: empty)
     lighting: float = 1.0  # strength of the random lighting in render (render.Lighting)
     contrast: float = 1.0  # how far apart the object colours are (render.pull_colors)
+    noise: float = 1.0  # scale of the pixel noise in render (render.finish)
+    jitter: float = 1.0  # scale of the random object position offsets in render
+    harsh: float = 0.0  # fraction of images lit with ``harsh_lighting`` times the range
+    harsh_lighting: float = 2.5  # lighting scale of those harsh images
 
     @abstractmethod
     def _enumerate(self) -> list[State]:
@@ -49,6 +57,14 @@ class Task(ABC):
     def cell_center(self, x: float, y: float) -> tuple[float, float]:
         """Image position (u, v) in [0, 1] (u right, v down) of grid cell (x, y)."""
 
+    @abstractmethod
+    def empty_scene(self, size: int = 64) -> np.ndarray:
+        """The scene without objects under neutral light and without noise: float (S, S, 3)
+        in [0, 1]. With :attr:`reference_regions` it lets a reader undo the lighting."""
+
+    # (u0, v0, u1, v1) rectangles of the image that no object ever covers
+    reference_regions: tuple[tuple[float, float, float, float], ...] = ()
+
     @cached_property
     def states(self) -> tuple[State, ...]:
         return tuple(self._enumerate())
@@ -56,7 +72,21 @@ class Task(ABC):
     @property
     def render_params(self) -> dict:
         """The rendering settings a dataset records, so its loaded task renders the same way."""
-        return {"lighting": float(self.lighting), "contrast": float(self.contrast)}
+        params = {"lighting": float(self.lighting), "contrast": float(self.contrast)}
+        # the later settings only where they differ from their defaults, so manifests of
+        # datasets rendered without them stay as they were
+        for key, default in EXTRA_RENDER_DEFAULTS.items():
+            if float(getattr(self, key)) != default:
+                params[key] = float(getattr(self, key))
+        return params
+
+    def light_strength(self, rng: np.random.Generator) -> float:
+        """The lighting scale of one image: ``lighting``, or for a random ``harsh`` fraction
+        of images ``lighting * harsh_lighting`` (no random draw at all when harsh is 0, so
+        default renders stay as they were)."""
+        if self.harsh > 0 and rng.random() < self.harsh:
+            return min(self.lighting * self.harsh_lighting, 4.0)
+        return self.lighting
 
     @cached_property
     def _index(self) -> dict[State, int]:
@@ -94,17 +124,23 @@ class Task(ABC):
         )
 
     @cached_property
-    def reachability(self) -> np.ndarray:
-        """Boolean matrix R[s, g]: g can be reached from s (s itself included)."""
+    def distances(self) -> np.ndarray:
+        """D[s, g]: the fewest legal actions that take state s to state g (0 on the
+        diagonal, -1 where g cannot be reached), by breadth-first search from every state."""
         n = self.n_states
-        reach = np.zeros((n, n), dtype=bool)
+        dist = np.full((n, n), -1, dtype=np.int16)
         for s in range(n):
-            seen = {s}
+            dist[s, s] = 0
             todo = deque([s])
             while todo:
-                for t in self.successors[todo.popleft()]:
-                    if t not in seen:
-                        seen.add(t)
+                u = todo.popleft()
+                for t in self.successors[u]:
+                    if dist[s, t] < 0:
+                        dist[s, t] = dist[s, u] + 1
                         todo.append(t)
-            reach[s, list(seen)] = True
-        return reach
+        return dist
+
+    @cached_property
+    def reachability(self) -> np.ndarray:
+        """Boolean matrix R[s, g]: g can be reached from s (s itself included)."""
+        return self.distances >= 0
