@@ -1,16 +1,18 @@
 """The in-process ensemble: every member plans, Algorithm 1 selects (or the naive union).
 
-The Zenoh aggregator and the experiments both end in :func:`select_plans`, so the
-distributed system selects exactly what the experiments measure.
+The Zenoh aggregator and the experiments both end in :func:`choose` (or
+:func:`select_plans`, its plans alone), so the distributed system selects exactly what the
+experiments measure and reports the same agreement.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
-from enslsr.aggregator.selection import naive, select
+from enslsr.aggregator.selection import agreement, naive, select
 from enslsr.defaults import DEFAULT_METHOD, METHODS
 from enslsr.errors import ConfigError
 from enslsr.plan import Plan, SelectedPlan
@@ -38,6 +40,39 @@ def select_plans(
     ]
 
 
+@dataclass(frozen=True)
+class Choice:
+    """An ensemble's answer to one query: the output set P* and how far the members that
+    answered agree on it (:func:`aggregator.selection.agreement`, None for unbounded
+    measures)."""
+
+    plans: list[SelectedPlan]
+    agreement: float | None
+
+
+def choose(
+    members: Sequence[str],
+    plan_sets: Sequence[Sequence[Plan]],
+    *,
+    method: str = DEFAULT_METHOD,
+    measure: str = "s",
+) -> Choice:
+    """:func:`select_plans` with the agreement of the selected set; every member listed
+    answered (an empty plan list is an answer: no path)."""
+    if len(members) != len(plan_sets):
+        raise ConfigError(f"{len(members)} member names for {len(plan_sets)} plan lists")
+    if method not in METHODS:
+        raise ConfigError(f"unknown method {method!r}; choose one of {METHODS}", "method")
+    sel = select(plan_sets, measure)
+    pairs = naive(plan_sets) if method == "naive" else sorted(sel.selected)
+    scores = [float(sel.scores[i][j]) for i, j in pairs]
+    plans = [
+        SelectedPlan(members[i], j, None if method == "naive" else c, plan_sets[i][j])
+        for (i, j), c in zip(pairs, scores, strict=True)
+    ]
+    return Choice(plans, agreement(scores, len(members), measure))
+
+
 def plan_ensemble(
     slsrs: Sequence,
     start: np.ndarray,
@@ -50,21 +85,38 @@ def plan_ensemble(
 ) -> list[SelectedPlan]:
     """Plan with every S-LSR in turn (sequentially, in this process) and select; only the
     selected plans are rendered when ``images``."""
+    return plan_choice(
+        slsrs, start, goal, method=method, measure=measure, max_plans=max_plans, images=images
+    ).plans
+
+
+def plan_choice(
+    slsrs: Sequence,
+    start: np.ndarray,
+    goal: np.ndarray,
+    *,
+    method: str = DEFAULT_METHOD,
+    measure: str = "s",
+    max_plans: int = 100,
+    images: bool = False,
+) -> Choice:
+    """:func:`plan_ensemble` with the agreement of the selected set (:func:`choose`)."""
     from enslsr.worker.workspace import name_of
 
     by_name = {name_of(s): s for s in slsrs}
     if len(by_name) != len(slsrs):
         raise ConfigError(f"two S-LSRs share a name: {[name_of(s) for s in slsrs]}")
     sets = [s.plan(start, goal, images=False, max_plans=max_plans) for s in slsrs]
-    chosen = select_plans(list(by_name), sets, method=method, measure=measure)
-    if images:
-        chosen = [
-            SelectedPlan(
-                c.member,
-                c.index,
-                c.score,
-                c.plan.with_images(by_name[c.member].decode(c.plan.latents)),
-            )
-            for c in chosen
-        ]
-    return chosen
+    choice = choose(list(by_name), sets, method=method, measure=measure)
+    if not images:
+        return choice
+    chosen = [
+        SelectedPlan(
+            c.member,
+            c.index,
+            c.score,
+            c.plan.with_images(by_name[c.member].decode(c.plan.latents)),
+        )
+        for c in choice.plans
+    ]
+    return Choice(chosen, choice.agreement)

@@ -44,6 +44,17 @@ Edge cases, decided here once (tests pin each):
   matched one (an empty sum would otherwise beat every negative distance).
 * Ties: scores within ``TIE_TOL`` of the maximum count as equal (float sums in a different
   order differ in the last bits).
+
+Agreement (:func:`agreement`), how far the members back a selected set, in [0, 1]: the
+lowest cumulative score among the selected plans divided by the number of other members
+that answered (``answered - 1``, members that answered without a plan included, so a
+member that found no path counts against agreement) and by the largest similarity of one
+pair (2 for ``s``, 1 for ``su`` and ``sn``). For ENS-LSR every selected plan has the
+maximum score, so this is the maximum c_ij normalised; for the naive ensemble (every plan
+selected) it is the weakest plan's, since the caller may draw any of them. 1.0 means
+every other member proposed an identical plan (same actions, same node compositions).
+One member that answered with plans: 1.0 (nobody can disagree). No plan selected: 0.0.
+The unbounded ablation measures (``su_eucl``, ``su_edit``, ``sn_indiv``) have none (None).
 """
 
 from __future__ import annotations
@@ -54,6 +65,7 @@ from dataclasses import dataclass
 import numpy as np
 
 MEASURES = ("s", "su", "sn", "su_eucl", "su_edit", "sn_indiv")
+AGREEMENT_SCALE = {"s": 2.0, "su": 1.0, "sn": 1.0}  # the largest similarity of one pair
 TIE_TOL = 1e-9
 EDIT_TAU = 0.5
 EDIT_INSERT = 0.5
@@ -282,3 +294,19 @@ def select(plan_sets: Sequence[Sequence], measure: str = "s") -> Selection:
 def naive(plan_sets: Sequence[Sequence]) -> list[tuple[int, int]]:
     """The naive ensemble: every plan of every member."""
     return [(i, j) for i, plans in enumerate(plan_sets) for j in range(len(plans))]
+
+
+def agreement(scores: Sequence[float], answered: int, measure: str = "s") -> float | None:
+    """The agreement of a selected set (see the module docstring) from the cumulative scores
+    of its plans and the number of members that answered; None for unbounded measures."""
+    if measure not in MEASURES:
+        raise ValueError(f"unknown similarity {measure!r}; choose one of {', '.join(MEASURES)}")
+    if measure not in AGREEMENT_SCALE:
+        return None
+    scores = np.asarray(scores, dtype=np.float64)
+    if scores.size == 0:
+        return 0.0
+    if answered <= 1:
+        return 1.0
+    value = float(scores.min()) / ((answered - 1) * AGREEMENT_SCALE[measure])
+    return min(max(value, 0.0), 1.0)

@@ -22,7 +22,7 @@ import time
 from dataclasses import dataclass, field
 
 from enslsr import wire
-from enslsr.aggregator.ensemble import select_plans
+from enslsr.aggregator.ensemble import choose
 from enslsr.defaults import DEFAULT_ENDPOINT, DEFAULT_ENSEMBLE, LEASE_MS
 from enslsr.errors import Code, ConfigError, RemoteError, WireError
 from enslsr.runtime.signals import StopSignal
@@ -150,16 +150,17 @@ def combine(
             f"{len(order)} of {len(expected)} members answered within {req.deadline_ms} ms "
             f"(min_members {req.min_members}); missing: {', '.join(missing) or 'none'}",
         )
-    chosen = select_plans(order, [replies[m].plans for m in order], method=req.method)
+    chosen = choose(order, [replies[m].plans for m in order], method=req.method)
     return PlanReply(
         ensemble=ensemble,
         method=req.method,
-        plans=chosen,
+        plans=chosen.plans,
         answered=order,
         missing=sorted(set(expected) - set(order) - set(failed)),
         excluded=sorted(excluded),
         failed={m: f"{e.code}: {e.message}" for m, e in sorted(failed.items())},
         query_id=req.query_id,
+        agreement=chosen.agreement,
     )
 
 

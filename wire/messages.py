@@ -215,6 +215,7 @@ class PlanReply:
     failed: dict[str, str] = field(default_factory=dict)
     timings_ms: dict[str, float] = field(default_factory=dict)
     query_id: str = ""
+    agreement: float | None = None  # in [0, 1]; None from an aggregator that does not say
 
     KIND = "plan_reply"
 
@@ -225,7 +226,8 @@ class PlanReply:
         ]
         names = ("ensemble", "method", "answered", "missing", "excluded", "failed", "timings_ms")
         body = {k: getattr(self, k) for k in (*names, "query_id")}
-        return encode_map(self.KIND, {**body, "plans": plans})
+        agreement = None if self.agreement is None else float(self.agreement)
+        return encode_map(self.KIND, {**body, "plans": plans, "agreement": agreement})
 
     @classmethod
     def decode(cls, payload: bytes) -> PlanReply:
@@ -247,6 +249,9 @@ class PlanReply:
             raise WireError(Code.BAD_MESSAGE, "field 'failed' must map names to strings")
         if not all(isinstance(v, (int, float)) for v in timings.values()):
             raise WireError(Code.BAD_MESSAGE, "field 'timings_ms' must hold numbers")
+        agreement = get(m, "agreement", (int, float), None)
+        if agreement is not None and not 0.0 <= agreement <= 1.0:  # NaN fails both
+            raise WireError(Code.BAD_MESSAGE, f"field 'agreement' = {agreement} outside [0, 1]")
         return cls(
             ensemble=get(m, "ensemble", str),
             method=get(m, "method", str),
@@ -257,6 +262,7 @@ class PlanReply:
             failed=dict(failed),
             timings_ms={k: float(v) for k, v in timings.items()},
             query_id=get_str(m, "query_id", MAX_QUERY_ID),
+            agreement=None if agreement is None else float(agreement),
         )
 
 

@@ -8,8 +8,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from enslsr.aggregator.ensemble import choose
 from enslsr.aggregator.selection import (
     Candidates,
+    agreement,
     cumulative_scores,
     naive,
     select,
@@ -175,3 +177,34 @@ def test_vectorised_equals_the_loop_on_random_cases(data):
     assert sorted(select(sets).selected) == sorted(algorithm1_loop(sets))
     scores = cumulative_scores(Candidates.from_plans(sets))
     assert np.all(scores >= 0) and np.all(scores <= 2 * max(m - 1, 0) + 1e-9)
+
+
+def test_agreement_is_the_best_score_per_other_member_and_pair_maximum():
+    sel = select(HAND)
+    # three members answered: the best plan's c_ij over 2 other members x s at most 2
+    got = choose(["a", "b", "c"], HAND)
+    assert got.agreement == pytest.approx(sel.best / (2 * 2.0))
+    assert [(p.member, p.index) for p in got.plans] == [("a", 0)]
+
+
+def test_agreement_edge_cases():
+    assert choose(["a", "b"], [[A], [A]]).agreement == pytest.approx(1.0)  # identical plans
+    assert choose(["a"], [[A, C]]).agreement == 1.0  # nobody can disagree
+    assert choose(["a", "b"], [[], []]).agreement == 0.0  # nothing selected
+    assert choose(["a"], [[]]).agreement == 0.0
+    # a member that answered without a path counts against agreement
+    alone = choose(["a", "b", "c"], [[A], [A], []]).agreement
+    assert alone == pytest.approx(0.5)
+    assert choose(["a", "b"], [[A], []]).agreement == 0.0
+    assert agreement([1.0], 3, "su_eucl") is None  # unbounded measures have no scale
+    assert agreement([1.0], 3, "su") == pytest.approx(0.5)
+    with pytest.raises(ValueError, match="nope"):
+        agreement([1.0], 3, "nope")
+
+
+def test_naive_agreement_is_the_weakest_plans():
+    ens, nv = choose(["a", "b", "c"], HAND), choose(["a", "b", "c"], HAND, method="naive")
+    assert len(nv.plans) == 4 and all(p.score is None for p in nv.plans)
+    weakest = min(float(x) for s in select(HAND).scores for x in s)
+    assert nv.agreement == pytest.approx(weakest / (2 * 2.0))
+    assert nv.agreement < ens.agreement

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from enslsr import wire
-from enslsr.aggregator.ensemble import select_plans
+from enslsr.aggregator.ensemble import choose, select_plans
 from enslsr.aggregator.service import Roster, combine
 from enslsr.errors import ALL_CODES, Code, RemoteError, TransportError, WireError
 from enslsr.plan import Plan, SelectedPlan
@@ -68,6 +68,18 @@ def test_reply_round_trip():
     assert [c.tolist() for c in sp.plan.compositions] == [[1, 2], [3]]
     mr = MemberReply.decode(MemberReply(info(), [p], 2.0, "q").encode())
     assert mr.info == info() and mr.plans[0].nodes == p.nodes
+    assert back.agreement is None  # optional: absent from an aggregator that does not say
+    r.agreement = 0.75
+    assert PlanReply.decode(r.encode()).agreement == 0.75
+
+
+@pytest.mark.parametrize("value", [1.5, -0.1, float("nan"), "high", True])
+def test_reply_agreement_outside_0_1_is_refused(value):
+    m = msgpack.unpackb(PlanReply("default", "ensemble", [], []).encode())
+    m["agreement"] = value
+    with pytest.raises(WireError, match="agreement") as e:
+        PlanReply.decode(msgpack.packb(m, use_bin_type=True))
+    assert e.value.code == Code.BAD_MESSAGE
 
 
 def _req_map(**over):
@@ -159,6 +171,7 @@ def test_combine_names_the_missing_and_matches_select_plans():
     want = select_plans(["a", "b"], [[p1, p2], [p1]])
     assert [(p.member, p.index) for p in out.plans] == [(c.member, c.index) for c in want]
     assert out.answered == ["a", "b"] and out.missing == ["c"]
+    assert out.agreement == choose(["a", "b"], [[p1, p2], [p1]]).agreement == 1.0
     with pytest.raises(RemoteError) as e:
         combine(req, "default", [], {}, {}, [])
     assert e.value.code == Code.NO_MEMBERS
@@ -205,7 +218,7 @@ FIELDS = st.sampled_from(
     "start goal deadline_ms max_plans images min_members method query_id info plans plan_ms "
     "member index score nodes latents actions compositions ensemble answered missing "
     "excluded failed timings_ms members counters dtype shape data dataset_fingerprint "
-    "fingerprint".split()
+    "fingerprint agreement".split()
 )
 MAPS = st.recursive(
     st.none()
