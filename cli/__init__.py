@@ -14,13 +14,13 @@ from enslsr.errors import ConfigError, EnslsrError
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from enslsr.cli import bench, data, deploy, planning, services
+    from enslsr.cli import bench, data, deploy, execute, planning, services
 
     p = argparse.ArgumentParser(
         prog="enslsr", description="ENS-LSR visual action planning over Eclipse Zenoh"
     )
     sub = p.add_subparsers(dest="command", required=True)
-    for group in (data, planning, services, deploy, bench):
+    for group in (data, planning, execute, services, deploy, bench):
         group.register(sub)
     return p
 

@@ -1,0 +1,126 @@
+"""``enslsr execute``: closed-loop episodes in the simulated task (observe, plan, act)."""
+
+from __future__ import annotations
+
+from enslsr.cli.common import add_output, add_transport, emit, endpoints, progress
+
+
+def _render_settings(args, slsr_paths) -> dict | None:
+    """The render settings of the members' dataset: ``--data``, else the dataset the
+    S-LSRs' models folder records, else the flags (None: the task's own)."""
+    from enslsr.errors import ConfigError
+    from enslsr.tasks import dataset as D
+    from enslsr.worker.workspace import read_train_info
+
+    flags = {k: getattr(args, k) for k in ("lighting", "contrast") if getattr(args, k) is not None}
+    data = args.data
+    if data is None and slsr_paths:
+        try:
+            data = read_train_info(slsr_paths[0].parent)["data"]
+        except ConfigError:
+            data = None
+    if data is None:
+        return flags
+    ds_task = D.load(data, verify=False).task
+    if ds_task.name != args.task:
+        raise ConfigError(f"{data} is a {ds_task.name} dataset, not {args.task}", "data")
+    return {**ds_task.render_params, **flags}
+
+
+def cmd_execute(args) -> int:
+    import torch
+
+    from enslsr.errors import ConfigError
+    from enslsr.experiments import execute as X
+    from enslsr.tasks import get_task
+
+    torch.set_num_threads(args.threads)
+    cfg = X.LoopConfig(max_steps=args.max_steps, min_agreement=args.min_agreement)
+    episodes = X.random_episodes(get_task(args.task), args.episodes, args.seed)
+    if args.slsr:
+        from enslsr.worker.slsr import SLSR
+        from enslsr.worker.workspace import slsr_files
+
+        paths = slsr_files(args.slsr)
+        slsrs = [SLSR.load(p) for p in paths]
+        tasks = sorted({s.manifest["task"] for s in slsrs})
+        if tasks != [args.task]:
+            raise ConfigError(f"the S-LSRs are for {', '.join(tasks)}, not {args.task}", "task")
+        planner = X.InProcessPlanner(slsrs, args.method, max_plans=args.max_plans)
+        env = X.make_env(args.task, slsrs[0].cfg.image_size, render=_render_settings(args, paths))
+        records = X.run_episodes(
+            env, planner, episodes, seed=args.seed, cfg=cfg, progress=progress(args)
+        )
+    else:
+        from enslsr.client.api import Client
+
+        if args.method == "single":
+            raise ConfigError("method single plans in this process; give --slsr", "method")
+        with Client(endpoints(args), ensemble=args.ensemble, config_file=args.config) as c:
+            members = c.status().members
+            tasks = sorted({i.task for i in members})
+            if tasks and tasks != [args.task]:
+                raise ConfigError(f"the ensemble plans {', '.join(tasks)}, not {args.task}", "task")
+            sizes = sorted({i.image_size for i in members})
+            if len(sizes) != 1:
+                raise ConfigError(f"cannot tell the members' image size (seen {sizes})", "connect")
+            planner = X.RemotePlanner(
+                c, args.method, deadline=args.deadline, max_plans=args.max_plans
+            )
+            env = X.make_env(args.task, sizes[0], render=_render_settings(args, []))
+            records = X.run_episodes(
+                env, planner, episodes, seed=args.seed, cfg=cfg, progress=progress(args)
+            )
+    summary = X.summarize(records)
+    res = {
+        "task": args.task,
+        "method": args.method,
+        "planner": planner.name,
+        "seed": args.seed,
+        "max_steps": args.max_steps,
+        "min_agreement": args.min_agreement,
+        **summary,
+        "records": records,
+    }
+    lat = summary["latency_ms"]
+    human = (
+        f"{args.task} {planner.name}: {summary['success']:.1f}% of {summary['episodes']} "
+        f"episodes reached the goal; mean {summary['mean_steps']} steps; stops "
+        f"{summary['stops']}; {summary['illegal_actions']} illegal actions; query p50 "
+        f"{lat['p50']} ms"
+    )
+    emit(args, res, human)
+    return 0
+
+
+def register(sub) -> None:
+    from enslsr.experiments.execute import DEFAULT_MAX_STEPS, LOOP_METHODS
+
+    x = sub.add_parser("execute", help="closed-loop episodes: observe, plan, act, replan")
+    x.add_argument("--task", choices=["stacking", "harvesting"], required=True)
+    x.add_argument("--episodes", type=int, default=10, help="random start/goal episodes")
+    x.add_argument(
+        "--slsr",
+        nargs="+",
+        action="extend",
+        default=None,
+        help="plan in this process with these S-LSR files or folders (default: over Zenoh)",
+    )
+    x.add_argument("--method", choices=LOOP_METHODS, default="ensemble")
+    x.add_argument("--seed", type=int, default=0)
+    x.add_argument("--max-steps", type=int, default=DEFAULT_MAX_STEPS, help="actions at most")
+    x.add_argument(
+        "--min-agreement",
+        type=float,
+        default=0.0,
+        help="refuse plans the members agree on less (0..1); look again, then stop",
+    )
+    x.add_argument("--max-plans", type=int, default=20, help="candidate plans per member")
+    x.add_argument("--deadline", type=float, default=2.0, help="seconds per query (over Zenoh)")
+    x.add_argument("--data", default=None, help="the members' dataset (its render settings)")
+    x.add_argument("--lighting", type=float, default=None, help="render lighting range")
+    x.add_argument("--contrast", type=float, default=None, help="render colour contrast")
+    x.add_argument("--threads", type=int, default=2)
+    add_transport(x)
+    add_output(x)
+    x.set_defaults(fn=cmd_execute)

@@ -1,0 +1,376 @@
+"""Closed-loop execution, the paper's folding protocol: observe, plan, act, observe again.
+
+Each step of an episode asks a planner for the selected plans from the current observation
+to the goal image, draws one of them at random (seeded), maps its first latent action to
+the environment's action (``Task.discretize``) and executes it. An episode stops when the
+drawn plan has no action left (the current observation and the goal fall in the same node:
+``reached``), when no plan comes back (``no plan``), when the agreement stays below the
+required minimum (``no confident plan``), when the planner keeps failing (``no answer``),
+or after ``max_steps`` actions (``max steps``). Success means the true final state equals
+the goal state, whatever the reason for stopping.
+
+Planners: :class:`InProcessPlanner` (one S-LSR, or the ensemble / the naive union of
+several, in this process) and :class:`RemotePlanner` (the ensemble over Zenoh through a
+:class:`~enslsr.client.api.Client` handed in). This module never imports Zenoh.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import time
+from collections import Counter, OrderedDict
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from enslsr.errors import ConfigError, RemoteError, TransportError
+from enslsr.plan import SelectedPlan
+from enslsr.seeding import make_rng
+
+REACHED, NO_PLAN, NOT_CONFIDENT = "reached", "no plan", "no confident plan"
+NO_ANSWER, MAX_STEPS = "no answer", "max steps"
+STOPS = (REACHED, NO_PLAN, NOT_CONFIDENT, NO_ANSWER, MAX_STEPS)
+LOOP_METHODS = ("ensemble", "naive", "single")
+DEFAULT_MAX_STEPS = 20
+
+
+@dataclass(frozen=True)
+class Answer:
+    """What a planner said for one observation: the selected plans, their agreement, and
+    which members answered or were missing (remote planners)."""
+
+    plans: list[SelectedPlan]
+    agreement: float | None
+    answered: tuple[str, ...] = ()
+    missing: tuple[str, ...] = ()
+
+
+class Planner(Protocol):
+    name: str
+
+    def __call__(self, observation: np.ndarray, goal: np.ndarray) -> Answer: ...
+
+
+class InProcessPlanner:
+    """S-LSRs planning in this process: ``method`` ``ensemble`` (Algorithm 1), ``naive``
+    (every plan of every member) or ``single`` (exactly one S-LSR, all of its plans).
+    Answers are memoised by image content (``cache`` entries), so repeated runs of the same
+    seeded episodes plan each observation once."""
+
+    def __init__(
+        self, slsrs: Sequence, method: str = "ensemble", *, max_plans: int = 100, cache: int = 4096
+    ) -> None:
+        from enslsr.worker.workspace import name_of
+
+        if method not in LOOP_METHODS:
+            raise ConfigError(f"unknown method {method!r}; choose one of {LOOP_METHODS}", "method")
+        if not slsrs:
+            raise ConfigError("no S-LSRs to plan with", "slsr")
+        if method == "single" and len(slsrs) != 1:
+            raise ConfigError(f"method single plans with one S-LSR, got {len(slsrs)}", "slsr")
+        self.slsrs, self.method, self.max_plans = list(slsrs), method, max_plans
+        self.names = [name_of(s) for s in self.slsrs]
+        self.name = self.names[0] if method == "single" else f"{method}-{len(self.slsrs)}"
+        self._cache: OrderedDict[bytes, Answer] = OrderedDict()
+        self._cache_size = cache
+
+    def __call__(self, observation: np.ndarray, goal: np.ndarray) -> Answer:
+        from enslsr.aggregator.ensemble import plan_choice
+
+        key = hashlib.sha1(np.ascontiguousarray(observation).tobytes())
+        key.update(np.ascontiguousarray(goal).tobytes())
+        k = key.digest()
+        if k in self._cache:
+            self._cache.move_to_end(k)
+            return self._cache[k]
+        method = "ensemble" if self.method == "single" else self.method
+        choice = plan_choice(self.slsrs, observation, goal, method=method, max_plans=self.max_plans)
+        out = Answer(choice.plans, choice.agreement, tuple(self.names))
+        self._cache[k] = out
+        if len(self._cache) > self._cache_size:
+            self._cache.popitem(last=False)
+        return out
+
+    def images(self, chosen: SelectedPlan) -> np.ndarray:
+        """The decoded images of a plan one of these S-LSRs proposed."""
+        return self.slsrs[self.names.index(chosen.member)].decode(chosen.plan.latents)
+
+
+class RemotePlanner:
+    """The ensemble over Zenoh: ``client`` is an open :class:`~enslsr.client.api.Client`."""
+
+    def __init__(
+        self,
+        client,
+        method: str = "ensemble",
+        *,
+        deadline: float = 2.0,
+        max_plans: int = 20,
+        images: bool = False,
+    ) -> None:
+        if method not in ("ensemble", "naive"):
+            raise ConfigError(f"method {method!r} is not served over Zenoh; use ensemble or naive")
+        self.client, self.method, self.deadline = client, method, deadline
+        self.max_plans, self.with_images = max_plans, images
+        self.name = f"zenoh-{method}"
+
+    def __call__(self, observation: np.ndarray, goal: np.ndarray) -> Answer:
+        reply = self.client.plan(
+            observation,
+            goal,
+            deadline=self.deadline,
+            max_plans=self.max_plans,
+            images=self.with_images,
+            method=self.method,
+        )
+        return Answer(reply.plans, reply.agreement, tuple(reply.answered), tuple(reply.missing))
+
+    def images(self, chosen: SelectedPlan) -> np.ndarray | None:
+        return chosen.plan.images
+
+
+@dataclass(frozen=True)
+class LoopConfig:
+    """Settings of the loop; every value has a default."""
+
+    max_steps: int = DEFAULT_MAX_STEPS  # actions executed at most
+    min_agreement: float = 0.0  # below it a step looks again, then stops (0: never)
+    confidence_retries: int = 2  # fresh observations taken when the agreement is too low
+    query_retries: int = 2  # fresh observations taken when the planner fails
+
+    def __post_init__(self) -> None:
+        for name in ("max_steps", "confidence_retries", "query_retries"):
+            v = getattr(self, name)
+            lo = 1 if name == "max_steps" else 0
+            if isinstance(v, bool) or not isinstance(v, int) or v < lo:
+                raise ConfigError(f"{name} must be an integer >= {lo}, got {v!r}", name)
+        a = self.min_agreement
+        if isinstance(a, bool) or not isinstance(a, (int, float)) or not 0.0 <= a <= 1.0:
+            raise ConfigError(f"min_agreement must be in [0, 1], got {a!r}", "min_agreement")
+
+
+@dataclass
+class Trace:
+    """What an episode looked like, for strips: the observation each executed step was
+    planned from, the plan drawn there (with its images when the planner can give them),
+    and the final observation and goal."""
+
+    observations: list[np.ndarray] = field(default_factory=list)
+    plans: list[SelectedPlan] = field(default_factory=list)
+    images: list[np.ndarray | None] = field(default_factory=list)
+    goal: np.ndarray | None = None
+    final: np.ndarray | None = None
+
+
+def episode_seeds(seed: int, episode: int) -> tuple[int, int]:
+    """(environment seed, plan-draw seed) of episode ``episode`` of a run seeded ``seed``."""
+    for name, v in (("seed", seed), ("episode", episode)):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
+            raise ConfigError(f"{name} must be a non-negative integer, got {v!r}", name)
+    a, b = np.random.SeedSequence([int(seed), int(episode)]).generate_state(2)
+    return int(a), int(b)
+
+
+def _ask(env, planner: Planner, obs, goal, cfg: LoopConfig, rec: dict):
+    """One step's query, looking again (bounded) when the planner fails or its agreement is
+    too low; (answer or None, the observation it answers, stop reason or None)."""
+    errors = confident_misses = 0
+    while True:
+        t0 = time.perf_counter()
+        try:
+            ans = planner(obs, goal)
+        except (RemoteError, TransportError) as e:
+            rec["latency_ms"].append(round((time.perf_counter() - t0) * 1e3, 3))
+            rec["query_errors"].append(e.code)
+            errors += 1
+            if errors > cfg.query_retries:
+                return None, obs, NO_ANSWER
+            obs = env.observe()
+            continue
+        rec["latency_ms"].append(round((time.perf_counter() - t0) * 1e3, 3))
+        rec["agreement"].append(ans.agreement)
+        rec["missing"].append(len(ans.missing))
+        if not ans.plans:
+            return ans, obs, NO_PLAN
+        low = ans.agreement is not None and ans.agreement < cfg.min_agreement
+        if not low:
+            return ans, obs, None
+        confident_misses += 1
+        if confident_misses > cfg.confidence_retries:
+            return ans, obs, NOT_CONFIDENT
+        obs = env.observe()
+
+
+def run_episode(
+    env,
+    planner: Planner,
+    *,
+    seed: int,
+    episode: int = 0,
+    start=None,
+    goal=None,
+    cfg: LoopConfig | None = None,
+    trace: Trace | None = None,
+    on_step: Callable[[int, int], None] | None = None,
+) -> dict:
+    """One closed-loop episode on ``env`` (a :class:`~enslsr.tasks.env.TaskEnv`); the
+    record is JSON-ready. ``on_step(episode, step)`` runs before every step's query (fault
+    injection); ``trace`` collects the images when given."""
+    cfg = cfg or LoopConfig()
+    env_seed, pick_seed = episode_seeds(seed, episode)
+    pick = make_rng(pick_seed)
+    options = {k: v for k, v in (("start", start), ("goal", goal)) if v is not None}
+    obs, info = env.reset(seed=env_seed, options=options)
+    goal_img = info["goal_image"]
+    rec: dict = {
+        "episode": episode,
+        "start": list(info["state"]),
+        "goal": list(info["goal_state"]),
+        "distances": [info["distance"]],
+        "actions": [],
+        "legal": [],
+        "members": [],
+        "latency_ms": [],
+        "agreement": [],
+        "missing": [],
+        "query_errors": [],
+        "plan_switches": 0,
+    }
+    if trace is not None:
+        trace.goal = goal_img
+    rest: list[tuple[int, ...]] | None = None  # the remaining actions of the last plan
+    stop = MAX_STEPS
+    for step in range(cfg.max_steps):
+        if on_step is not None:
+            on_step(episode, step)
+        ans, obs, why = _ask(env, planner, obs, goal_img, cfg, rec)
+        if why is not None:
+            stop = why
+            break
+        chosen = ans.plans[int(pick.integers(len(ans.plans)))]
+        actions = [env.task.discretize(a) for a in chosen.plan.actions]
+        if not actions:
+            stop = REACHED
+            break
+        if rest is not None and actions != rest:
+            rec["plan_switches"] += 1
+        rest = actions[1:]
+        if trace is not None:
+            trace.observations.append(obs)
+            trace.plans.append(chosen)
+            trace.images.append(planner.images(chosen) if hasattr(planner, "images") else None)
+        obs, _, _, _, info = env.step(np.array(actions[0]))
+        rec["actions"].append(list(actions[0]))
+        rec["legal"].append(info["legal"])
+        rec["members"].append(chosen.member)
+        rec["distances"].append(info["distance"])
+    if trace is not None:
+        trace.final = obs
+    return _finish(rec, env, stop)
+
+
+def _finish(rec: dict, env, stop: str) -> dict:
+    d = rec["distances"]
+    # an executed action is wrong when it was illegal or did not bring the goal closer
+    wrong = sum(
+        (not legal) or after < 0 or after >= before
+        for legal, before, after in zip(rec["legal"], d[:-1], d[1:], strict=True)
+    )
+    success = bool(env.state == env.goal)
+    rec |= {
+        "success": success,
+        "stop": stop,
+        "steps": len(rec["actions"]),
+        "queries": len(rec["latency_ms"]),
+        "replans": max(len(rec["latency_ms"]) - 1, 0),
+        "illegal": int(sum(not x for x in rec["legal"])),
+        "illegal_actions": [a for a, ok in zip(rec["actions"], rec["legal"]) if not ok],
+        "wrong": int(wrong),
+        "false_stop": stop == REACHED and not success,
+        "final_distance": d[-1],
+        "shortest": d[0],
+    }
+    return rec
+
+
+def run_episodes(
+    env,
+    planner: Planner,
+    episodes: Sequence[tuple],
+    *,
+    seed: int,
+    cfg: LoopConfig | None = None,
+    progress: bool = False,
+    on_step: Callable[[int, int], None] | None = None,
+    label: str = "",
+) -> list[dict]:
+    """Run each (start, goal) episode (states, state ids or None to draw) in turn."""
+    it = enumerate(episodes)
+    if progress:
+        from tqdm import tqdm
+
+        it = tqdm(it, total=len(episodes), desc=label or planner.name, leave=False)
+    return [
+        run_episode(env, planner, seed=seed, episode=e, start=s, goal=g, cfg=cfg, on_step=on_step)
+        for e, (s, g) in it
+    ]
+
+
+def make_env(task: str, size: int, *, render: dict | None = None):
+    """The environment of ``task`` at the members' image ``size``, rendering with the
+    members' dataset settings ``render`` (``{"lighting": x, "contrast": c}``; None: the
+    task's own)."""
+    from enslsr.tasks.env import TaskEnv
+
+    render = render or {}
+    return TaskEnv(
+        task, size=size, lighting=render.get("lighting"), contrast=render.get("contrast")
+    )
+
+
+def random_episodes(task, n: int, seed: int) -> list[tuple[int, int]]:
+    """n (start id, goal id) pairs: the start uniform over the task's states, the goal
+    uniform over the states reachable from it other than itself."""
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise ConfigError(f"episodes must be an integer >= 1, got {n!r}", "episodes")
+    rng = make_rng(seed)
+    out = []
+    while len(out) < n:  # bounded: every stacking state and most harvesting ones qualify
+        s = int(rng.integers(task.n_states))
+        reach = np.flatnonzero(task.reachability[s])
+        reach = reach[reach != s]
+        if len(reach):
+            out.append((s, int(reach[rng.integers(len(reach))])))
+    return out
+
+
+def summarize(records: Sequence[dict]) -> dict:
+    """Success and cost figures of a set of episode records (rates in percent)."""
+    n = len(records)
+    if n == 0:
+        return {"episodes": 0}
+    lat = np.array([x for r in records for x in r["latency_ms"]], dtype=np.float64)
+    pct = lambda k: round(100.0 * sum(bool(r[k]) for r in records) / n, 2)  # noqa: E731
+    return {
+        "episodes": n,
+        "success": pct("success"),
+        "wrong_episodes": round(100.0 * sum(r["wrong"] > 0 for r in records) / n, 2),
+        "wrong_actions": int(sum(r["wrong"] for r in records)),
+        "illegal_actions": int(sum(r["illegal"] for r in records)),
+        "false_stops": int(sum(r["false_stop"] for r in records)),
+        "mean_steps": round(float(np.mean([r["steps"] for r in records])), 2),
+        "mean_extra_steps": round(
+            float(np.mean([r["steps"] - r["shortest"] for r in records if r["success"]] or [0])),
+            2,
+        ),
+        "queries": int(sum(r["queries"] for r in records)),
+        "stops": dict(sorted(Counter(r["stop"] for r in records).items())),
+        "latency_ms": {
+            "p50": round(float(np.percentile(lat, 50)), 3) if lat.size else None,
+            "p90": round(float(np.percentile(lat, 90)), 3) if lat.size else None,
+            "max": round(float(lat.max()), 3) if lat.size else None,
+            "mean": round(float(lat.mean()), 3) if lat.size else None,
+        },
+    }

@@ -1,0 +1,215 @@
+"""The closed loop: scripted planners pin every stop reason and count; tiny real S-LSRs
+show a seeded run repeats exactly, in the library and on the command line."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from enslsr.cli import main
+from enslsr.errors import Code, ConfigError, RemoteError
+from enslsr.experiments import execute as X
+from enslsr.experiments.questions import prepare
+from enslsr.plan import Plan, SelectedPlan
+from enslsr.tasks.env import TaskEnv
+from enslsr.worker.workspace import load_or_build
+
+TINY = {"tuples": 80, "holdout": 40, "size": 32, "epochs": 1, "width": 4}
+
+
+def plan_of(actions) -> Plan:
+    k = len(actions)
+    return Plan(
+        tuple(range(k + 1)),
+        np.zeros((k + 1, 2), np.float32),
+        np.asarray(actions, np.float32).reshape(k, 4),
+        tuple(np.array([i]) for i in range(k + 1)),
+    )
+
+
+class Scripted:
+    """A planner that reads the true state from the environment (it cannot be wrong unless
+    told to be): ``mode`` oracle, illegal, none, fail, or low (agreement 0.1)."""
+
+    name = "scripted"
+
+    def __init__(self, env: TaskEnv, mode: str = "oracle") -> None:
+        self.env, self.mode, self.calls = env, mode, 0
+
+    def __call__(self, observation, goal) -> X.Answer:
+        self.calls += 1
+        env, t = self.env, self.env.task
+        if self.mode == "fail":
+            raise RemoteError(Code.DEADLINE, "scripted failure")
+        if self.mode == "none":
+            return X.Answer([], 0.0)
+        if self.mode == "illegal":
+            bad = next(
+                a for a in np.ndindex(*env.action_space.nvec) if t.apply(env.state, a) is None
+            )
+            return X.Answer([SelectedPlan("x", 0, 1.0, plan_of([bad]))], 1.0)
+        d = env.distance()
+        steps = []
+        if d > 0:
+            steps = [
+                next(
+                    a for a in t.actions(env.state) if env.distance(t.apply(env.state, a)) == d - 1
+                )
+            ]
+            steps += [steps[0]] * (d - 1)  # the rest does not matter to the loop
+        ans = X.Answer(
+            [SelectedPlan("x", 0, 1.0, plan_of(steps))], 0.1 if self.mode == "low" else 1.0
+        )
+        return ans
+
+
+@pytest.fixture
+def env():
+    return TaskEnv("stacking", size=16)
+
+
+EPISODES = [(0, 100), (5, 200), (17, 17)]
+
+
+def test_an_oracle_reaches_every_goal_in_the_fewest_steps(env):
+    recs = X.run_episodes(env, Scripted(env), EPISODES, seed=0)
+    for r in recs:
+        assert r["success"] and r["stop"] == X.REACHED and r["steps"] == r["shortest"]
+        assert r["queries"] == r["steps"] + 1 and r["replans"] == r["steps"]
+        assert r["illegal"] == r["wrong"] == 0 and not r["false_stop"]
+        assert r["final_distance"] == 0 and len(r["latency_ms"]) == r["queries"]
+    assert recs[2]["steps"] == 0  # start equal to goal: the first plan has no action
+    s = X.summarize(recs)
+    assert s["success"] == 100.0 and s["stops"] == {X.REACHED: 3} and s["mean_extra_steps"] == 0
+
+
+def test_illegal_actions_leave_the_scene_and_count_until_the_step_limit(env):
+    cfg = X.LoopConfig(max_steps=4)
+    [r] = X.run_episodes(env, Scripted(env, "illegal"), EPISODES[:1], seed=0, cfg=cfg)
+    assert r["stop"] == X.MAX_STEPS and r["steps"] == 4 and r["illegal"] == 4 == r["wrong"]
+    assert r["distances"] == [r["shortest"]] * 5 and len(r["illegal_actions"]) == 4
+    assert not r["success"]
+
+
+def test_no_plan_stops_at_once(env):
+    [r] = X.run_episodes(env, Scripted(env, "none"), EPISODES[:1], seed=0)
+    assert (r["stop"], r["steps"], r["queries"], r["success"]) == (X.NO_PLAN, 0, 1, False)
+
+
+def test_a_failing_planner_is_asked_again_then_the_episode_stops(env):
+    p = Scripted(env, "fail")
+    [r] = X.run_episodes(env, p, EPISODES[:1], seed=0, cfg=X.LoopConfig(query_retries=2))
+    assert r["stop"] == X.NO_ANSWER and p.calls == 3 and r["query_errors"] == [Code.DEADLINE] * 3
+
+
+def test_low_agreement_is_refused_with_bounded_second_looks(env):
+    p = Scripted(env, "low")
+    cfg = X.LoopConfig(min_agreement=0.5, confidence_retries=2)
+    [r] = X.run_episodes(env, p, EPISODES[:1], seed=0, cfg=cfg)
+    assert r["stop"] == X.NOT_CONFIDENT and r["steps"] == 0 and p.calls == 3
+    [ok] = X.run_episodes(env, Scripted(env, "low"), EPISODES[:1], seed=0)  # no threshold
+    assert ok["success"]
+
+
+def test_on_step_hook_sees_every_step(env):
+    seen = []
+    X.run_episodes(
+        env, Scripted(env), EPISODES[:2], seed=0, on_step=lambda e, s: seen.append((e, s))
+    )
+    assert (
+        seen[0] == (0, 0)
+        and (1, 0) in seen
+        and len(seen)
+        == sum(
+            1 + d
+            for d in (
+                env.reset(options={"start": s, "goal": g})[1]["distance"] for s, g in EPISODES[:2]
+            )
+        )
+    )
+
+
+def test_settings_are_checked():
+    with pytest.raises(ConfigError, match="min_agreement"):
+        X.LoopConfig(min_agreement=1.5)
+    with pytest.raises(ConfigError, match="max_steps"):
+        X.LoopConfig(max_steps=0)
+    with pytest.raises(ConfigError, match="episodes"):
+        X.random_episodes(TaskEnv("stacking").task, 0, 0)
+    with pytest.raises(ConfigError, match="seed"):
+        X.episode_seeds(-1, 0)
+
+
+@pytest.mark.parametrize("task", ["stacking", "harvesting"])
+def test_random_episodes_are_seeded_and_reachable(task):
+    t = TaskEnv(task).task
+    a, b = X.random_episodes(t, 30, 4), X.random_episodes(t, 30, 4)
+    assert a == b != X.random_episodes(t, 30, 5)
+    assert all(s != g and t.reachability[s, g] for s, g in a)
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    """Six tiny S-LSRs (3 mapping modules x c_max 1, 5, min node size 4) on 32 px stacking."""
+    runs = tmp_path_factory.mktemp("runs")
+    ds, models = prepare("stacking", runs, 3, 0, progress=False, scale=TINY)
+    slsrs = [
+        load_or_build(models, m, ds, cmax=c, min_node_size=4) for m in range(3) for c in (1, 5)
+    ]
+    return ds, models, slsrs
+
+
+def _strip_time(recs):
+    return [{k: v for k, v in r.items() if k != "latency_ms"} for r in recs]
+
+
+@pytest.mark.parametrize("method", ["ensemble", "naive", "single"])
+def test_a_seeded_run_repeats_exactly(tiny, method):
+    ds, _, slsrs = tiny
+    use = slsrs[:1] if method == "single" else slsrs
+    eps = X.random_episodes(ds.task, 3, 0)
+    cfg = X.LoopConfig(max_steps=4)
+    runs = [
+        X.run_episodes(
+            TaskEnv(ds.task, size=32), X.InProcessPlanner(use, method), eps, seed=1, cfg=cfg
+        )
+        for _ in range(2)
+    ]
+    assert _strip_time(runs[0]) == _strip_time(runs[1])
+    for r in runs[0]:
+        assert r["stop"] in X.STOPS and 0 <= r["steps"] <= 4
+        assert all(a is None or 0.0 <= a <= 1.0 for a in r["agreement"])
+        assert r["success"] == (r["final_distance"] == 0)
+
+
+def test_the_execute_command_prints_the_records(tiny, capsys):
+    _, models, _ = tiny
+    argv = ["execute", "--task", "stacking", "--episodes", "2", "--max-steps", "3"]
+    argv += ["--slsr", str(Path(models) / "slsr"), "--seed", "3", "--json", "--quiet"]
+    assert main(argv) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert res["episodes"] == 2 and len(res["records"]) == 2
+    for key in ("success", "stops", "latency_ms", "illegal_actions", "queries"):
+        assert key in res
+    for key in ("success", "steps", "replans", "stop", "illegal_actions", "latency_ms"):
+        assert key in res["records"][0]
+    assert main(argv) == 0
+    again = json.loads(capsys.readouterr().out)
+    assert _strip_time(again["records"]) == _strip_time(res["records"])
+
+
+def test_the_execute_command_names_bad_flags(tiny, capsys):
+    _, models, _ = tiny
+    base = ["execute", "--task", "stacking", "--slsr", str(Path(models) / "slsr")]
+    for extra, flag in (
+        (["--min-agreement", "3"], "--min-agreement"),
+        (["--max-steps", "0"], "--max-steps"),
+        (["--method", "single"], "--slsr"),
+        (["--episodes", "0"], "--episodes"),
+    ):
+        assert main([*base, *extra]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("enslsr execute: error: ") and flag in err, err
