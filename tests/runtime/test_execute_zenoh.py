@@ -1,0 +1,46 @@
+"""Closed-loop episodes against a real deployed ensemble on loopback: every episode ends,
+and over Zenoh the loop takes exactly the steps the in-process ensemble takes."""
+
+from __future__ import annotations
+
+import pytest
+
+from enslsr.deploy.deployment import Deployment
+from enslsr.experiments import execute as X
+from enslsr.tasks.env import TaskEnv
+from enslsr.worker.slsr import SLSR
+
+
+@pytest.fixture(scope="module")
+def deployed(ensemble, tmp_path_factory):
+    """The five tiny S-LSRs served by three workers (two members each, one alone)."""
+    ds, folder = ensemble
+    paths = sorted(folder.glob("*.slsr"))
+    dep = Deployment.up(paths, tmp_path_factory.mktemp("state"), port=0, members_per_worker=2)
+    try:
+        yield ds, paths, dep
+    finally:
+        dep.down()
+
+
+def _same_steps(recs):
+    drop = ("latency_ms", "missing")
+    return [{k: v for k, v in r.items() if k not in drop} for r in recs]
+
+
+@pytest.mark.parametrize("method", ["ensemble", "naive"])
+def test_episodes_over_zenoh_equal_the_in_process_ones(deployed, method):
+    ds, paths, dep = deployed
+    assert len(dep.workers) == 3
+    eps = X.random_episodes(ds.task, 3, 7)
+    cfg = X.LoopConfig(max_steps=4)
+    with dep.client() as client:
+        remote = X.RemotePlanner(client, method, deadline=10.0, max_plans=20)
+        got = X.run_episodes(TaskEnv(ds.task, size=32), remote, eps, seed=2, cfg=cfg)
+    local = X.InProcessPlanner([SLSR.load(p) for p in paths], method, max_plans=20)
+    want = X.run_episodes(TaskEnv(ds.task, size=32), local, eps, seed=2, cfg=cfg)
+    assert _same_steps(got) == _same_steps(want)
+    assert sum(r["steps"] for r in got) > 0  # the loop acted, not only asked
+    for r in got:
+        assert r["stop"] in X.STOPS and r["query_errors"] == [] and set(r["missing"]) <= {0}
+        assert len(r["latency_ms"]) == r["queries"] >= 1
