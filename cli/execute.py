@@ -95,6 +95,7 @@ def cmd_execute(args) -> int:
 
 def register(sub) -> None:
     from enslsr.experiments.execute import DEFAULT_MAX_STEPS, LOOP_METHODS
+    from enslsr.wire.limits import DEFAULT_MAX_PLANS
 
     x = sub.add_parser("execute", help="closed-loop episodes: observe, plan, act, replan")
     x.add_argument("--task", choices=["stacking", "harvesting"], required=True)
@@ -115,7 +116,9 @@ def register(sub) -> None:
         default=0.0,
         help="refuse plans the members agree on less (0..1); look again, then stop",
     )
-    x.add_argument("--max-plans", type=int, default=20, help="candidate plans per member")
+    x.add_argument(
+        "--max-plans", type=int, default=DEFAULT_MAX_PLANS, help="candidate plans per member"
+    )
     x.add_argument("--deadline", type=float, default=2.0, help="seconds per query (over Zenoh)")
     x.add_argument("--data", default=None, help="the members' dataset (its render settings)")
     x.add_argument("--lighting", type=float, default=None, help="render lighting range")

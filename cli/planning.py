@@ -94,12 +94,44 @@ def cmd_evaluate(args) -> int:
     return 0
 
 
+def cmd_q4(args) -> int:
+    from enslsr.experiments import q4
+
+    scale = {"lighting": args.lighting, "contrast": args.contrast, "steps": args.steps}
+    common = dict(
+        runs=args.runs,
+        out=args.out,
+        members_n=args.members,
+        seed=args.seed,
+        episodes=args.episodes,
+        max_steps=args.max_steps,
+        progress=progress(args),
+        scale=scale,
+    )
+    if args.zenoh:
+        from enslsr.experiments import q4_zenoh
+
+        res = q4_zenoh.run(
+            args.task,
+            members_per_worker=args.members_per_worker,
+            deadline=args.deadline,
+            **common,
+        )
+        emit(args, res, q4_zenoh.zenoh_table(res))
+        return 0
+    res = q4.run(args.task, repetitions=args.repetitions, scarce=args.scarce_tuples, **common)
+    emit(args, res, q4.table(res))
+    return 0
+
+
 def cmd_experiment(args) -> int:
     import torch
 
     from enslsr.experiments.questions import run, table
 
     torch.set_num_threads(args.threads)
+    if args.experiment == "q4":
+        return cmd_q4(args)
     res = run(
         args.experiment,
         args.task,
@@ -117,6 +149,8 @@ def cmd_experiment(args) -> int:
 
 def register(sub) -> None:
     from enslsr.aggregator.selection import MEASURES
+    from enslsr.experiments.execute import DEFAULT_MAX_STEPS
+    from enslsr.experiments.q4 import EPISODES, REPETITIONS, SCARCE_TUPLES
 
     pl = sub.add_parser("plan", help="plan from a start to a goal image")
     pl.add_argument("--start", required=True)
@@ -154,8 +188,10 @@ def register(sub) -> None:
     add_output(e, progress=False)
     e.set_defaults(fn=cmd_evaluate)
 
-    x = sub.add_parser("experiment", help="the paper's experiments q1, q2, q3 (resumable)")
-    x.add_argument("experiment", choices=["q1", "q2", "q3"])
+    x = sub.add_parser(
+        "experiment", help="the paper's experiments q1-q3, closed loop q4 (resumable)"
+    )
+    x.add_argument("experiment", choices=["q1", "q2", "q3", "q4"])
     x.add_argument("--task", choices=["stacking", "harvesting"], required=True)
     x.add_argument("--runs", default="runs", help="cache of data, members and S-LSRs")
     x.add_argument("--out", default="results", help="where JSON, table and plot go")
@@ -178,5 +214,24 @@ def register(sub) -> None:
     x.add_argument("--pairs", type=int, default=1000)
     x.add_argument("--seed", type=int, default=0)
     x.add_argument("--threads", type=int, default=2)
+    q = x.add_argument_group("q4 (closed loop)")
+    q.add_argument("--episodes", type=int, default=EPISODES, help="random start/goal episodes")
+    q.add_argument("--repetitions", type=int, default=REPETITIONS, help="runs of each fixed goal")
+    q.add_argument(
+        "--max-steps", type=int, default=DEFAULT_MAX_STEPS, help="actions per episode at most"
+    )
+    q.add_argument(
+        "--scarce-tuples",
+        type=int,
+        default=SCARCE_TUPLES,
+        help="training tuples of the scarce-data run (its own runs folder)",
+    )
+    q.add_argument(
+        "--zenoh",
+        action="store_true",
+        help="the random episodes over a deployment, clean and with faults injected",
+    )
+    q.add_argument("--members-per-worker", type=int, default=5, help="S-LSRs per worker")
+    q.add_argument("--deadline", type=float, default=5.0, help="seconds per query (--zenoh)")
     add_output(x)
     x.set_defaults(fn=cmd_experiment)

@@ -28,6 +28,7 @@ import numpy as np
 from enslsr.errors import ConfigError, RemoteError, TransportError
 from enslsr.plan import SelectedPlan
 from enslsr.seeding import make_rng
+from enslsr.wire.limits import DEFAULT_MAX_PLANS
 
 REACHED, NO_PLAN, NOT_CONFIDENT = "reached", "no plan", "no confident plan"
 NO_ANSWER, MAX_STEPS = "no answer", "max steps"
@@ -55,12 +56,20 @@ class Planner(Protocol):
 
 class InProcessPlanner:
     """S-LSRs planning in this process: ``method`` ``ensemble`` (Algorithm 1), ``naive``
-    (every plan of every member) or ``single`` (exactly one S-LSR, all of its plans).
-    Answers are memoised by image content (``cache`` entries), so repeated runs of the same
-    seeded episodes plan each observation once."""
+    (every plan of every member) or ``single`` (exactly one S-LSR, all of its plans),
+    members ordered by id as the aggregator orders them. The same answer as
+    :func:`aggregator.ensemble.plan_choice`, with each observation encoded once per mapping
+    module (S-LSRs that share one share its latent codes). Answers are memoised by image
+    content (``cache`` entries), so repeated runs of the same seeded episodes plan each
+    observation once."""
 
     def __init__(
-        self, slsrs: Sequence, method: str = "ensemble", *, max_plans: int = 100, cache: int = 4096
+        self,
+        slsrs: Sequence,
+        method: str = "ensemble",
+        *,
+        max_plans: int = DEFAULT_MAX_PLANS,
+        cache: int = 4096,
     ) -> None:
         from enslsr.worker.workspace import name_of
 
@@ -70,14 +79,21 @@ class InProcessPlanner:
             raise ConfigError("no S-LSRs to plan with", "slsr")
         if method == "single" and len(slsrs) != 1:
             raise ConfigError(f"method single plans with one S-LSR, got {len(slsrs)}", "slsr")
-        self.slsrs, self.method, self.max_plans = list(slsrs), method, max_plans
+        # ordered by member id, as the aggregator orders them, so both draw the same plans
+        self.slsrs = sorted(slsrs, key=name_of)
+        self.method, self.max_plans = method, max_plans
         self.names = [name_of(s) for s in self.slsrs]
+        if len(set(self.names)) != len(self.names):
+            raise ConfigError(f"two S-LSRs share a name: {self.names}", "slsr")
+        self.mappings = [
+            str(s.manifest.get("mapping_id", n)) for s, n in zip(self.slsrs, self.names)
+        ]
         self.name = self.names[0] if method == "single" else f"{method}-{len(self.slsrs)}"
         self._cache: OrderedDict[bytes, Answer] = OrderedDict()
         self._cache_size = cache
 
     def __call__(self, observation: np.ndarray, goal: np.ndarray) -> Answer:
-        from enslsr.aggregator.ensemble import plan_choice
+        from enslsr.aggregator.ensemble import choose
 
         key = hashlib.sha1(np.ascontiguousarray(observation).tobytes())
         key.update(np.ascontiguousarray(goal).tobytes())
@@ -86,7 +102,14 @@ class InProcessPlanner:
             self._cache.move_to_end(k)
             return self._cache[k]
         method = "ensemble" if self.method == "single" else self.method
-        choice = plan_choice(self.slsrs, observation, goal, method=method, max_plans=self.max_plans)
+        pair = np.stack([np.asarray(observation), np.asarray(goal)])
+        z: dict[str, np.ndarray] = {}  # S-LSRs sharing a mapping module encode once
+        sets = []
+        for s, mapping in zip(self.slsrs, self.mappings, strict=True):
+            if mapping not in z:
+                z[mapping] = s.encode(pair)
+            sets.append(s.plan_latent(z[mapping][0], z[mapping][1], max_plans=self.max_plans))
+        choice = choose(self.names, sets, method=method)
         out = Answer(choice.plans, choice.agreement, tuple(self.names))
         self._cache[k] = out
         if len(self._cache) > self._cache_size:
@@ -107,7 +130,7 @@ class RemotePlanner:
         method: str = "ensemble",
         *,
         deadline: float = 2.0,
-        max_plans: int = 20,
+        max_plans: int = DEFAULT_MAX_PLANS,
         images: bool = False,
     ) -> None:
         if method not in ("ensemble", "naive"):
@@ -191,6 +214,7 @@ def _ask(env, planner: Planner, obs, goal, cfg: LoopConfig, rec: dict):
             continue
         rec["latency_ms"].append(round((time.perf_counter() - t0) * 1e3, 3))
         rec["agreement"].append(ans.agreement)
+        rec["answered"].append(len(ans.answered))
         rec["missing"].append(len(ans.missing))
         if not ans.plans:
             return ans, obs, NO_PLAN
@@ -234,6 +258,7 @@ def run_episode(
         "members": [],
         "latency_ms": [],
         "agreement": [],
+        "answered": [],
         "missing": [],
         "query_errors": [],
         "plan_switches": 0,
@@ -305,9 +330,11 @@ def run_episodes(
     progress: bool = False,
     on_step: Callable[[int, int], None] | None = None,
     label: str = "",
+    first: int = 0,
 ) -> list[dict]:
-    """Run each (start, goal) episode (states, state ids or None to draw) in turn."""
-    it = enumerate(episodes)
+    """Run each (start, goal) episode (states, state ids or None to draw) in turn, numbered
+    from ``first`` (an episode's number picks its seeds)."""
+    it = enumerate(episodes, start=first)
     if progress:
         from tqdm import tqdm
 

@@ -9,13 +9,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from enslsr.aggregator.ensemble import plan_choice
 from enslsr.cli import main
 from enslsr.errors import Code, ConfigError, RemoteError
 from enslsr.experiments import execute as X
 from enslsr.experiments.questions import prepare
 from enslsr.plan import Plan, SelectedPlan
 from enslsr.tasks.env import TaskEnv
-from enslsr.worker.workspace import load_or_build
+from enslsr.worker.workspace import load_or_build, name_of
 
 TINY = {"tuples": 80, "holdout": 40, "size": 32, "epochs": 1, "width": 4}
 
@@ -183,6 +184,22 @@ def test_a_seeded_run_repeats_exactly(tiny, method):
         assert r["stop"] in X.STOPS and 0 <= r["steps"] <= 4
         assert all(a is None or 0.0 <= a <= 1.0 for a in r["agreement"])
         assert r["success"] == (r["final_distance"] == 0)
+
+
+@pytest.mark.parametrize("method", ["ensemble", "naive"])
+def test_the_in_process_planner_answers_as_plan_choice(tiny, method):
+    ds, _, slsrs = tiny
+    planner = X.InProcessPlanner(slsrs[::-1], method)  # any order: members go by id
+    for a, b in ((0, 1), (5, 30), (7, 7)):
+        got = planner(ds.holdout[a], ds.holdout[b])
+        want = plan_choice(
+            sorted(slsrs, key=name_of), ds.holdout[a], ds.holdout[b], method=method, max_plans=20
+        )
+        assert [(p.member, p.index, p.score) for p in got.plans] == [
+            (p.member, p.index, p.score) for p in want.plans
+        ]
+        assert got.agreement == want.agreement
+        assert planner(ds.holdout[a], ds.holdout[b]) is got  # memoised
 
 
 def test_the_execute_command_prints_the_records(tiny, capsys):

@@ -1,0 +1,72 @@
+"""q4 on a tiny scale: outputs and keys, the fixed goals, resumption from the cache."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from enslsr.errors import ConfigError
+from enslsr.experiments import q4
+from enslsr.tasks.env import TaskEnv
+
+TINY = {"tuples": 80, "holdout": 40, "size": 32, "epochs": 1, "width": 4}
+KW = dict(members_n=2, episodes=3, repetitions=1, max_steps=3, scarce=60, progress=False)
+
+
+@pytest.fixture(scope="module")
+def ran(tmp_path_factory):
+    root = tmp_path_factory.mktemp("q4")
+    runs, out = root / "runs", root / "results"
+    return runs, out, q4.run("stacking", runs=runs, out=out, scale=TINY, **KW)
+
+
+def test_outputs_and_keys(ran):
+    runs, out, res = ran
+    saved = json.loads((out / "q4-stacking.json").read_text())
+    assert saved == res
+    for key in ("ensemble_success", "single_best_success", "single_mean_success", "naive_success"):
+        assert 0.0 <= res[key] <= 100.0 and res[key] == res["default"][key]
+    assert res["default"]["tuples"] == 80 and res["scarce"]["tuples"] == 60
+    assert len(res["default"]["members"]) == 2 * len(q4.CMAXES)
+    assert all(m.endswith(f"-n{q4.MIN_NODE_SIZE}") for m in res["default"]["members"])
+    for size in ("default", "scarce"):
+        r = res[size]
+        assert len(r["fixed"]["ensemble"]) == 5 and all(0 <= h <= 1 for h in r["fixed"]["ensemble"])
+        assert r["single_best"] in r["random"]["single"]
+        assert [a["min_agreement"] for a in r["abstention"]] == list(q4.THRESHOLDS)
+        assert r["abstention"][0]["success"] == r["ensemble_success"]
+    md = (out / "q4-stacking.md").read_text()
+    assert "ENS-LSR (paper, folding) | 5/5 | 5/5 | 4/5 | 5/5 | 3/5 | 88 %" in md
+    assert "min agreement" in md
+    for png in ("q4-stacking.png", "q4-stacking-strip.png"):
+        assert (out / png).read_bytes()[:4] == b"\x89PNG"
+    assert (runs / "tuples-60" / "stacking" / "data" / "manifest.json").is_file()
+
+
+def test_rerun_reuses_every_cached_episode_set(ran):
+    runs, out, res = ran
+    cached = sorted((runs / "stacking" / "q4").glob("*.json"))
+    assert cached and (runs / "tuples-60" / "stacking" / "q4" / "ensemble-random.json").is_file()
+    mtimes = {p: p.stat().st_mtime_ns for p in cached}
+    again = q4.run("stacking", runs=runs, out=out, scale=TINY, **KW)
+    assert {k: v for k, v in again.items() if k != "eval_s"} == {
+        k: v for k, v in res.items() if k != "eval_s"
+    }
+    assert mtimes == {p: p.stat().st_mtime_ns for p in cached}
+
+
+@pytest.mark.parametrize("task", sorted(q4.FIXED))
+def test_fixed_goals_are_distinct_legal_and_of_growing_length(task):
+    start, goals = q4.FIXED[task]
+    env = TaskEnv(task, size=16)
+    dist = [env.reset(options={"start": start, "goal": g})[1]["distance"] for g in goals]
+    assert len(set(goals)) == 5 and all(d > 0 for d in dist) and dist == sorted(dist)
+    assert len(q4.fixed_episodes(task, 3)) == 15
+
+
+def test_bad_arguments_are_named():
+    with pytest.raises(ConfigError, match="task"):
+        q4.run("folding")
+    with pytest.raises(ConfigError, match="repetitions"):
+        q4.run("stacking", repetitions=0)
