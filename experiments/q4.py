@@ -100,7 +100,7 @@ def _cached(path: Path, key: dict, run) -> list[dict]:
     return records
 
 
-def _digest(obj) -> str:
+def episodes_digest(obj) -> str:
     return hashlib.sha256(json.dumps(obj, sort_keys=True).encode()).hexdigest()[:16]
 
 
@@ -135,7 +135,12 @@ def run_size(task, ds, slsrs, cache: Path, *, seed, episodes, repetitions, cfg, 
 
     def run(planner, label, which, loop):
         eps, first = sets[which]
-        key = {**base, "planner": planner.name, "loop": asdict(loop), "episodes": _digest(eps)}
+        key = {
+            **base,
+            "planner": planner.name,
+            "loop": asdict(loop),
+            "episodes": episodes_digest(eps),
+        }
         key |= {"members": planner.names, "max_plans": planner.max_plans}
         return _cached(
             cache / f"{label}-{which}.json",

@@ -16,7 +16,7 @@ from pathlib import Path
 from enslsr.deploy.deployment import Deployment
 from enslsr.errors import ConfigError
 from enslsr.experiments import execute as X
-from enslsr.experiments.q4 import EPISODES, MIN_NODE_SIZE, members
+from enslsr.experiments.q4 import EPISODES, MIN_NODE_SIZE, episodes_digest, members
 
 # Faults injected while the fault run's episodes run, at these fractions of the episodes
 # (at the first step after the first query of the episode, so mid-episode): a worker
@@ -55,6 +55,66 @@ class FaultPlan:
             self.events.append(event)
 
 
+def fault_run(
+    paths,
+    extra: Path,
+    env,
+    episodes: list,
+    *,
+    seed: int,
+    cfg: X.LoopConfig,
+    state: Path,
+    members_per_worker: int = 5,
+    deadline: float = 5.0,
+    progress: bool = False,
+) -> dict:
+    """Deploy ``paths`` on loopback, run ``episodes`` through the client clean and then with
+    the faults (``extra``: the S-LSR added mid-run), bring everything down; summaries,
+    fault events and both runs' records."""
+    n = len(episodes)
+    res: dict = {"members": len(paths), "members_per_worker": members_per_worker}
+    res["deadline_s"] = deadline
+    t0 = time.perf_counter()
+    dep = Deployment.up(paths, state, port=0, members_per_worker=members_per_worker)
+    try:
+        res["workers"] = len(dep.workers)
+        with dep.client() as client:
+            planner = X.RemotePlanner(client, "ensemble", deadline=deadline)
+            run = lambda hook, label: X.run_episodes(  # noqa: E731
+                env,
+                planner,
+                episodes,
+                seed=seed,
+                cfg=cfg,
+                progress=progress,
+                label=label,
+                on_step=hook,
+            )
+            clean = run(None, "zenoh clean")
+            faults = FaultPlan(dep, n, extra, time.perf_counter())
+            faulty = run(faults, "zenoh faults")
+            for fault, _ in list(faults.pending):  # an episode set too short to reach them
+                faults.events.append({"fault": fault, "fired": False})
+            st = dep.roster()
+            res["live_after"] = sorted(i.member for i in st.members) if st else []
+    finally:
+        dep.down()
+    res["run_s"] = round(time.perf_counter() - t0, 1)
+    res["fault_events"] = faults.events
+    for name, recs in (("clean", clean), ("faults", faulty)):
+        s = X.summarize(recs)
+        s["queries_with_missing"] = int(sum(sum(m > 0 for m in r["missing"]) for r in recs))
+        s["query_errors"] = int(sum(len(r["query_errors"]) for r in recs))
+        s["ended"] = len(recs) == n and all(r["stop"] in X.STOPS for r in recs)
+        answered = [k for r in recs for k in r["answered"]]
+        s["answered"] = {"min": min(answered, default=0), "max": max(answered, default=0)}
+        s["answered"]["last"] = answered[-1] if answered else 0
+        res[name] = s
+    res["success_gap"] = round(res["faults"]["success"] - res["clean"]["success"], 2)
+    res["records"] = {"clean": clean, "faults": faulty}
+    return res
+
+
 def run(
     task: str,
     *,
@@ -80,61 +140,49 @@ def run(
     extra = slsr_path(models, 0, EXTRA_CMAX, MIN_NODE_SIZE)
     env = X.make_env(task, ds.manifest["size"], render=ds.task.render_params)
     eps = X.random_episodes(ds.task, episodes, seed)
-    state = Path(models).parent / "q4" / "deploy"
-    res: dict = {
-        "task": task,
-        "experiment": "q4-zenoh",
-        "seed": seed,
-        "episodes": episodes,
-        "max_steps": max_steps,
-        "members": len(paths),
-        "members_per_worker": members_per_worker,
-        "deadline_s": deadline,
-    }
-    t0 = time.perf_counter()
-    dep = Deployment.up(paths, state, port=0, members_per_worker=members_per_worker)
-    try:
-        res["workers"] = len(dep.workers)
-        with dep.client() as client:
-            planner = X.RemotePlanner(client, "ensemble", deadline=deadline)
-            run = lambda hook, label: X.run_episodes(  # noqa: E731
-                env, planner, eps, seed=seed, cfg=cfg, progress=progress, label=label, on_step=hook
-            )
-            clean = run(None, "zenoh clean")
-            faults = FaultPlan(dep, episodes, extra, time.perf_counter())
-            faulty = run(faults, "zenoh faults")
-            for fault, _ in list(faults.pending):  # an episode set too short to reach them
-                faults.events.append({"fault": fault, "fired": False})
-            st = dep.roster()
-            res["live_after"] = sorted(i.member for i in st.members) if st else []
-    finally:
-        dep.down()
-    res["run_s"] = round(time.perf_counter() - t0, 1)
-    res["fault_events"] = faults.events
-    for name, recs in (("clean", clean), ("faults", faulty)):
-        s = X.summarize(recs)
-        s["queries_with_missing"] = int(sum(sum(m > 0 for m in r["missing"]) for r in recs))
-        s["query_errors"] = int(sum(len(r["query_errors"]) for r in recs))
-        s["ended"] = len(recs) == episodes and all(r["stop"] in X.STOPS for r in recs)
-        answered = [n for r in recs for n in r["answered"]]
-        s["answered"] = {"min": min(answered, default=0), "max": max(answered, default=0)}
-        s["answered"]["last"] = answered[-1] if answered else 0
-        res[name] = s
-    res["success_gap"] = round(res["faults"]["success"] - res["clean"]["success"], 2)
-    ens_cache = Path(models).parent / "q4" / "ensemble-random.json"
-    if ens_cache.is_file():  # the in-process ensemble on the same episodes, if q4 ran
-        local = json.loads(ens_cache.read_text())["records"]
+    cache = Path(models).parent / "q4"
+    res: dict = {"task": task, "experiment": "q4-zenoh", "seed": seed, "episodes": episodes}
+    res["max_steps"] = max_steps
+    res |= fault_run(
+        paths,
+        extra,
+        env,
+        eps,
+        seed=seed,
+        cfg=cfg,
+        state=cache / "deploy",
+        members_per_worker=members_per_worker,
+        deadline=deadline,
+        progress=progress,
+    )
+    records = res.pop("records")
+    local = _in_process(cache / "ensemble-random.json", cfg, eps)
+    if local is not None:  # the in-process ensemble on the same episodes, when q4 ran them
         same = lambda r: {k: v for k, v in r.items() if k not in ("latency_ms", "missing")}  # noqa: E731
-        res["clean_equals_in_process"] = [same(r) for r in clean] == [same(r) for r in local]
+        res["clean_equals_in_process"] = [same(r) for r in records["clean"]] == [
+            same(r) for r in local
+        ]
         res["in_process_success"] = X.summarize(local)["success"]
     outdir = Path(out)
     outdir.mkdir(parents=True, exist_ok=True)
     stem = outdir / f"q4-{task}-zenoh"
-    stem.with_suffix(".json").write_text(
-        json.dumps({**res, "records": {"clean": clean, "faults": faulty}}, indent=1) + "\n"
-    )
+    stem.with_suffix(".json").write_text(json.dumps({**res, "records": records}, indent=1) + "\n")
     stem.with_suffix(".md").write_text(zenoh_table(res) + "\n")
     return res
+
+
+def _in_process(path: Path, cfg: X.LoopConfig, episodes: list) -> list[dict] | None:
+    """q4's cached in-process ENS-LSR records of the same episodes and loop, if any."""
+    from dataclasses import asdict
+
+    try:
+        saved = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+    key = saved.get("key", {})
+    if key.get("loop") != asdict(cfg) or key.get("episodes") != episodes_digest(episodes):
+        return None
+    return saved["records"]
 
 
 def zenoh_table(res: dict) -> str:
