@@ -3,6 +3,9 @@ and over Zenoh the loop takes exactly the steps the in-process ensemble takes.""
 
 from __future__ import annotations
 
+import importlib.util
+from pathlib import Path
+
 import pytest
 
 from enslsr.deploy.deployment import Deployment
@@ -44,3 +47,13 @@ def test_episodes_over_zenoh_equal_the_in_process_ones(deployed, method):
     for r in got:
         assert r["stop"] in X.STOPS and r["query_errors"] == [] and set(r["missing"]) <= {0}
         assert len(r["latency_ms"]) == r["queries"] >= 1
+
+
+def test_the_robot_example_runs_an_episode(deployed):
+    spec = importlib.util.spec_from_file_location(
+        "robot_loop", Path(__file__).parents[2] / "examples" / "robot_loop.py"
+    )
+    example = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(example)
+    _, _, dep = deployed
+    assert example.main(dep.endpoint, "enslsr/BoxStacking-v0", size=32, seed=1) in (True, False)

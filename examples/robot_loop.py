@@ -1,0 +1,52 @@
+"""The closed loop a robot program runs with ENS-LSR over Zenoh: observe, ask, act, repeat.
+
+The environment stands in for the robot (its camera gives ``obs``, its arm executes a
+pick-and-place); the ensemble runs elsewhere (``enslsr deploy up ...``) and answers on the
+router at ``--connect``. The loop is the paper's: draw one of the selected plans at random,
+execute its first action, observe again; stop when the plan has no action left (the scene
+matches the goal) or when no plan comes back. ``enslsr execute`` runs the same loop with
+records, retries and a minimum agreement (``enslsr.experiments.execute``).
+
+    python examples/robot_loop.py --connect tcp/127.0.0.1:7447
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import gymnasium as gym
+import numpy as np
+
+import enslsr.tasks.env  # noqa: F401  (registers enslsr/BoxStacking-v0, enslsr/GrapeHarvesting-v0)
+from enslsr.client.api import Client
+
+
+def main(
+    connect: str, env_id: str = "enslsr/BoxStacking-v0", size: int = 64, seed: int = 0
+) -> bool:
+    """One episode; True when the true final state is the goal."""
+    env = gym.make(env_id, size=size)  # size: the members' image size
+    obs, info = env.reset(seed=seed)
+    goal, rng = info["goal_image"], np.random.default_rng(seed)
+    with Client(connect) as client:
+        for _ in range(20):  # a step limit, as every loop needs
+            reply = client.plan(obs, goal, images=False)
+            if not reply.plans:
+                break  # no path from here
+            plan = reply.plans[rng.integers(len(reply.plans))].plan
+            if len(plan.actions) == 0:
+                break  # the ensemble sees the goal
+            action = env.unwrapped.task.discretize(plan.actions[0])  # grid cells
+            obs, reward, terminated, truncated, info = env.step(np.array(action))
+    env.close()
+    return info["state"] == info["goal_state"]
+
+
+if __name__ == "__main__":
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--connect", default="tcp/127.0.0.1:7447", help="the ensemble's router")
+    p.add_argument("--env", default="enslsr/BoxStacking-v0")
+    p.add_argument("--size", type=int, default=64, help="the members' image size")
+    p.add_argument("--seed", type=int, default=0)
+    a = p.parse_args()
+    print("goal reached" if main(a.connect, a.env, a.size, a.seed) else "goal not reached")
