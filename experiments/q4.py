@@ -289,7 +289,8 @@ def run(
     episode strip results/q4-TASK-strip.png."""
     if task not in FIXED:
         raise ConfigError(f"unknown task {task!r}; choose one of {sorted(FIXED)}", "task")
-    for name, v, lo in (("members", members_n, 2), ("repetitions", repetitions, 1)):
+    checks = (("members", members_n, 2), ("repetitions", repetitions, 1), ("episodes", episodes, 1))
+    for name, v, lo in checks:
         if isinstance(v, bool) or not isinstance(v, int) or v < lo:
             raise ConfigError(f"{name} must be an integer >= {lo}, got {v!r}", name)
     cfg = X.LoopConfig(max_steps=max_steps)

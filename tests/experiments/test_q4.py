@@ -6,6 +6,7 @@ import json
 
 import pytest
 
+from enslsr.cli import main
 from enslsr.errors import ConfigError
 from enslsr.experiments import q4
 from enslsr.tasks.env import TaskEnv
@@ -70,3 +71,20 @@ def test_bad_arguments_are_named():
         q4.run("folding")
     with pytest.raises(ConfigError, match="repetitions"):
         q4.run("stacking", repetitions=0)
+
+
+@pytest.mark.parametrize(
+    "extra, flag",
+    [
+        (["--repetitions", "0"], "--repetitions"),
+        (["--episodes", "0"], "--episodes"),
+        (["--max-steps", "0"], "--max-steps"),
+        (["--members", "1"], "--members"),
+    ],
+)
+def test_the_command_names_bad_flags(extra, flag, capsys, tmp_path):
+    argv = ["experiment", "q4", "--task", "stacking", "--runs", str(tmp_path), "--quiet"]
+    assert main([*argv, "--out", str(tmp_path), *extra]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("enslsr experiment: error: ") and flag in err, err
+    assert not any(tmp_path.iterdir())  # refused before anything was rendered or trained
