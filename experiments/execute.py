@@ -9,6 +9,16 @@ required minimum (``no confident plan``), when the planner keeps failing (``no a
 or after ``max_steps`` actions (``max steps``). Success means the true final state equals
 the goal state, whatever the reason for stopping.
 
+An episode's record (JSON-ready): ``success``, ``stop``, ``steps`` (actions executed),
+``queries`` and ``replans`` (queries after the first, second looks included),
+``plan_switches`` (steps whose drawn plan was not the rest of the previous one), the
+executed ``actions`` with their ``legal`` flags and the ``members`` whose plans were drawn,
+``illegal`` / ``illegal_actions``, ``wrong`` (executed actions that were illegal or did not
+bring the true goal distance down), ``distances`` (true distance to the goal before each
+action and after the last), ``false_stop`` (stopped as reached away from the goal), and per
+query ``latency_ms``, ``agreement``, ``answered`` and ``missing`` (member counts) and the
+codes of failed queries (``query_errors``).
+
 Planners: :class:`InProcessPlanner` (one S-LSR, or the ensemble / the naive union of
 several, in this process) and :class:`RemotePlanner` (the ensemble over Zenoh through a
 :class:`~enslsr.client.api.Client` handed in). This module never imports Zenoh.
