@@ -224,7 +224,7 @@ def register(sub) -> None:
         "--scarce-tuples",
         type=int,
         default=SCARCE_TUPLES,
-        help="training tuples of the scarce-data run (its own runs folder)",
+        help="training tuples of the scarce-data run (its own runs folder; 0: skip it)",
     )
     q.add_argument(
         "--zenoh",

@@ -286,10 +286,15 @@ def run(
     scale: dict | None = None,
 ) -> dict:
     """q4 on one task (resuming cached steps); writes results/q4-TASK.{json,md,png} and the
-    episode strip results/q4-TASK-strip.png."""
+    episode strip results/q4-TASK-strip.png. ``scarce`` None (or 0) skips the run on
+    ``scarce`` training tuples."""
     if task not in FIXED:
         raise ConfigError(f"unknown task {task!r}; choose one of {sorted(FIXED)}", "task")
     checks = (("members", members_n, 2), ("repetitions", repetitions, 1), ("episodes", episodes, 1))
+    if scarce == 0:  # the command line's way of saying: no scarce-data run
+        scarce = None
+    if scarce is not None:
+        checks += (("scarce_tuples", scarce, 1),)
     for name, v, lo in checks:
         if isinstance(v, bool) or not isinstance(v, int) or v < lo:
             raise ConfigError(f"{name} must be an integer >= {lo}, got {v!r}", name)
