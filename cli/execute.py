@@ -5,26 +5,40 @@ from __future__ import annotations
 from enslsr.cli.common import add_output, add_transport, emit, endpoints, progress
 
 
-def _render_settings(args, slsr_paths) -> dict | None:
-    """The render settings of the members' dataset: ``--data``, else the dataset the
-    S-LSRs' models folder records, else the flags (None: the task's own)."""
+def _dataset(args, slsr_paths):
+    """The members' dataset (for its render settings and true states): ``--data``, else
+    the dataset the S-LSRs' models folder records; None when neither is known."""
     from enslsr.errors import ConfigError
     from enslsr.tasks import dataset as D
     from enslsr.worker.workspace import read_train_info
 
-    flags = {k: getattr(args, k) for k in ("lighting", "contrast") if getattr(args, k) is not None}
     data = args.data
     if data is None and slsr_paths:
         try:
             data = read_train_info(slsr_paths[0].parent)["data"]
         except ConfigError:
-            data = None
+            return None
     if data is None:
-        return flags
-    ds_task = D.load(data, verify=False).task
-    if ds_task.name != args.task:
-        raise ConfigError(f"{data} is a {ds_task.name} dataset, not {args.task}", "data")
-    return {**ds_task.render_params, **flags}
+        return None
+    ds = D.load(data, verify=False)
+    if ds.task.name != args.task:
+        raise ConfigError(f"{data} is a {ds.task.name} dataset, not {args.task}", "data")
+    return ds
+
+
+def _env_and_judge(args, ds, size):
+    """The environment (rendering like the dataset, flags overriding) and the true states
+    that judge executed plans (None without a dataset)."""
+    from enslsr.experiments import execute as X
+
+    render = dict(ds.task.render_params) if ds is not None else {}
+    render |= {
+        k: getattr(args, k) for k in ("lighting", "contrast") if getattr(args, k) is not None
+    }
+    judge = None
+    if ds is not None and (ds.path / "states.npz").is_file():
+        judge = ds.states()[0]
+    return X.make_env(args.task, size, render=render), judge
 
 
 def cmd_execute(args) -> int:
@@ -47,9 +61,9 @@ def cmd_execute(args) -> int:
         if tasks != [args.task]:
             raise ConfigError(f"the S-LSRs are for {', '.join(tasks)}, not {args.task}", "task")
         planner = X.InProcessPlanner(slsrs, args.method, max_plans=args.max_plans)
-        env = X.make_env(args.task, slsrs[0].cfg.image_size, render=_render_settings(args, paths))
+        env, judge = _env_and_judge(args, _dataset(args, paths), slsrs[0].cfg.image_size)
         records = X.run_episodes(
-            env, planner, episodes, seed=args.seed, cfg=cfg, progress=progress(args)
+            env, planner, episodes, seed=args.seed, cfg=cfg, progress=progress(args), judge=judge
         )
     else:
         from enslsr.client.api import Client
@@ -67,9 +81,15 @@ def cmd_execute(args) -> int:
             planner = X.RemotePlanner(
                 c, args.method, deadline=args.deadline, max_plans=args.max_plans
             )
-            env = X.make_env(args.task, sizes[0], render=_render_settings(args, []))
+            env, judge = _env_and_judge(args, _dataset(args, []), sizes[0])
             records = X.run_episodes(
-                env, planner, episodes, seed=args.seed, cfg=cfg, progress=progress(args)
+                env,
+                planner,
+                episodes,
+                seed=args.seed,
+                cfg=cfg,
+                progress=progress(args),
+                judge=judge,
             )
     summary = X.summarize(records)
     res = {
@@ -86,7 +106,9 @@ def cmd_execute(args) -> int:
     human = (
         f"{args.task} {planner.name}: {summary['success']:.1f}% of {summary['episodes']} "
         f"episodes reached the goal; mean {summary['mean_steps']} steps; stops "
-        f"{summary['stops']}; {summary['illegal_actions']} illegal actions; query p50 "
+        f"{summary['stops']}; {summary['illegal_actions']} illegal actions"
+        + ("" if summary["wrong_plans"] is None else f", {summary['wrong_plans']} wrong plans")
+        + "; query p50 "
         f"{lat['p50']} ms"
     )
     emit(args, res, human)
@@ -120,7 +142,11 @@ def register(sub) -> None:
         "--max-plans", type=int, default=DEFAULT_MAX_PLANS, help="candidate plans per member"
     )
     x.add_argument("--deadline", type=float, default=2.0, help="seconds per query (over Zenoh)")
-    x.add_argument("--data", default=None, help="the members' dataset (its render settings)")
+    x.add_argument(
+        "--data",
+        default=None,
+        help="the members' dataset: its render settings, and its true states judge the plans",
+    )
     x.add_argument("--lighting", type=float, default=None, help="render lighting range")
     x.add_argument("--contrast", type=float, default=None, help="render colour contrast")
     x.add_argument("--threads", type=int, default=2)

@@ -13,8 +13,11 @@ An episode's record (JSON-ready): ``success``, ``stop``, ``steps`` (actions exec
 ``queries`` and ``replans`` (queries after the first, second looks included),
 ``plan_switches`` (steps whose drawn plan was not the rest of the previous one), the
 executed ``actions`` with their ``legal`` flags and the ``members`` whose plans were drawn,
-``illegal`` / ``illegal_actions``, ``wrong`` (executed actions that were illegal or did not
-bring the true goal distance down), ``distances`` (true distance to the goal before each
+``illegal`` / ``illegal_actions``, ``detours`` (legal actions that did not bring the true
+goal distance down), ``dead_ends`` (legal actions after which the goal is unreachable),
+``plan_failures`` / ``wrong_plans`` (with the members' true observation states: why each
+executed plan was wrong by the open-loop evaluation's criterion, None when correct; the
+count of wrong ones), ``distances`` (true distance to the goal before each
 action and after the last), ``false_stop`` (stopped as reached away from the goal), and per
 query ``latency_ms``, ``agreement``, ``answered`` and ``missing`` (member counts) and the
 codes of failed queries (``query_errors``).
@@ -248,10 +251,13 @@ def run_episode(
     cfg: LoopConfig | None = None,
     trace: Trace | None = None,
     on_step: Callable[[int, int], None] | None = None,
+    judge: np.ndarray | None = None,
 ) -> dict:
     """One closed-loop episode on ``env`` (a :class:`~enslsr.tasks.env.TaskEnv`); the
     record is JSON-ready. ``on_step(episode, step)`` runs before every step's query (fault
-    injection); ``trace`` collects the images when given."""
+    injection); ``trace`` collects the images when given; ``judge``, the true state of
+    every training observation of the members' dataset, has every executed plan judged
+    by the paper's criterion (:func:`plan_verdict`)."""
     cfg = cfg or LoopConfig()
     env_seed, pick_seed = episode_seeds(seed, episode)
     pick = make_rng(pick_seed)
@@ -272,6 +278,7 @@ def run_episode(
         "missing": [],
         "query_errors": [],
         "plan_switches": 0,
+        "plan_failures": [] if judge is not None else None,
     }
     if trace is not None:
         trace.goal = goal_img
@@ -292,6 +299,9 @@ def run_episode(
         if rest is not None and actions != rest:
             rec["plan_switches"] += 1
         rest = actions[1:]
+        if judge is not None:
+            here, there = env.task.state_id(env.state), env.task.state_id(env.goal)
+            rec["plan_failures"].append(plan_verdict(env.task, chosen.plan, judge, here, there))
         if trace is not None:
             trace.observations.append(obs)
             trace.plans.append(chosen)
@@ -306,14 +316,23 @@ def run_episode(
     return _finish(rec, env, stop)
 
 
+def plan_verdict(task, plan, obs_states: np.ndarray, state: int, goal: int) -> str | None:
+    """Why a drawn plan is wrong from the true ``state`` to the true ``goal`` (None when it
+    is correct), by the open-loop evaluation's criterion: node states are the majority true
+    states of the nodes' compositions (the plan's own, so remote plans are judged alike)."""
+    from enslsr.experiments.evaluate import node_states, plan_failure
+
+    nodes = np.asarray(plan.nodes, dtype=np.int64)
+    by_node = np.zeros(int(nodes.max()) + 1, dtype=np.int64)
+    by_node[nodes] = node_states(plan.compositions, obs_states)
+    return plan_failure(task, plan, by_node, state, goal)
+
+
 def _finish(rec: dict, env, stop: str) -> dict:
     d = rec["distances"]
-    # an executed action is wrong when it was illegal or did not bring the goal closer
-    wrong = sum(
-        (not legal) or after < 0 or after >= before
-        for legal, before, after in zip(rec["legal"], d[:-1], d[1:], strict=True)
-    )
+    steps = list(zip(rec["legal"], d[:-1], d[1:], strict=True))
     success = bool(env.state == env.goal)
+    failures = rec["plan_failures"]
     rec |= {
         "success": success,
         "stop": stop,
@@ -322,7 +341,11 @@ def _finish(rec: dict, env, stop: str) -> dict:
         "replans": max(len(rec["latency_ms"]) - 1, 0),
         "illegal": int(sum(not x for x in rec["legal"])),
         "illegal_actions": [a for a, ok in zip(rec["actions"], rec["legal"]) if not ok],
-        "wrong": int(wrong),
+        # legal actions that did not bring the goal closer (a longer way round, or worse)
+        "detours": int(sum(ok and (after < 0 or after >= before) for ok, before, after in steps)),
+        # legal actions after which the goal cannot be reached any more (directed tasks)
+        "dead_ends": int(sum(ok and after < 0 <= before for ok, before, after in steps)),
+        "wrong_plans": None if failures is None else int(sum(f is not None for f in failures)),
         "false_stop": stop == REACHED and not success,
         "final_distance": d[-1],
         "shortest": d[0],
@@ -341,16 +364,28 @@ def run_episodes(
     on_step: Callable[[int, int], None] | None = None,
     label: str = "",
     first: int = 0,
+    judge: np.ndarray | None = None,
 ) -> list[dict]:
     """Run each (start, goal) episode (states, state ids or None to draw) in turn, numbered
-    from ``first`` (an episode's number picks its seeds)."""
+    from ``first`` (an episode's number picks its seeds); ``judge`` as for
+    :func:`run_episode`."""
     it = enumerate(episodes, start=first)
     if progress:
         from tqdm import tqdm
 
         it = tqdm(it, total=len(episodes), desc=label or planner.name, leave=False)
     return [
-        run_episode(env, planner, seed=seed, episode=e, start=s, goal=g, cfg=cfg, on_step=on_step)
+        run_episode(
+            env,
+            planner,
+            seed=seed,
+            episode=e,
+            start=s,
+            goal=g,
+            cfg=cfg,
+            on_step=on_step,
+            judge=judge,
+        )
         for e, (s, g) in it
     ]
 
@@ -390,12 +425,17 @@ def summarize(records: Sequence[dict]) -> dict:
         return {"episodes": 0}
     lat = np.array([x for r in records for x in r["latency_ms"]], dtype=np.float64)
     pct = lambda k: round(100.0 * sum(bool(r[k]) for r in records) / n, 2)  # noqa: E731
+    judged = all(r["wrong_plans"] is not None for r in records)
     return {
         "episodes": n,
         "success": pct("success"),
-        "wrong_episodes": round(100.0 * sum(r["wrong"] > 0 for r in records) / n, 2),
-        "wrong_actions": int(sum(r["wrong"] for r in records)),
+        "wrong_plan_episodes": round(100.0 * sum(r["wrong_plans"] > 0 for r in records) / n, 2)
+        if judged
+        else None,
+        "wrong_plans": int(sum(r["wrong_plans"] for r in records)) if judged else None,
         "illegal_actions": int(sum(r["illegal"] for r in records)),
+        "detours": int(sum(r["detours"] for r in records)),
+        "dead_ends": int(sum(r["dead_ends"] for r in records)),
         "false_stops": int(sum(r["false_stop"] for r in records)),
         "mean_steps": round(float(np.mean([r["steps"] for r in records])), 2),
         "mean_extra_steps": round(

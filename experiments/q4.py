@@ -33,6 +33,7 @@ EPISODES = 200
 REPETITIONS = 5
 THRESHOLDS = (0.0, 0.5, 0.6, 0.7, 0.8, 0.9, 0.95)
 FIXED_FIRST = 100_000  # episode numbers of the fixed-goal runs (their own seeds)
+RECORD_VERSION = 2  # of the cached episode records; older caches are recomputed
 PAPER_TABLE_II = {"ENS-LSR (paper, folding)": [5, 5, 4, 5, 3], "ACE-LSR (paper)": [4, 5, 3, 4, 4]}
 
 # One start and five goals of growing length per task, like the folds from a spread
@@ -126,7 +127,9 @@ def run_size(task, ds, slsrs, cache: Path, *, seed, episodes, repetitions, cfg, 
         "random": (X.random_episodes(ds.task, episodes, seed), 0),
         "fixed": (fixed_episodes(task, repetitions), FIXED_FIRST),
     }
+    judge = ds.states()[0]  # every executed plan judged against the true states
     base = {
+        "record": RECORD_VERSION,
         "fingerprint": ds.fingerprint,
         "seed": seed,
         "render": ds.task.render_params,
@@ -146,7 +149,15 @@ def run_size(task, ds, slsrs, cache: Path, *, seed, episodes, repetitions, cfg, 
             cache / f"{label}-{which}.json",
             key,
             lambda: X.run_episodes(
-                env, planner, eps, seed=seed, cfg=loop, progress=progress, label=label, first=first
+                env,
+                planner,
+                eps,
+                seed=seed,
+                cfg=loop,
+                progress=progress,
+                label=label,
+                first=first,
+                judge=judge,
             ),
         )
 
@@ -192,8 +203,9 @@ def run_size(task, ds, slsrs, cache: Path, *, seed, episodes, repetitions, cfg, 
             {
                 "min_agreement": a,
                 "success": s["success"],
-                "wrong_episodes": s["wrong_episodes"],
-                "wrong_actions": s["wrong_actions"],
+                "wrong_plan_episodes": s["wrong_plan_episodes"],
+                "wrong_plans": s["wrong_plans"],
+                "illegal_actions": s["illegal_actions"],
                 "false_stops": s["false_stops"],
                 "not_confident": round(
                     100.0 * s["stops"].get(X.NOT_CONFIDENT, 0) / s["episodes"], 2
@@ -404,20 +416,21 @@ def table(res: dict) -> str:
             "",
             f"Abstention, ENS-LSR on the random episodes, {name}",
             "",
-            "| min agreement | % success | % episodes with a wrong action | wrong actions "
-            "| false stops | % stopped: no confident plan |",
-            "|---|---|---|---|---|---|",
+            "| min agreement | % success | % episodes executing a wrong plan | wrong plans "
+            "executed | illegal actions | false stops | % stopped: no confident plan |",
+            "|---|---|---|---|---|---|---|",
         ]
         for a in r["abstention"]:
             lines.append(
-                f"| {a['min_agreement']:g} | {a['success']:.1f} | {a['wrong_episodes']:.1f} "
-                f"| {a['wrong_actions']} | {a['false_stops']} | {a['not_confident']:.1f} |"
+                f"| {a['min_agreement']:g} | {a['success']:.1f} | {a['wrong_plan_episodes']:.1f} "
+                f"| {a['wrong_plans']} | {a['illegal_actions']} | {a['false_stops']} "
+                f"| {a['not_confident']:.1f} |"
             )
     return "\n".join(lines)
 
 
 def plot(res: dict, path: Path) -> None:
-    """Success by method and data size; success and wrong executions against the minimum
+    """Success by method and data size; success and wrong plans executed against the minimum
     agreement."""
     import matplotlib
 
@@ -449,10 +462,10 @@ def plot(res: dict, path: Path) -> None:
         )
         bx.plot(
             a,
-            [row["wrong_episodes"] for row in r["abstention"]],
+            [row["wrong_plan_episodes"] for row in r["abstention"]],
             "s" + style,
             color="tab:red",
-            label=f"episodes with a wrong action, {name}",
+            label=f"episodes executing a wrong plan, {name}",
         )
     bx.set_xlabel("minimum agreement")
     bx.set_ylabel("%")

@@ -16,7 +16,13 @@ from pathlib import Path
 from enslsr.deploy.deployment import Deployment
 from enslsr.errors import ConfigError
 from enslsr.experiments import execute as X
-from enslsr.experiments.q4 import EPISODES, MIN_NODE_SIZE, episodes_digest, members
+from enslsr.experiments.q4 import (
+    EPISODES,
+    MIN_NODE_SIZE,
+    RECORD_VERSION,
+    episodes_digest,
+    members,
+)
 
 # Faults injected while the fault run's episodes run, at these fractions of the episodes
 # (at the first step after the first query of the episode, so mid-episode): a worker
@@ -67,10 +73,12 @@ def fault_run(
     members_per_worker: int = 5,
     deadline: float = 5.0,
     progress: bool = False,
+    judge=None,
 ) -> dict:
     """Deploy ``paths`` on loopback, run ``episodes`` through the client clean and then with
     the faults (``extra``: the S-LSR added mid-run), bring everything down; summaries,
-    fault events and both runs' records."""
+    fault events and both runs' records (plans judged with ``judge`` as in
+    :func:`experiments.execute.run_episode`)."""
     n = len(episodes)
     res: dict = {"members": len(paths), "members_per_worker": members_per_worker}
     res["deadline_s"] = deadline
@@ -89,6 +97,7 @@ def fault_run(
                 progress=progress,
                 label=label,
                 on_step=hook,
+                judge=judge,
             )
             clean = run(None, "zenoh clean")
             faults = FaultPlan(dep, n, extra, time.perf_counter())
@@ -148,6 +157,7 @@ def run(
         extra,
         env,
         eps,
+        judge=ds.states()[0],
         seed=seed,
         cfg=cfg,
         state=cache / "deploy",
@@ -180,7 +190,9 @@ def _in_process(path: Path, cfg: X.LoopConfig, episodes: list) -> list[dict] | N
     except (OSError, json.JSONDecodeError):
         return None
     key = saved.get("key", {})
-    if key.get("loop") != asdict(cfg) or key.get("episodes") != episodes_digest(episodes):
+    if key.get("record") != RECORD_VERSION or key.get("loop") != asdict(cfg):
+        return None
+    if key.get("episodes") != episodes_digest(episodes):
         return None
     return saved["records"]
 
@@ -190,15 +202,16 @@ def zenoh_table(res: dict) -> str:
         f"{res['episodes']} random episodes over Zenoh, {res['members']} members in "
         f"{res.get('workers', '?')} workers, deadline {res['deadline_s']} s",
         "",
-        "| run | % success | query p50 ms | p90 ms | max ms | queries with a member missing "
-        "| query errors | every episode ended |",
-        "|---|---|---|---|---|---|---|---|",
+        "| run | % success | wrong plans executed | query p50 ms | p90 ms | max ms "
+        "| queries with a member missing | query errors | every episode ended |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for name in ("clean", "faults"):
         s = res[name]
         lat = s["latency_ms"]
         lines.append(
-            f"| {name} | {s['success']:.1f} | {lat['p50']} | {lat['p90']} | {lat['max']} "
+            f"| {name} | {s['success']:.1f} | {s['wrong_plans']} | {lat['p50']} | {lat['p90']} "
+            f"| {lat['max']} "
             f"| {s['queries_with_missing']} | {s['query_errors']} | {s['ended']} |"
         )
     lines += [

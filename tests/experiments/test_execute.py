@@ -21,13 +21,15 @@ from enslsr.worker.workspace import load_or_build, name_of
 TINY = {"tuples": 80, "holdout": 40, "size": 32, "epochs": 1, "width": 4}
 
 
-def plan_of(actions) -> Plan:
+def plan_of(actions, states) -> Plan:
+    """A plan whose node i holds the one observation ``states[i]`` (observation ids are
+    state ids, so ``JUDGE`` gives every node its true state)."""
     k = len(actions)
     return Plan(
         tuple(range(k + 1)),
         np.zeros((k + 1, 2), np.float32),
         np.asarray(actions, np.float32).reshape(k, 4),
-        tuple(np.array([i]) for i in range(k + 1)),
+        tuple(np.array([s]) for s in states),
     )
 
 
@@ -43,6 +45,7 @@ class Scripted:
     def __call__(self, observation, goal) -> X.Answer:
         self.calls += 1
         env, t = self.env, self.env.task
+        here = t.state_id(env.state)
         if self.mode == "fail":
             raise RemoteError(Code.DEADLINE, "scripted failure")
         if self.mode == "none":
@@ -51,20 +54,19 @@ class Scripted:
             bad = next(
                 a for a in np.ndindex(*env.action_space.nvec) if t.apply(env.state, a) is None
             )
-            return X.Answer([SelectedPlan("x", 0, 1.0, plan_of([bad]))], 1.0)
-        d = env.distance()
-        steps = []
-        if d > 0:
-            steps = [
-                next(
-                    a for a in t.actions(env.state) if env.distance(t.apply(env.state, a)) == d - 1
-                )
-            ]
-            steps += [steps[0]] * (d - 1)  # the rest does not matter to the loop
-        ans = X.Answer(
-            [SelectedPlan("x", 0, 1.0, plan_of(steps))], 0.1 if self.mode == "low" else 1.0
-        )
-        return ans
+            return X.Answer([SelectedPlan("x", 0, 1.0, plan_of([bad], [here, here]))], 1.0)
+        state, actions, states = env.state, [], [here]
+        while env.distance(state) > 0:  # a true shortest path
+            d = env.distance(state)
+            a = next(a for a in t.actions(state) if env.distance(t.apply(state, a)) == d - 1)
+            state = t.apply(state, a)
+            actions.append(a)
+            states.append(t.state_id(state))
+        plan = plan_of(actions, states)
+        return X.Answer([SelectedPlan("x", 0, 1.0, plan)], 0.1 if self.mode == "low" else 1.0)
+
+
+JUDGE = np.arange(TaskEnv("stacking").task.n_states)
 
 
 @pytest.fixture
@@ -76,21 +78,25 @@ EPISODES = [(0, 100), (5, 200), (17, 17)]
 
 
 def test_an_oracle_reaches_every_goal_in_the_fewest_steps(env):
-    recs = X.run_episodes(env, Scripted(env), EPISODES, seed=0)
+    recs = X.run_episodes(env, Scripted(env), EPISODES, seed=0, judge=JUDGE)
     for r in recs:
         assert r["success"] and r["stop"] == X.REACHED and r["steps"] == r["shortest"]
         assert r["queries"] == r["steps"] + 1 and r["replans"] == r["steps"]
-        assert r["illegal"] == r["wrong"] == 0 and not r["false_stop"]
+        assert r["illegal"] == r["detours"] == r["wrong_plans"] == 0 and not r["false_stop"]
+        assert r["plan_failures"] == [None] * r["steps"] and r["plan_switches"] == 0
         assert r["final_distance"] == 0 and len(r["latency_ms"]) == r["queries"]
     assert recs[2]["steps"] == 0  # start equal to goal: the first plan has no action
     s = X.summarize(recs)
     assert s["success"] == 100.0 and s["stops"] == {X.REACHED: 3} and s["mean_extra_steps"] == 0
+    assert s["wrong_plan_episodes"] == 0.0
+    assert X.summarize(X.run_episodes(env, Scripted(env), EPISODES, seed=0))["wrong_plans"] is None
 
 
 def test_illegal_actions_leave_the_scene_and_count_until_the_step_limit(env):
     cfg = X.LoopConfig(max_steps=4)
-    [r] = X.run_episodes(env, Scripted(env, "illegal"), EPISODES[:1], seed=0, cfg=cfg)
-    assert r["stop"] == X.MAX_STEPS and r["steps"] == 4 and r["illegal"] == 4 == r["wrong"]
+    [r] = X.run_episodes(env, Scripted(env, "illegal"), EPISODES[:1], seed=0, cfg=cfg, judge=JUDGE)
+    assert r["stop"] == X.MAX_STEPS and r["steps"] == 4 and r["illegal"] == 4 == r["wrong_plans"]
+    assert r["detours"] == 0 and set(r["plan_failures"]) == {"wrong goal node"}
     assert r["distances"] == [r["shortest"]] * 5 and len(r["illegal_actions"]) == 4
     assert not r["success"]
 
