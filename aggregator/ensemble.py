@@ -81,10 +81,10 @@ def plan_ensemble(
     method: str = DEFAULT_METHOD,
     measure: str = "s",
     max_plans: int = 100,
-    images: bool = False,
+    images: bool | str = False,
 ) -> list[SelectedPlan]:
     """Plan with every S-LSR in turn (sequentially, in this process) and select; only the
-    selected plans are rendered when ``images``."""
+    selected plans get their images (``images``: see :meth:`SLSR.render`)."""
     return plan_choice(
         slsrs, start, goal, method=method, measure=measure, max_plans=max_plans, images=images
     ).plans
@@ -98,7 +98,7 @@ def plan_choice(
     method: str = DEFAULT_METHOD,
     measure: str = "s",
     max_plans: int = 100,
-    images: bool = False,
+    images: bool | str = False,
 ) -> Choice:
     """:func:`plan_ensemble` with the agreement of the selected set (:func:`choose`)."""
     from enslsr.worker.workspace import name_of
@@ -111,12 +111,7 @@ def plan_choice(
     if not images:
         return choice
     chosen = [
-        SelectedPlan(
-            c.member,
-            c.index,
-            c.score,
-            c.plan.with_images(by_name[c.member].decode(c.plan.latents)),
-        )
+        SelectedPlan(c.member, c.index, c.score, by_name[c.member].render([c.plan], images)[0])
         for c in choice.plans
     ]
     return Choice(chosen, choice.agreement)

@@ -2,25 +2,22 @@
 
 from __future__ import annotations
 
-from enslsr.cli.common import add_output, add_transport, emit, endpoints, progress, read_png
+from enslsr.cli.common import (
+    add_output,
+    add_render,
+    add_transport,
+    emit,
+    endpoints,
+    progress,
+    read_png,
+    render_kwargs,
+)
 from enslsr.defaults import DEFAULT_METHOD, METHODS
-
-
-def _plan_rows(selected) -> list:
-    return [
-        (
-            p.plan.images,
-            p.plan.actions,
-            f"{p.member} plan {p.index + 1}: {len(p.plan.actions)} actions"
-            + ("" if p.score is None else f", score {p.score:.2f}"),
-        )
-        for p in selected
-        if p.plan.images is not None
-    ]
+from enslsr.plan import IMAGE_KINDS
 
 
 def cmd_plan(args) -> int:
-    from enslsr.client.strip import render_plans
+    from enslsr.client.strip import plan_rows, render_plans
     from enslsr.tasks import get_task
 
     start, goal = read_png(args.start), read_png(args.goal)
@@ -31,7 +28,7 @@ def cmd_plan(args) -> int:
 
         slsrs = [SLSR.load(p) for p in slsr_files(args.slsr)]
         selected = plan_ensemble(
-            slsrs, start, goal, method=args.method, max_plans=args.max_plans, images=True
+            slsrs, start, goal, method=args.method, max_plans=args.max_plans, images=args.images
         )
         task = get_task(slsrs[0].manifest["task"])
         extra: dict = {"answered": sorted({p.member for p in selected})}
@@ -40,14 +37,19 @@ def cmd_plan(args) -> int:
 
         with Client(endpoints(args), ensemble=args.ensemble, config_file=args.config) as c:
             reply = c.plan(
-                start, goal, deadline=args.deadline, max_plans=args.max_plans, method=args.method
+                start,
+                goal,
+                deadline=args.deadline,
+                max_plans=args.max_plans,
+                method=args.method,
+                images=args.images,
             )
             tasks = {i.task for i in c.status().members}
         selected = reply.plans
         task = get_task(tasks.pop() if len(tasks) == 1 else "stacking")
         extra = {"answered": reply.answered, "missing": reply.missing}
         extra |= {"excluded": reply.excluded, "timings_ms": reply.timings_ms}
-    render_plans(task, start, goal, _plan_rows(selected), args.out)
+    render_plans(task, start, goal, plan_rows(selected), args.out)
     res = {
         "out": str(args.out),
         "plans": len(selected),
@@ -79,6 +81,10 @@ def cmd_evaluate(args) -> int:
         raise ConfigError("a similarity measure applies to the ensemble method only", "similarity")
     torch.set_num_threads(args.threads)
     ds = D.load(args.data)
+    if args.holdout_seed is not None:
+        from enslsr.tasks.holdout import render_holdout, with_holdout
+
+        ds = with_holdout(ds, render_holdout(ds, args.holdout_seed))
     _, hold_states = ds.states()
     pairs = sample_pairs(ds.task, hold_states, args.pairs, seed=args.seed)
     slsrs = [SLSR.load(p, dataset_fingerprint=ds.fingerprint) for p in slsr_files(args.slsr)]
@@ -141,7 +147,11 @@ def cmd_experiment(args) -> int:
         seed=args.seed,
         pairs=args.pairs,
         progress=progress(args),
-        scale={"lighting": args.lighting, "contrast": args.contrast, "steps": args.steps},
+        scale={
+            **render_kwargs(args),
+            "steps": args.steps,
+            "holdout_seed": args.holdout_seed,
+        },
     )
     emit(args, res, table(res))
     return 0
@@ -166,6 +176,12 @@ def register(sub) -> None:
     pl.add_argument("--method", choices=METHODS, default=DEFAULT_METHOD)
     pl.add_argument("--deadline", type=float, default=2.0, help="seconds (over Zenoh)")
     pl.add_argument("--max-plans", type=int, default=20, help="candidate plans per member")
+    pl.add_argument(
+        "--images",
+        choices=[k for k in IMAGE_KINDS if k != "none"],
+        default="both",
+        help="rows of the strip: decoded node images, real node observations, or both",
+    )
     add_transport(pl)
     add_output(pl, progress=False)
     pl.set_defaults(fn=cmd_plan)
@@ -176,6 +192,12 @@ def register(sub) -> None:
         "--slsr", nargs="+", action="extend", required=True, help="S-LSR files or folders"
     )
     e.add_argument("--pairs", type=int, default=1000)
+    e.add_argument(
+        "--holdout-seed",
+        type=int,
+        default=None,
+        help="query the holdout states rendered anew with this seed (fresh nuisance)",
+    )
     e.add_argument("--seed", type=int, default=0)
     e.add_argument("--method", choices=["single", *METHODS], default="single")
     e.add_argument(
@@ -189,26 +211,21 @@ def register(sub) -> None:
     e.set_defaults(fn=cmd_evaluate)
 
     x = sub.add_parser(
-        "experiment", help="the paper's experiments q1-q3, closed loop q4 (resumable)"
+        "experiment", help="the paper's experiments q1-q3, closed loop q4, plan quality (resumable)"
     )
-    x.add_argument("experiment", choices=["q1", "q2", "q3", "q4"])
+    x.add_argument("experiment", choices=["q1", "q2", "q3", "q4", "quality"])
     x.add_argument("--task", choices=["stacking", "harvesting"], required=True)
     x.add_argument("--runs", default="runs", help="cache of data, members and S-LSRs")
     x.add_argument("--out", default="results", help="where JSON, table and plot go")
-    x.add_argument(
-        "--lighting",
-        type=float,
-        default=None,
-        help="scale of the random lighting of a new dataset (default 1.0; a harder task)",
-    )
-    x.add_argument(
-        "--contrast",
-        type=float,
-        default=None,
-        help="object colour contrast of a new dataset, (0, 1] (default 1.0; lower is harder)",
-    )
+    add_render(x)
     x.add_argument(
         "--steps", type=int, default=None, help="optimizer steps per member (default 2400)"
+    )
+    x.add_argument(
+        "--holdout-seed",
+        type=int,
+        default=None,
+        help="evaluate on the holdout states rendered anew with this seed (fresh nuisance)",
     )
     x.add_argument("--members", type=int, default=10)
     x.add_argument("--pairs", type=int, default=1000)

@@ -45,7 +45,12 @@ SCALE = {
     "width": 32,
     "lighting": None,  # None: the task's own lighting range
     "contrast": None,  # None: the task's own object colours
+    "noise": None,  # None: the task's own pixel noise
+    "jitter": None,  # None: the task's own position offsets
+    "harsh": None,  # None: no harsh-lighting images
+    "harsh_lighting": None,  # None: the default scale of harsh images
     "steps": None,  # None: worker.train's default training budget
+    "holdout_seed": None,  # None: the dataset's own holdout; else one rendered anew (seeded)
 }
 
 
@@ -64,13 +69,18 @@ def prepare(task: str, runs: Path, members: int, seed: int, progress: bool = Tru
     data = runs / task / "data"
     if (data / "manifest.json").is_file():
         ds = D.load(data)
-        for name, made in ds.task.render_params.items():
+        for name in ("lighting", "contrast", "noise", "jitter", "harsh", "harsh_lighting"):
+            made = float(getattr(ds.task, name))
             if sc[name] is not None and made != sc[name]:
                 raise ConfigError(
                     f"{data} was rendered with {name} {made}, not {sc[name]}; "
                     "use another runs folder",
                     "runs",
                 )
+        if sc["tuples"] is not None and ds.n_tuples != sc["tuples"]:
+            raise ConfigError(
+                f"{data} holds {ds.n_tuples} tuples, not {sc['tuples']}; use another --runs folder"
+            )
     else:
         ds = D.generate(
             task,
@@ -81,6 +91,10 @@ def prepare(task: str, runs: Path, members: int, seed: int, progress: bool = Tru
             progress=progress,
             lighting=sc["lighting"],
             contrast=sc["contrast"],
+            noise=sc["noise"],
+            jitter=sc["jitter"],
+            harsh=sc["harsh"],
+            harsh_lighting=sc["harsh_lighting"],
         )
         D.save(ds, data)
     cfg = TrainConfig(
@@ -90,7 +104,18 @@ def prepare(task: str, runs: Path, members: int, seed: int, progress: bool = Tru
     )
     models = runs / task / "ens"
     train_members(ds, models, range(members), seed=seed, cfg=cfg, progress=progress)
+    if sc["holdout_seed"] is not None:
+        ds = fresh_holdout(ds, runs / task / f"holdout-{int(sc['holdout_seed'])}.npz", sc)
     return ds, models
+
+
+def fresh_holdout(ds, path: Path, sc: dict):
+    """``ds`` with its holdout states rendered again from ``sc['holdout_seed']`` (cached)."""
+    from enslsr.tasks.holdout import load_holdout, render_holdout, save_holdout, with_holdout
+
+    if not path.is_file():
+        save_holdout(render_holdout(ds, int(sc["holdout_seed"])), path)
+    return with_holdout(ds, load_holdout(path, ds))
 
 
 def slsr_at(models: Path, member: int, ds, cmax: int):
@@ -140,6 +165,8 @@ def run_q1(task, runs, members, seed, n_pairs, progress=True, scale=None) -> dic
     )
     single = [grid.summary(("single", i)) for i in range(members)]
     all_single = np.array([s["all"] for s in single])
+    ens = [grid.summary(("ensemble", "s", tuple(range(m)))) for m in ms]
+    nai = [grid.summary(("naive", tuple(range(m)))) for m in ms]
     out = {
         "task": task,
         "experiment": "q1",
@@ -147,17 +174,29 @@ def run_q1(task, runs, members, seed, n_pairs, progress=True, scale=None) -> dic
         "pairs": n_pairs,
         "seed": seed,
         "m": ms,
-        "ensemble_all": [grid.summary(("ensemble", "s", tuple(range(m))))["all"] for m in ms],
-        "ensemble_any": [grid.summary(("ensemble", "s", tuple(range(m))))["any"] for m in ms],
-        "ensemble_exists": [grid.summary(("ensemble", "s", tuple(range(m))))["exists"] for m in ms],
-        "naive_all": [grid.summary(("naive", tuple(range(m))))["all"] for m in ms],
+        "ensemble_all": [e["all"] for e in ens],
+        "ensemble_any": [e["any"] for e in ens],
+        "ensemble_exists": [e["exists"] for e in ens],
+        "ensemble_optimal": [e["optimal"] for e in ens],
+        "ensemble_extra_actions": [e["extra_actions"] for e in ens],
+        "ensemble_duplicates": [e["duplicates"] for e in ens],
+        "ensemble_readable": [e["readable"] for e in ens],
+        "ensemble_readable_observed": [e["readable_observed"] for e in ens],
+        "naive_all": [n["all"] for n in nai],
+        "naive_optimal": [n["optimal"] for n in nai],
         "single_mean_all": [round(float(all_single[:m].mean()), 2) for m in ms],
         "single_min_all": [float(all_single[:m].min()) for m in ms],
         "single_best_all": [float(all_single[:m].max()) for m in ms],
         "ensemble_failures": grid.failures.get(("ensemble", "s", tuple(range(members))), {}),
         "single": [
-            {"member": name_of(s), **r, "training_time_s": s.manifest.get("training_time_s")}
-            for s, r in zip(slsrs, single, strict=True)
+            {
+                "member": name_of(s),
+                **r,
+                "exists_minus_all": round(r["exists"] - r["all"], 2),
+                **(reading.summary() if reading else {}),
+                "training_time_s": s.manifest.get("training_time_s"),
+            }
+            for s, r, reading in zip(slsrs, single, grid.readings or [None] * members, strict=True)
         ],
         "eval_s": round(time.perf_counter() - t0, 1),
     }
@@ -223,27 +262,115 @@ def run_q3(task, runs, members, seed, n_pairs, progress=True, scale=None) -> dic
     }
 
 
-RUNNERS = {"q1": run_q1, "q2": run_q2, "q3": run_q3}
+# The roadmap and planner options compared by the quality experiment (the last is the
+# default): (name, compose pick-and-place edges, merge quantile, distinct action sequences)
+QUALITY_OPTIONS = (
+    ("published: shortest paths of the c_max cut", False, None, False),
+    ("distinct action sequences", False, None, True),
+    ("+ composed edges", True, None, True),
+    ("+ merged nodes", False, 0.99, True),
+    ("+ composed edges + merged nodes", True, 0.99, True),
+)
+
+
+def run_quality(task, runs, members, seed, n_pairs, progress=True, scale=None) -> dict:
+    """Plan quality under each roadmap/planner option on the q1 members (c_max 20):
+    single members (mean) and ENS-LSR over all of them; the S-LSRs are built in memory."""
+    from enslsr.experiments.evaluate import evaluate_grid
+    from enslsr.worker.roadmap import RoadmapConfig
+    from enslsr.worker.slsr import build_slsr
+    from enslsr.worker.workspace import mapping_path
+
+    ds, models = prepare(task, runs, members, seed, progress, scale)
+    pairs = _pairs(ds, n_pairs, seed)
+    everyone = tuple(range(members))
+    rows = []
+    t0 = time.perf_counter()
+    for name, compose, merge, distinct in QUALITY_OPTIONS:
+        config = RoadmapConfig(cmax=CMAX, compose=compose, merge_quantile=merge)
+        slsrs = [build_slsr(mapping_path(models, m), ds, config=config) for m in everyone]
+        grid = evaluate_grid(slsrs, ds, pairs, subsets=[everyone], distinct=distinct, read=False)
+        single = [grid.summary(("single", i)) for i in everyone]
+        row = {"option": name, "compose": compose, "merge_quantile": merge, "distinct": distinct}
+        for key, val in (
+            ("ensemble", grid.summary(("ensemble", "s", everyone))),
+            ("naive", grid.summary(("naive", everyone))),
+        ):
+            row |= {
+                f"{key}_{k}": val[k]
+                for k in ("all", "exists", "optimal", "extra_actions", "duplicates")
+            }
+        for k in ("all", "exists", "optimal", "extra_actions", "duplicates"):
+            vals = [s[k] for s in single if s[k] is not None]
+            row[f"single_mean_{k}"] = round(float(np.mean(vals)), 2) if vals else None
+        row["nodes_mean"] = round(float(np.mean([len(s.roadmap.centroids) for s in slsrs])), 1)
+        rows.append(row)
+    return {
+        "task": task,
+        "experiment": "quality",
+        "cmax": CMAX,
+        "pairs": n_pairs,
+        "seed": seed,
+        "members": members,
+        "options": rows,
+        "eval_s": round(time.perf_counter() - t0, 1),
+    }
+
+
+RUNNERS = {"q1": run_q1, "q2": run_q2, "q3": run_q3, "quality": run_quality}
+
+
+def _num(v, digits: int = 1) -> str:
+    return "-" if v is None else f"{v:.{digits}f}"
 
 
 def table(res: dict) -> str:
     """The result as a Markdown table."""
     exp = res["experiment"]
-    if exp == "q1":
-        head = "| m | ENS-LSR % all | naive % all | single mean | single min | single max |"
+    if exp == "quality":
+        head = (
+            "| option | ENS-LSR % all | % exists | optimal % | extra actions | duplicates % "
+            "| single mean % all | single optimal % | nodes |"
+        )
         rows = [
-            f"| {m} | {e:.1f} | {n:.1f} | {a:.1f} | {lo:.1f} | {hi:.1f} |"
-            for m, e, n, a, lo, hi in zip(
+            f"| {r['option']} | {r['ensemble_all']:.1f} | {r['ensemble_exists']:.1f} "
+            f"| {_num(r['ensemble_optimal'])} | {_num(r['ensemble_extra_actions'], 2)} "
+            f"| {_num(r['ensemble_duplicates'])} | {_num(r['single_mean_all'])} "
+            f"| {_num(r['single_mean_optimal'])} | {r['nodes_mean']:.0f} |"
+            for r in res["options"]
+        ]
+        return "\n".join([head, "|---" * 9 + "|", *rows])
+    if exp == "q1":
+        head = (
+            "| m | ENS-LSR % all | naive % all | single mean | single min | single max "
+            "| ENS-LSR optimal % | ENS-LSR extra actions |"
+        )
+        rows = [
+            f"| {m} | {e:.1f} | {n:.1f} | {a:.1f} | {lo:.1f} | {hi:.1f} "
+            f"| {_num(o)} | {_num(x, 2)} |"
+            for m, e, n, a, lo, hi, o, x in zip(
                 res["m"],
                 res["ensemble_all"],
                 res["naive_all"],
                 res["single_mean_all"],
                 res["single_min_all"],
                 res["single_best_all"],
+                res.get("ensemble_optimal", [None] * len(res["m"])),
+                res.get("ensemble_extra_actions", [None] * len(res["m"])),
                 strict=True,
             )
         ]
-        return "\n".join([head, "|---|---|---|---|---|---|", *rows])
+        members = [
+            "| member | % all | % exists - % all | optimal % | decoded readable % | "
+            "observed readable % |",
+            "|---|---|---|---|---|---|",
+        ] + [
+            f"| {r['member']} | {r['all']:.1f} | {_num(r.get('exists_minus_all'))} "
+            f"| {_num(r.get('optimal'))} | {_num(r.get('decoded_readable_pure_nodes'))} "
+            f"| {_num(r.get('observed_readable_pure_nodes'))} |"
+            for r in res["single"]
+        ]
+        return "\n".join([head, "|---" * 8 + "|", *rows, "", *members])
     if exp == "q2":
         cols = ["ENS-LSR", *(f"c_max={c}" for c in res["cmax"])]
         return "\n".join(
@@ -275,7 +402,15 @@ def plot(res: dict, path: Path) -> None:
 
     fig, ax = plt.subplots(figsize=(5.5, 3.6), dpi=120)
     exp = res["experiment"]
-    if exp == "q1":
+    if exp == "quality":
+        x = np.arange(len(res["options"]))
+        ens = [r["ensemble_all"] for r in res["options"]]
+        opt = [r["ensemble_optimal"] or 0.0 for r in res["options"]]
+        ax.bar(x - 0.2, ens, 0.4, color="tab:blue", label="ENS-LSR % all")
+        ax.bar(x + 0.2, opt, 0.4, color="tab:green", label="ENS-LSR % optimal length")
+        ax.set_xticks(x, [str(k + 1) for k in x])
+        ax.set_xlabel("option (see the table)")
+    elif exp == "q1":
         m = res["m"]
         # naive first and wider, so ENS-LSR stays visible where the two coincide
         ax.plot(m, res["naive_all"], "s-", color="tab:orange", lw=4, ms=9, label="naive ensemble")
@@ -326,13 +461,19 @@ def run(
 ) -> dict:
     """Run one experiment (resuming cached steps) and write its JSON, table and plot."""
     if experiment not in RUNNERS:
-        raise ConfigError(f"unknown experiment {experiment!r}; choose q1, q2 or q3", "experiment")
+        raise ConfigError(
+            f"unknown experiment {experiment!r}; choose one of {sorted(RUNNERS)}", "experiment"
+        )
     if members < 3:
         raise ConfigError(f"members must be >= 3 (m runs from 3), got {members}", "members")
     res = RUNNERS[experiment](task, Path(runs), members, seed, pairs, progress, scale)
+    holdout_seed = (scale or {}).get("holdout_seed")
+    if holdout_seed is not None:
+        res["holdout_seed"] = int(holdout_seed)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    stem = out / f"{experiment}-{task}"
+    suffix = "" if holdout_seed is None else f"-holdout-{int(holdout_seed)}"
+    stem = out / f"{experiment}-{task}{suffix}"
     stem.with_suffix(".json").write_text(json.dumps(res, indent=1) + "\n")
     stem.with_suffix(".md").write_text(table(res) + "\n")
     plot(res, stem.with_suffix(".png"))

@@ -17,6 +17,7 @@ from enslsr.tasks.base import Action, State, Task
 from enslsr.tasks.render import (
     Lighting,
     check_size,
+    downsample,
     fill_disc,
     fill_rect,
     finish,
@@ -55,6 +56,8 @@ class GrapeHarvesting(Task):
     name = "harvesting"
     directed = True
     grid_shape = (N_COLS, 2)
+    cells = tuple((x, VINE_Y) for x in range(N_COLS)) + tuple((x, CRATE_Y) for x in range(N_COLS))
+    cell_values = (0, WHITE, BLACK)
 
     def _enumerate(self) -> list[State]:
         states = []
@@ -95,6 +98,12 @@ class GrapeHarvesting(Task):
         v = float(np.interp(y, (CRATE_Y, VINE_Y), (CRATE_V, VINE_V)))
         return (x + 0.5) * CELL, v
 
+    # above the vine's cane, and the band between the vine's bunches and the crate
+    reference_regions = ((0.0, 0.0, 1.0, 0.10), (0.0, 0.50, 1.0, 0.555))
+
+    def empty_scene(self, size: int = 64) -> np.ndarray:
+        return downsample(self._scene(check_size(size)))
+
     def _scene(self, size: int) -> np.ndarray:
         canvas = new_canvas(size, (0.50, 0.66, 0.48), (0.36, 0.48, 0.34))
         fill_rect(canvas, 0.0, 0.11, 1.0, 0.15, (0.40, 0.27, 0.16))  # the vine's cane
@@ -107,7 +116,7 @@ class GrapeHarvesting(Task):
         size = check_size(size)
         state = self.states[self.state_id(state)]
         canvas = self._scene(size)
-        light = Lighting.sample(rng, self.lighting)
+        light = Lighting.sample(rng, self.light_strength(rng))
         palette = dict(zip(GRAPE_COLORS, pull_colors(tuple(GRAPE_COLORS.values()), self.contrast)))
         for y in (VINE_Y, CRATE_Y):
             for x in range(N_COLS):
@@ -115,8 +124,8 @@ class GrapeHarvesting(Task):
                 if kind == 0:
                     continue
                 u, v = self.cell_center(x, y)
-                u += rng.uniform(-0.125, 0.125) * CELL
-                v += rng.uniform(-0.125, 0.125) * CELL
+                u += rng.uniform(-0.125, 0.125) * CELL * self.jitter
+                v += rng.uniform(-0.125, 0.125) * CELL * self.jitter
                 scale = rng.uniform(0.9, 1.1)
                 offsets = OFFSETS[int(rng.integers(len(OFFSETS)))]
                 angle = rng.uniform(-np.pi, np.pi) if y == CRATE_Y else rng.uniform(-0.15, 0.15)
@@ -128,4 +137,4 @@ class GrapeHarvesting(Task):
                 for du, dv in (offsets * r) @ rot.T:
                     jitter = 1.0 + rng.uniform(-0.06, 0.06)
                     fill_disc(canvas, u + du, v + dv, r, color * jitter)
-        return finish(light.apply(canvas), rng)
+        return finish(light.apply(canvas), rng, 0.015 * self.noise)
