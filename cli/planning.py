@@ -104,7 +104,7 @@ def cmd_evaluate(args) -> int:
 def cmd_q4(args) -> int:
     from enslsr.experiments import q4
 
-    scale = {"lighting": args.lighting, "contrast": args.contrast, "steps": args.steps}
+    scale = {**render_kwargs(args, args.task), "steps": preset_steps(args, args.task)}
     common = dict(
         runs=args.runs,
         out=args.out,

@@ -392,14 +392,11 @@ def run_episodes(
 
 def make_env(task: str, size: int, *, render: dict | None = None):
     """The environment of ``task`` at the members' image ``size``, rendering with the
-    members' dataset settings ``render`` (``{"lighting": x, "contrast": c}``; None: the
-    task's own)."""
+    members' dataset settings ``render`` (a manifest's ``render``: lighting, contrast and
+    the other settings by name; None: the task's own)."""
     from enslsr.tasks.env import TaskEnv
 
-    render = render or {}
-    return TaskEnv(
-        task, size=size, lighting=render.get("lighting"), contrast=render.get("contrast")
-    )
+    return TaskEnv(task, size=size, **(render or {}))
 
 
 def random_episodes(task, n: int, seed: int) -> list[tuple[int, int]]:

@@ -54,13 +54,20 @@ class TaskEnv(gym.Env):
         lighting: float | None = None,
         contrast: float | None = None,
         render_mode: str | None = "rgb_array",
+        **render: float | None,
     ) -> None:
+        """``render``: the other render settings by name (noise, jitter, harsh,
+        harsh_lighting; see :func:`tasks.get_task`)."""
         if isinstance(task, Task):
-            if lighting is not None or contrast is not None:
-                raise ConfigError("pass lighting and contrast with a task name, not a Task")
+            if (
+                lighting is not None
+                or contrast is not None
+                or any(v is not None for v in render.values())
+            ):
+                raise ConfigError("pass render settings with a task name, not a Task")
             self.task = task
         else:
-            self.task = get_task(task, lighting, contrast)
+            self.task = get_task(task, lighting, contrast, **render)
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ConfigError(f"render_mode must be 'rgb_array' or None, got {render_mode!r}")
         self.render_mode = render_mode
