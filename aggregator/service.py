@@ -26,6 +26,7 @@ from enslsr import wire
 from enslsr.aggregator.ensemble import choose
 from enslsr.defaults import DEFAULT_ENDPOINT, DEFAULT_ENSEMBLE, LEASE_MS
 from enslsr.errors import Code, ConfigError, RemoteError, WireError
+from enslsr.runtime.logs import Tally
 from enslsr.runtime.signals import StopSignal
 from enslsr.runtime.transport import limit_heap_growth, open_session, zenoh_config
 from enslsr.wire import MemberInfo, MemberReply, PlanReply, PlanRequest
@@ -206,26 +207,6 @@ COUNTERS = (
 )
 
 
-class Tally:
-    """Counts an event and logs it at most once per ``every`` seconds, with how many
-    happened since the last line, so a flood leaves a trace but cannot fill the log."""
-
-    def __init__(self, what: str, every: float = 10.0) -> None:
-        self.what, self.every = what, every
-        self._lock = threading.Lock()
-        self._last = -float("inf")
-        self._since = 0
-
-    def hit(self, detail: str) -> None:
-        now = time.monotonic()
-        with self._lock:
-            self._since += 1
-            if now - self._last < self.every:
-                return
-            n, self._since, self._last = self._since, 0, now
-        log.warning("%s %d time(s) in the last %.0f s, e.g. %s", self.what, n, self.every, detail)
-
-
 class Aggregator:
     """The running service on an open session (see :func:`serve`)."""
 
@@ -237,8 +218,8 @@ class Aggregator:
         self.roster = Roster(cfg.fingerprint)
         self.counters = dict.fromkeys(COUNTERS, 0)
         self._lock = threading.Lock()
-        self._overloaded = Tally("answered OVERLOADED (work queue full)")
-        self._member_overloaded = Tally("members answered OVERLOADED")
+        self._overloaded = Tally("answered OVERLOADED (work queue full)", log)
+        self._member_overloaded = Tally("members answered OVERLOADED", log)
         self.work: queue.Queue = queue.Queue(cfg.queue_size)
         self.info_todo: queue.Queue = queue.Queue()
         fifo = zenoh.handlers.FifoChannel

@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 from enslsr import wire
 from enslsr.defaults import DEFAULT_ENDPOINT, DEFAULT_ENSEMBLE, LEASE_MS
 from enslsr.errors import Code, ConfigError, InputError, RemoteError, WireError
+from enslsr.runtime.logs import Tally
 from enslsr.runtime.signals import StopSignal
 from enslsr.runtime.transport import limit_heap_growth, open_session, zenoh_config
 from enslsr.wire import MemberInfo, MemberReply, PlanRequest
@@ -117,28 +118,6 @@ def warm_up(slsr) -> None:
         log.warning("warm-up plan failed: %s", e)
 
 
-class Tally:
-    """Counts an event and logs it at most once per ``every`` seconds, with how many
-    happened since the last line, so a flood leaves a trace but cannot fill the log."""
-
-    def __init__(self, what: str, every: float = 10.0) -> None:
-        self.what, self.every = what, every
-        self._lock = threading.Lock()
-        self._last = -float("inf")
-        self._since = 0
-        self.total = 0
-
-    def hit(self) -> None:
-        now = time.monotonic()
-        with self._lock:
-            self.total += 1
-            self._since += 1
-            if now - self._last < self.every:
-                return
-            n, self._since, self._last = self._since, 0, now
-        log.warning("%s %d time(s) in the last %.0f s", self.what, n, self.every)
-
-
 class Member:
     """One served S-LSR: token, queryables, the receiver and planner threads."""
 
@@ -150,7 +129,7 @@ class Member:
         warm_up(slsr)
         self.key = wire.member_plan_key(info.ensemble, info.member)
         self.work: queue.Queue = queue.Queue(cfg.queue_size)
-        self.overloaded = Tally(f"{info.member}: queue full, answered OVERLOADED")
+        self.overloaded = Tally(f"{info.member}: queue full, answered OVERLOADED", log)
         self.plan_q = session.declare_queryable(self.key, zenoh.handlers.FifoChannel(256))
         self.info_q = session.declare_queryable(
             wire.member_info_key(info.ensemble, info.member), zenoh.handlers.FifoChannel(16)
