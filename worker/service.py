@@ -23,8 +23,9 @@ from dataclasses import dataclass, field
 from enslsr import wire
 from enslsr.defaults import DEFAULT_ENDPOINT, DEFAULT_ENSEMBLE, LEASE_MS
 from enslsr.errors import Code, ConfigError, InputError, RemoteError, WireError
+from enslsr.runtime.logs import Tally
 from enslsr.runtime.signals import StopSignal
-from enslsr.runtime.transport import open_session, zenoh_config
+from enslsr.runtime.transport import limit_heap_growth, open_session, zenoh_config
 from enslsr.wire import MemberInfo, MemberReply, PlanRequest
 
 log = logging.getLogger("enslsr.worker")
@@ -128,6 +129,7 @@ class Member:
         warm_up(slsr)
         self.key = wire.member_plan_key(info.ensemble, info.member)
         self.work: queue.Queue = queue.Queue(cfg.queue_size)
+        self.overloaded = Tally(f"{info.member}: queue full, answered OVERLOADED", log)
         self.plan_q = session.declare_queryable(self.key, zenoh.handlers.FifoChannel(256))
         self.info_q = session.declare_queryable(
             wire.member_info_key(info.ensemble, info.member), zenoh.handlers.FifoChannel(16)
@@ -149,8 +151,8 @@ class Member:
             try:
                 self.work.put_nowait((query, time.perf_counter()))
             except queue.Full:
+                self.overloaded.hit()
                 with query:
-                    log.warning("%s: queue full, answering OVERLOADED", self.info.member)
                     msg = f"member {self.info.member} has {self.work.maxsize} queries waiting"
                     query.reply_err(wire.error_reply(Code.OVERLOADED, msg, "", self.info.member))
         self.work.put(None)
@@ -160,16 +162,20 @@ class Member:
 
         torch.set_num_threads(self.threads_torch)  # OpenMP settings are per thread
         while (item := self.work.get()) is not None:
-            query, t_in = item
-            with query:
-                payload = query.payload.to_bytes() if query.payload is not None else b""
-                waited = (time.perf_counter() - t_in) * 1e3
-                ok, body = answer(self.slsr, self.info, payload, waited)
-                if ok:
-                    query.reply(self.key, body, express=True)
-                else:
-                    query.reply_err(body)
-            self.served += 1
+            self._serve(*item)
+            item = None  # an idle planner holds no query (nor its payload)
+
+    def _serve(self, query, t_in: float) -> None:
+        """Plan and answer one query; the payload and the reply are freed on return."""
+        with query:
+            payload = query.payload.to_bytes() if query.payload is not None else b""
+            waited = (time.perf_counter() - t_in) * 1e3
+            ok, body = answer(self.slsr, self.info, payload, waited)
+            if ok:
+                query.reply(self.key, body, express=True)
+            else:
+                query.reply_err(body)
+        self.served += 1
 
     def _info(self) -> None:
         body = self.info.encode()
@@ -197,6 +203,7 @@ def serve(cfg: WorkerConfig, stop: StopSignal, ready: threading.Event | None = N
     torch.set_num_threads(cfg.threads)
     single_thread_blas()  # idle BLAS threads would spin on the cores the other members need
     log.info("BLAS threads: %s", blas_threads())
+    limit_heap_growth()  # replies with images must not fragment the thread heaps
     slsrs = [SLSR.load(p) for p in cfg.slsr]
     names = [cfg.member or name_of(s) for s in slsrs]
     if len(set(names)) != len(names):
@@ -219,7 +226,9 @@ def serve(cfg: WorkerConfig, stop: StopSignal, ready: threading.Event | None = N
         stop.wait()
         for m in members:
             m.withdraw()
-        log.info("stopped after %d queries", sum(m.served for m in members))
+        served = sum(m.served for m in members)
+        overloaded = sum(m.overloaded.total for m in members)
+        log.info("stopped after %d queries (%d answered OVERLOADED)", served, overloaded)
     return 0
 
 
