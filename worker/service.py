@@ -108,12 +108,20 @@ def answer(slsr, info: MemberInfo, payload: bytes, waited_ms: float = 0.0) -> tu
 
 
 def warm_up(slsr) -> None:
-    """One throw-away plan so the first real query does not pay torch's lazy start-up."""
+    """What a first query would pay once, paid before the member joins: torch's start-up in
+    the planning thread (its thread pool is per thread), one encode and decode, the
+    planner's hop table, and the images of a plan between two distinct nodes."""
     import numpy as np
 
-    img = np.zeros((slsr.cfg.image_size, slsr.cfg.image_size, 3), np.uint8)
+    size = slsr.cfg.image_size
+    start = goal = np.zeros((size, size, 3), np.uint8)
+    nodes = len(slsr.roadmap.centroids)
+    if slsr.node_images is not None and nodes >= 2:
+        start, goal = slsr.node_images[0], slsr.node_images[nodes - 1]
     try:
-        slsr.plan(img, img, images=True, max_plans=1)
+        if nodes:
+            slsr.roadmap.hops_to(0)  # the whole table on first use (small roadmaps)
+        slsr.plan(start, goal, images="both", max_plans=1)
     except Exception as e:  # an empty roadmap fails here and in every query alike
         log.warning("warm-up plan failed: %s", e)
 
@@ -126,7 +134,7 @@ class Member:
 
         self.slsr, self.info, self.session = slsr, info, session
         self.threads_torch = cfg.threads
-        warm_up(slsr)
+        self.warm = threading.Event()  # set by the planning thread once it has warmed up
         self.key = wire.member_plan_key(info.ensemble, info.member)
         self.work: queue.Queue = queue.Queue(cfg.queue_size)
         self.overloaded = Tally(f"{info.member}: queue full, answered OVERLOADED", log)
@@ -141,6 +149,7 @@ class Member:
         ]
         for t in self.threads:
             t.start()
+        self.warm.wait()  # joins (token) only once the first query costs what the others do
         self.token = session.liveliness().declare_token(
             wire.member_token_key(info.ensemble, info.member)
         )
@@ -161,6 +170,10 @@ class Member:
         import torch
 
         torch.set_num_threads(self.threads_torch)  # OpenMP settings are per thread
+        try:
+            warm_up(self.slsr)
+        finally:
+            self.warm.set()
         while (item := self.work.get()) is not None:
             self._serve(*item)
             item = None  # an idle planner holds no query (nor its payload)
