@@ -442,6 +442,7 @@ class Aggregator:
         failed: dict[str, RemoteError] = {}
         waiting = set(expected)
         version = self.roster.version
+        quorum, grace = fwd.quorum, fwd.grace_ms / 1e3
         while waiting and (remain := until - time.perf_counter()) > 0:
             try:
                 r = inbox.get(timeout=min(remain, 0.02))
@@ -457,6 +458,8 @@ class Aggregator:
                 break
             if r.ok is not None:
                 self._take_reply(r.ok, replies, failed, waiting)
+                if quorum and len(replies) == quorum:  # the rest get the grace time only
+                    until = min(until, time.perf_counter() + grace)
             else:
                 self._take_error(r.err, replies, failed, waiting)
             r = None

@@ -44,6 +44,8 @@ def cmd_plan(args) -> int:
                 max_plans=args.max_plans,
                 method=args.method,
                 images=args.images,
+                quorum=args.quorum,
+                grace=args.grace,
             )
             tasks = {i.task for i in c.status().members}
         selected = reply.plans
@@ -176,6 +178,15 @@ def register(sub) -> None:
     )
     pl.add_argument("--method", choices=METHODS, default=DEFAULT_METHOD)
     pl.add_argument("--deadline", type=float, default=2.0, help="seconds (over Zenoh)")
+    pl.add_argument(
+        "--quorum",
+        type=int,
+        default=0,
+        help="select once this many members answered and --grace passed (0: wait for all)",
+    )
+    pl.add_argument(
+        "--grace", type=float, default=0.0, help="seconds to wait after the quorum (over Zenoh)"
+    )
     pl.add_argument("--max-plans", type=int, default=20, help="candidate plans per member")
     pl.add_argument(
         "--images",

@@ -68,12 +68,23 @@ class Client:
         images: bool | str = "both",
         min_members: int = 1,
         method: str = DEFAULT_METHOD,
+        quorum: int = 0,
+        grace: float = 0.0,
     ) -> PlanReply:
         """Plans from ``start`` to ``goal`` (uint8 (S, S, 3) images), answered within about
         ``deadline`` seconds; raises RemoteError or TransportError with a code otherwise.
         ``images``: which pictures the plans carry, ``decoded`` (the decoder's image of each
         node), ``observed`` (a real observation of each node), ``both`` (True) or ``none``
-        (False)."""
+        (False). Gather policy: ``quorum`` 0 waits for every live member; ``quorum`` q > 0
+        has the aggregator select once q members answered and ``grace`` more seconds
+        passed, so one slow member does not set every query's latency (the late ones are
+        listed missing)."""
+        if isinstance(quorum, bool) or not isinstance(quorum, int) or quorum < 0:
+            raise ConfigError(f"quorum must be an integer >= 0, got {quorum!r}", "quorum")
+        if not 0.0 <= float(grace) <= float(deadline):
+            raise ConfigError(
+                f"grace must be in [0, deadline {deadline}] seconds, got {grace!r}", "grace"
+            )
         req = PlanRequest(
             np.asarray(start),
             np.asarray(goal),
@@ -83,6 +94,8 @@ class Client:
             min_members,
             method,
             uuid.uuid4().hex[:16],
+            quorum=quorum,
+            grace_ms=int(round(float(grace) * 1e3)),
         )
         return PlanReply.decode(self.request(req.encode(), deadline))
 

@@ -50,6 +50,10 @@ class PlanRequest:
     min_members: int = 1
     method: str = DEFAULT_METHOD
     query_id: str = ""
+    # gather policy: 0 waits for every live member (until the deadline); q > 0 answers
+    # once q members have answered and ``grace_ms`` more has passed (or all answered)
+    quorum: int = 0
+    grace_ms: int = 0
 
     KIND = "plan_request"
 
@@ -67,6 +71,8 @@ class PlanRequest:
                 "images": image_kind(self.images),
                 "min_members": int(self.min_members),
                 "method": self.method,
+                "quorum": int(self.quorum),
+                "grace_ms": int(self.grace_ms),
             },
         )
         if len(body) > MAX_REQUEST_BYTES:
@@ -93,6 +99,8 @@ class PlanRequest:
             min_members=get_int(m, "min_members", 0, MAX_MIN_MEMBERS, 1),
             method=method,
             query_id=get_str(m, "query_id", MAX_QUERY_ID),
+            quorum=get_int(m, "quorum", 0, MAX_MIN_MEMBERS, 0),
+            grace_ms=get_int(m, "grace_ms", 0, MAX_DEADLINE_MS, 0),
         )
 
 

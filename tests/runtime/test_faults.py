@@ -107,6 +107,29 @@ def test_sigstop_one_member_holds_the_deadline(up):
     restore(c, client, paths)
 
 
+def test_a_quorum_with_grace_does_not_wait_for_a_hung_member(up):
+    """Gather policy: with quorum 4 of 5 and a short grace the hung member is left out as
+    soon as the grace passes, long before the deadline; without it the query waits for it
+    until the deadline (the test above)."""
+    ds, paths, c, client = up
+    names = [p.stem for p in paths]
+    hung = names[1]
+    c.kill(hung, signal.SIGSTOP)
+    try:
+        s, g = pairs(ds, 1, seed=13)[0]
+        deadline = 1.8  # under the 2 s lease: the hung member stays live throughout
+        res = client.plan(s, g, deadline=deadline, quorum=len(names) - 1, grace=0.05)
+        assert res.answered == [n for n in names if n != hung]
+        assert res.missing == [hung]
+        assert res.timings_ms["total"] < deadline * 1e3 / 2
+    finally:
+        c.kill(hung, signal.SIGCONT)
+    # once the member is back, a grace long enough for everyone lets everyone answer
+    every = lambda: client.plan(s, g, deadline=5.0, quorum=2, grace=2.0).answered  # noqa: E731
+    assert wait_until(lambda: every() == names, 15)
+    restore(c, client, paths)
+
+
 def test_all_members_gone_is_a_clear_no_members_error(up):
     ds, paths, c, client = up
     for p in paths:

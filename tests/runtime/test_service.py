@@ -261,3 +261,24 @@ def test_quorum_not_met_is_an_error(up):
         client.plan(s, g, deadline=5.0, min_members=len(paths) + 1)
     assert e.value.code == Code.QUORUM
     assert len(client.plan(s, g, deadline=5.0, min_members=len(paths)).answered) == len(paths)
+
+
+@pytest.mark.parametrize(
+    ("kw", "field"),
+    [
+        ({"quorum": -1}, "quorum"),
+        ({"quorum": True}, "quorum"),
+        ({"grace": -0.1}, "grace"),
+        ({"grace": float("nan")}, "grace"),
+        ({"grace": 9.0, "deadline": 2.0}, "grace"),
+    ],
+)
+def test_a_bad_gather_policy_is_refused_by_the_client_naming_it(up, kw, field):
+    from enslsr.errors import ConfigError
+
+    ds, _, _, client = up
+    s, g = pairs(ds, 1, seed=2)[0]
+    with pytest.raises(ConfigError, match=field) as err:
+        client.plan(s, g, **kw)
+    assert err.value.field == field
+    assert client.plan(s, g, quorum=1, grace=0.0).plans is not None  # still serving

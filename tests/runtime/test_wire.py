@@ -244,3 +244,20 @@ def test_well_formed_msgpack_of_any_shape_is_decoded_or_refused_with_a_code(body
     m = {"v": wire.PROTOCOL_VERSION, "kind": kind}
     m |= body if isinstance(body, dict) else {"x": body}
     decoded_or_refused(DECODERS[kind], msgpack.packb(m, use_bin_type=True))
+
+
+def test_the_gather_policy_round_trips_and_bad_values_are_refused():
+    img = np.zeros((8, 8, 3), np.uint8)
+    req = PlanRequest(img, img, quorum=3, grace_ms=40)
+    back = PlanRequest.decode(req.encode())
+    assert (back.quorum, back.grace_ms) == (3, 40)
+    assert (PlanRequest.decode(PlanRequest(img, img).encode()).quorum, back.deadline_ms) == (
+        0,
+        req.deadline_ms,
+    )
+    for field, bad in (("quorum", -1), ("grace_ms", 10**9), ("quorum", 1.5)):
+        m = msgpack.unpackb(req.encode())
+        m[field] = bad
+        with pytest.raises(WireError) as err:
+            PlanRequest.decode(msgpack.packb(m))
+        assert err.value.code == Code.BAD_MESSAGE and field in err.value.message
