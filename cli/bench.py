@@ -45,6 +45,15 @@ def cmd_serve(args) -> int:
     return 0
 
 
+def cmd_floor_peer(args) -> int:
+    from enslsr.runtime.floor import serve_peer
+    from enslsr.runtime.logs import setup_logging
+    from enslsr.runtime.signals import StopSignal
+
+    setup_logging("INFO")
+    return serve_peer(args.role, args.connect, StopSignal().install(), args.reply_bytes)
+
+
 def cmd_soak(args) -> int:
     from enslsr.experiments.bench_soak import run_soak
 
@@ -101,6 +110,14 @@ def register(sub) -> None:
     sv.add_argument("--cmax", type=int, default=20, help="serve the folder's S-LSRs of this c_max")
     add_output(sv)
     sv.set_defaults(fn=cmd_serve)
+
+    fp = bsub.add_parser(
+        "floor-peer", help="bench serve's helper: an echo or relay peer for the transport floor"
+    )
+    fp.add_argument("--role", choices=["echo", "relay"], required=True)
+    fp.add_argument("--connect", action="append", required=True, help="router endpoint")
+    fp.add_argument("--reply-bytes", type=int, default=1024)
+    fp.set_defaults(fn=cmd_floor_peer)
 
     so = bsub.add_parser(
         "soak", help="many default-settings client sessions, valid and bad requests, RSS"

@@ -105,6 +105,7 @@ def run_bench(
             pids = {"router": dep.router.pid, "aggregator": dep.aggregator.pid}
             pids |= {f"w{k}": p.pid for k, p in enumerate(dep.workers.values())}
             res = _measure(client, slsrs, qs, warmup, concurrency, plan_ensemble, progress, pids)
+        res.update(transport_floor(dep, queries, res["member_plan_max_p50_ms"], res))
         worker_rss = [_rss_mb(p.pid) for p in dep.workers.values()]
         res.update(
             {
@@ -125,6 +126,56 @@ def run_bench(
         return res
     finally:
         dep.down()
+
+
+def transport_floor(dep, queries: int, plan_p50_ms: float, res: dict) -> dict:
+    """The transport's floor through the deployment's router, in the same run: bare gets of
+    one hop (client -> router -> echo) and two (client -> relay -> echo), replies the size
+    of a typical plan reply; and the limit ``slowest member's plan p50 + two-hop floor``
+    against which the distributed p50 is put."""
+    from enslsr.deploy.process import spawn, wait_until
+    from enslsr.runtime import floor
+    from enslsr.runtime.transport import open_session, zenoh_config
+
+    logs = Path(dep.logs)
+    peers = [
+        spawn(
+            f"floor-{role}",
+            [
+                "bench",
+                "floor-peer",
+                "--role",
+                role,
+                "--connect",
+                dep.endpoint,
+                "--reply-bytes",
+                "2048",
+            ],
+            logs / f"floor-{role}.log",
+        )
+        for role in floor.ROLES
+    ]
+    session = open_session(zenoh_config("client", connect=[dep.endpoint]), "bench floor")
+    try:
+        for role in floor.ROLES:
+            if not wait_until(lambda role=role: floor.ready(session, role), 30):
+                raise ConfigError(f"the floor's {role} peer did not start (see {logs})", "floor")
+        floor.measure(session, floor.KEY_RELAY, 20)  # warm both paths
+        one = floor.measure(session, floor.KEY_ECHO, queries)
+        two = floor.measure(session, floor.KEY_RELAY, queries)
+    finally:
+        session.close()
+        for p in peers:
+            p.stop()
+    two_p50 = _pct(two, 50)
+    limit = round(plan_p50_ms + two_p50, 3)
+    return {
+        "floor_one_hop_p50_ms": _pct(one, 50),
+        "floor_two_hop_p50_ms": two_p50,
+        "limit_p50_ms": limit,  # slowest member's plan time + the two-hop floor
+        "distributed_over_limit": round(res["distributed_p50_ms"] / limit, 3),
+        "distributed_minus_limit_ms": round(res["distributed_p50_ms"] - limit, 3),
+    }
 
 
 def machine_pauses(seconds: float = 3.0, over_ms: float = 2.0) -> dict:

@@ -21,6 +21,10 @@ KEYS = {
     "python_loop_cpu_after_idle_ms",
     "machine_pause_max_ms",
     "distributed_p99_over_p50",
+    "floor_one_hop_p50_ms",
+    "floor_two_hop_p50_ms",
+    "limit_p50_ms",
+    "distributed_over_limit",
 }
 
 
@@ -32,6 +36,9 @@ def test_bench_serve_prints_its_keys(ensemble, capsys):
     assert KEYS <= set(res), sorted(KEYS - set(res))
     assert res["identical_selections"] == "6/6" and res["members"] == 2
     assert res["member_plan_cpu_hot_ms"] > 0 and res["member_plan_cpu_after_idle_ms"] > 0
+    # the floor was measured; the limit adds the slowest member's plan time to two hops
+    assert res["floor_one_hop_p50_ms"] > 0
+    assert 0 < res["floor_two_hop_p50_ms"] <= res["limit_p50_ms"]
 
 
 def test_bench_serve_takes_the_members_at_one_cmax(ensemble, capsys):
