@@ -35,7 +35,9 @@ lint: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/enslsr bench roadmap --json
 	$(BIN)/enslsr bench select --json
+	$(BIN)/enslsr bench serve --members 2 --json
 	$(BIN)/enslsr bench serve --members 10 --json
+	$(BIN)/enslsr bench serve --members 30 --cmax 1 5 10 --json
 
 clean:
 	rm -rf $(VENV) $(DEMO_DIR) build *.egg-info

@@ -38,7 +38,7 @@ def cmd_serve(args) -> int:
         queries=args.queries,
         slsr=args.slsr,
         concurrency=tuple(args.concurrency),
-        cmax=args.cmax,
+        cmax=tuple(args.cmax),
         progress=progress(args) and not args.json,
     )
     emit(args, res)
@@ -107,7 +107,14 @@ def register(sub) -> None:
     sv.add_argument(
         "--slsr", default=None, help="a folder of S-LSR files (default: the bench's own ensemble)"
     )
-    sv.add_argument("--cmax", type=int, default=20, help="serve the folder's S-LSRs of this c_max")
+    sv.add_argument(
+        "--cmax",
+        type=int,
+        nargs="+",
+        default=[20],
+        help="serve the S-LSRs of these c_max (the bench's own ensemble: each mapping module "
+        "at every one, e.g. --members 30 --cmax 1 5 10)",
+    )
     add_output(sv)
     sv.set_defaults(fn=cmd_serve)
 

@@ -31,23 +31,37 @@ from enslsr.errors import ConfigError
 CACHE = Path("runs/bench-serve")
 
 
-def ensure_ensemble(members: int, root: Path = CACHE, *, progress: bool = True) -> Path:
-    """A folder of ``members`` S-LSRs (32 px stacking, 400 tuples, width 32, 3 epochs)."""
+def ensure_ensemble(
+    members: int,
+    root: Path = CACHE,
+    *,
+    cmaxes: tuple[int, ...] = (20,),
+    preset_name: str = "paper",
+    progress: bool = True,
+) -> Path:
+    """A folder of ``members`` S-LSRs: ceil(members / len(cmaxes)) mapping modules (32 px
+    stacking in the preset's rendering, 400 tuples, width 32, 3 epochs), each built at
+    every c_max of ``cmaxes`` (10 modules x c_max 1, 5, 10 is the paper's 30-member
+    ensemble)."""
+    from enslsr.defaults import RENDER_KEYS, preset
     from enslsr.tasks import dataset as D
     from enslsr.worker.model import ModelConfig
     from enslsr.worker.train import TrainConfig
     from enslsr.worker.workspace import SLSR_DIR, load_or_build, train_members
 
-    data, models = root / "data", root / "models"
+    render = {k: v for k, v in preset(preset_name, "stacking").items() if k in RENDER_KEYS}
+    data, models = root / f"data-{preset_name}", root / f"models-{preset_name}"
     if (data / "manifest.json").is_file():
         ds = D.load(data)
     else:
-        ds = D.generate("stacking", 400, 200, seed=0, size=32, progress=progress)
+        ds = D.generate("stacking", 400, 200, seed=0, size=32, progress=progress, **render)
         D.save(ds, data)
     cfg = TrainConfig(model=ModelConfig(image_size=32, width=32), epochs=3)
-    train_members(ds, models, range(members), seed=0, cfg=cfg, progress=progress)
-    for m in range(members):
-        load_or_build(models, m, ds, cmax=20)
+    modules = -(-members // len(cmaxes))
+    train_members(ds, models, range(modules), seed=0, cfg=cfg, progress=progress)
+    for m in range(modules):
+        for c in cmaxes:
+            load_or_build(models, m, ds, cmax=c)
     return models / SLSR_DIR
 
 
@@ -70,10 +84,11 @@ def run_bench(
     concurrency: tuple[int, ...] = (1, 4),
     warmup: int = 20,
     seed: int = 0,
-    cmax: int = 20,
+    cmax: int | tuple[int, ...] = 20,
     progress: bool = True,
 ) -> dict:
-    """Latency and throughput of the distributed ensemble, with the in-process baseline."""
+    """Latency and throughput of the distributed ensemble, with the in-process baseline;
+    ``cmax``: the c_max (or several) of the S-LSRs served."""
     import torch
 
     from enslsr.aggregator.ensemble import plan_ensemble
@@ -85,13 +100,15 @@ def run_bench(
     torch.set_num_threads(1)  # as each worker; tiny models gain nothing from more
     single_thread_blas()  # as the aggregator, so the baseline's BLAS does not spin either
     load_before = os.getloadavg()[0]  # other jobs on the machine, before ours start
-    folder = Path(slsr) if slsr else ensure_ensemble(members, progress=progress)
+    cmaxes = (cmax,) if isinstance(cmax, int) else tuple(cmax)
+    folder = Path(slsr) if slsr else ensure_ensemble(members, cmaxes=cmaxes, progress=progress)
     pauses = machine_pauses()
     loaded = [(p, SLSR.load(p)) for p in slsr_files([folder])]
-    chosen = [(p, s) for p, s in loaded if s.roadmap.cmax == cmax][:members]
+    chosen = [(p, s) for p, s in loaded if s.roadmap.cmax in cmaxes][:members]
     if len(chosen) < members:
+        at = " or ".join(map(str, cmaxes))
         raise ConfigError(
-            f"{folder} holds {len(chosen)} S-LSRs at c_max {cmax}, not {members}", "members"
+            f"{folder} holds {len(chosen)} S-LSRs at c_max {at}, not {members}", "members"
         )
     paths, slsrs = [p for p, _ in chosen], [s for _, s in chosen]
     ds = dataset_for(folder)
@@ -119,7 +136,13 @@ def run_bench(
                 "loadavg_1m_before": round(load_before, 2),
                 "loadavg_1m_after": round(os.getloadavg()[0], 2),
                 "images": False,
-                "cmax": cmax,
+                "cmax": list(cmaxes),
+                "rss_mb_total": round(
+                    float(np.sum(worker_rss))
+                    + _rss_mb(dep.aggregator.pid)
+                    + _rss_mb(dep.router.pid),
+                    1,
+                ),
                 **pauses,
             }
         )
