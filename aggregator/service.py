@@ -204,6 +204,7 @@ COUNTERS = (
     "fanouts",  # gets sent to the members
     "member_overloaded",  # OVERLOADED error replies received from members
     "dropped_replies",  # member replies dropped: bad key, no token, info of another member
+    "published",  # replies published on the result key (only while someone subscribes)
 )
 
 
@@ -238,6 +239,11 @@ class Aggregator:
         self.result_pub = session.declare_publisher(
             wire.result_key(self.ens), congestion_control=zenoh.CongestionControl.BLOCK
         )
+        # publish only while a subscriber matches: serialising and routing a reply nobody
+        # reads is pure cost; the listener keeps the flag current (a plain bool, set in
+        # Zenoh's thread, read in ours)
+        self._result_matched = bool(self.result_pub.matching_status.matching)
+        self._result_listener = self.result_pub.declare_matching_listener(self._on_matching)
         more = [
             threading.Thread(target=self._receive_loop, daemon=True),
             threading.Thread(target=self._status_loop, daemon=True),
@@ -380,7 +386,12 @@ class Aggregator:
             del payload
             query.reply(str(query.key_expr), body, express=True)
             self._count("answered")
-        self.result_pub.put(body)
+        if self._result_matched:
+            self.result_pub.put(body)
+            self._count("published")
+
+    def _on_matching(self, status) -> None:
+        self._result_matched = bool(status.matching)
 
     def handle(self, payload: bytes, t_in: float) -> PlanReply:
         """Answer one plan request (raises WireError / RemoteError for error replies)."""
@@ -510,7 +521,7 @@ class Aggregator:
 
     def close(self) -> None:
         self.token.undeclare()
-        for q in (self.plan_q, self.status_q, self.live_sub):
+        for q in (self.plan_q, self.status_q, self.live_sub, self._result_listener):
             q.undeclare()
         for t in self.threads:
             t.join(timeout=5)

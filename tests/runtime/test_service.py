@@ -250,6 +250,16 @@ def test_selected_set_is_published_on_the_result_key(up):
     finally:
         sub.undeclare()
     res, seen = got["res"], got["pub"]
+    # with nobody subscribed (once the aggregator has seen the subscriber leave), replies
+    # are no longer published
+    count = lambda: client.status().counters["published"]  # noqa: E731
+
+    def unpublished():
+        before = count()
+        client.plan(s, g, deadline=10.0)
+        return count() == before
+
+    assert wait_until(unpublished, 10, interval=0.05)
     assert seen.answered == res.answered
     assert [(p.member, p.index) for p in seen.plans] == [(p.member, p.index) for p in res.plans]
 
