@@ -1,19 +1,27 @@
 #!/usr/bin/env bash
-# Reproduces every committed result of issues 2, 3 and 13 (from the repository root, after
-# `make venv`). Resumable: data, trained members and S-LSRs are cached under runs/, so an
-# interrupted run picks up where it stopped. About 25 minutes of training per task
-# (ten members) on 2 cores, then a few minutes of evaluation per experiment.
+# Reproduces the headline results in results/ (from the repository root, after
+# `make venv`), at the default task settings: the paper preset (stacking: lighting range
+# x1.6, 3000 steps per member; harvesting: grape contrast 0.78, 2400 steps). Resumable:
+# data, trained members and S-LSRs are cached under runs/, so an interrupted run picks up
+# where it stopped. Ten members per task take about 2 x 50 minutes of training on 2 cores
+# (two single-thread trainers at once), then a few minutes of evaluation per experiment.
+# Usage: bash results/run_experiments.sh [stacking] [harvesting]
 set -euo pipefail
 bin=.venv/bin/enslsr
 tasks=${*:-stacking harvesting}
 for task in $tasks; do
-    $bin experiment q1 --task "$task"      # trains the ten members, -> results/q1-$task.*
+    # the ten q1 members (data seed 1), two single-thread trainers side by side
+    [ -f "runs/$task/data/manifest.json" ] || $bin data --task "$task" --seed 1 \
+        --out "runs/$task/data" --quiet
+    $bin train --data "runs/$task/data" --out "runs/$task/ens" --members 5 --seed 0 \
+        --threads 1 --quiet &
+    $bin train --data "runs/$task/data" --out "runs/$task/ens" --members 5 --first-member 5 \
+        --seed 0 --threads 1 --quiet
+    wait
+    $bin experiment q1 --task "$task"      # ten members, m = 3..10  -> results/q1-$task.*
+    $bin experiment q1 --task "$task" --holdout-seed 7 --out results/holdout-7
     $bin experiment q2 --task "$task"      # member 0 at c_max 1..90  -> results/q2-$task.*
     $bin experiment q3 --task "$task"      # similarity ablation      -> results/q3-$task.*
-    bash results/run_single.sh "$task"     # members 0-2 alone        -> results/single-$task.json
-    # closed loop (issue 13): q1's ten members at c_max 1, 5, 10 (min node size 4), plus ten
-    # members trained on 562 tuples under runs/tuples-562/ -> results/q4-$task.* and -strip.png
-    $bin experiment q4 --task "$task"
-    # the same 200 random episodes over a deployment, clean and with faults -> results/q4-$task-zenoh.*
-    $bin experiment q4 --task "$task" --zenoh
+    $bin experiment quality --task "$task" # roadmap/planner options  -> results/quality-$task.*
+    bash results/run_single.sh "$task"     # the ten members alone    -> results/single-$task.json
 done

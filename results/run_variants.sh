@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Reproduces the harder-task variants in results/lighting-*/ and results/contrast-*/
+# Reproduces the variants in results/easy/ (the tasks' own rendering, the defaults before
+# the paper preset), results/lighting-*/ and results/contrast-*/
 # (from the repository root, after `make venv`): the same experiments as
 # run_experiments.sh with a wider random lighting range or grape colours closer together,
 # where members start to return wrong plans. Resumable like the main run (each variant
@@ -8,12 +9,15 @@
 set -euo pipefail
 bin=.venv/bin/enslsr
 for q in q1 q2 q3; do
-    $bin experiment $q --task stacking --lighting 1.6 \
+    for task in stacking harvesting; do  # today's easy setting: the tasks' own rendering
+        $bin experiment $q --task $task --preset easy --runs runs/easy --out results/easy
+    done
+    $bin experiment $q --task stacking --preset easy --lighting 1.6 --steps 2400 \
         --runs runs/lighting-1.6 --out results/lighting-1.6
-    $bin experiment $q --task stacking --lighting 1.6 --steps 3000 \
+    $bin experiment $q --task stacking --preset easy --lighting 1.6 --steps 3000 \
         --runs runs/lighting-1.6-steps-3000 --out results/lighting-1.6-steps-3000
-    $bin experiment $q --task harvesting --lighting 1.3 --steps 3000 \
+    $bin experiment $q --task harvesting --preset easy --lighting 1.3 --steps 3000 \
         --runs runs/lighting-1.3-steps-3000 --out results/lighting-1.3-steps-3000
-    $bin experiment $q --task harvesting --contrast 0.78 \
+    $bin experiment $q --task harvesting --preset easy --contrast 0.78 \
         --runs runs/contrast-0.78 --out results/contrast-0.78
 done
