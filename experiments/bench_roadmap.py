@@ -145,7 +145,9 @@ def run_bench(
         pairs,
         actions,
         directed=directed,
-        config=RoadmapConfig(cmax=cmax, min_node_size=min_node_size, compose=False),
+        config=RoadmapConfig(
+            cmax=cmax, min_node_size=min_node_size, compose=False, merge_evidence=False
+        ),
     )
     t1 = time.perf_counter()
     published = published_build(

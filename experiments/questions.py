@@ -264,12 +264,13 @@ def run_q3(task, runs, members, seed, n_pairs, progress=True, scale=None) -> dic
 
 # The roadmap and planner options compared by the quality experiment (the last is the
 # default): (name, compose pick-and-place edges, merge quantile, distinct action sequences)
-QUALITY_OPTIONS = (
-    ("published: shortest paths of the c_max cut", False, None, False),
-    ("distinct action sequences", False, None, True),
-    ("+ composed edges", True, None, True),
-    ("+ merged nodes", False, 0.99, True),
-    ("+ composed edges + merged nodes", True, 0.99, True),
+QUALITY_OPTIONS = (  # name, compose, merge_evidence, merge_quantile, distinct
+    ("published: shortest paths of the c_max cut", False, False, None, False),
+    ("distinct action sequences", False, False, None, True),
+    ("+ composed edges", True, False, None, True),
+    ("+ nodes merged by evidence", False, True, None, True),
+    ("+ composed edges + merged by evidence (default)", True, True, None, True),
+    ("+ composed edges + merged by distance (q 0.99)", True, False, 0.99, True),
 )
 
 
@@ -286,21 +287,29 @@ def run_quality(task, runs, members, seed, n_pairs, progress=True, scale=None) -
     everyone = tuple(range(members))
     rows = []
     t0 = time.perf_counter()
-    for name, compose, merge, distinct in QUALITY_OPTIONS:
-        config = RoadmapConfig(cmax=CMAX, compose=compose, merge_quantile=merge)
+    for name, compose, evidence, merge, distinct in QUALITY_OPTIONS:
+        config = RoadmapConfig(
+            cmax=CMAX, compose=compose, merge_evidence=evidence, merge_quantile=merge
+        )
         slsrs = [build_slsr(mapping_path(models, m), ds, config=config) for m in everyone]
         grid = evaluate_grid(slsrs, ds, pairs, subsets=[everyone], distinct=distinct, read=False)
         single = [grid.summary(("single", i)) for i in everyone]
-        row = {"option": name, "compose": compose, "merge_quantile": merge, "distinct": distinct}
+        row = {
+            "option": name,
+            "compose": compose,
+            "merge_evidence": evidence,
+            "merge_quantile": merge,
+            "distinct": distinct,
+        }
         for key, val in (
             ("ensemble", grid.summary(("ensemble", "s", everyone))),
             ("naive", grid.summary(("naive", everyone))),
         ):
             row |= {
                 f"{key}_{k}": val[k]
-                for k in ("all", "exists", "optimal", "extra_actions", "duplicates")
+                for k in ("any", "all", "exists", "optimal", "extra_actions", "duplicates")
             }
-        for k in ("all", "exists", "optimal", "extra_actions", "duplicates"):
+        for k in ("any", "all", "exists", "optimal", "extra_actions", "duplicates"):
             vals = [s[k] for s in single if s[k] is not None]
             row[f"single_mean_{k}"] = round(float(np.mean(vals)), 2) if vals else None
         row["nodes_mean"] = round(float(np.mean([len(s.roadmap.centroids) for s in slsrs])), 1)

@@ -38,9 +38,15 @@ class RoadmapConfig:
     # infer the edge A -> C wherever A -> B and B -> C move the same object twice (the
     # second action picks where the first placed): one pick-and-place does the same
     compose: bool = True
-    # after the cut, merge nodes whose centroids lie closer than this quantile of the
-    # latent distances of no-action pairs (two views of one scene); None: no merging
-    merge_quantile: float | None = 0.99
+    # after the cut, join the nodes the data says are one scene: two views of one scene (a
+    # no-action tuple) in two nodes, and the nodes one action leads to from one node (or
+    # comes from into one node), since a scene and a pick-and-place determine the next;
+    # it never joins two scenes when the actions are exact (grid or quantised coordinates)
+    merge_evidence: bool = True
+    # also merge nodes whose centroids lie closer than this quantile of the latent
+    # distances of no-action pairs (single linkage; None: not at all). Off by default:
+    # where views of one scene spread as far as scenes lie apart it joins scenes
+    merge_quantile: float | None = None
 
     def __post_init__(self) -> None:
         for name in ("cmax", "min_node_size"):
@@ -61,6 +67,7 @@ class RoadmapConfig:
             "min_node_size": int(self.min_node_size),
             "metric": self.metric,
             "compose": bool(self.compose),
+            "merge_evidence": bool(self.merge_evidence),
             "merge_quantile": self.merge_quantile,
         }
 
@@ -505,6 +512,59 @@ def merge_distance(
     return tau
 
 
+def _join(labels: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Labels after joining the clusters ``a[i]`` and ``b[i]`` for every i (and whatever
+    those joins connect)."""
+    k = int(labels.max()) + 1
+    links = coo_matrix((np.ones(len(a)), (a, b)), shape=(k, k))
+    return connected_components(links, directed=False)[1][labels]
+
+
+def merge_by_evidence(
+    labels: np.ndarray,
+    same_pairs: np.ndarray | None,
+    pairs: np.ndarray,
+    actions: np.ndarray,
+    *,
+    directed: bool = True,
+    tol: float = SAME_ACTION_TOL,
+    rounds: int = 20,
+) -> np.ndarray:
+    """Labels after joining the clusters the data says hold one scene: the two rows of a
+    no-action pair (``same_pairs``), then, until nothing changes, the clusters one action
+    leads to from one cluster, and the clusters from which one action leads into one
+    cluster (a scene and an action within ``tol`` determine the scene after and before).
+    Undirected (every action can be undone): each tuple counts backwards too, with its
+    reversed action."""
+    _, labels = np.unique(np.asarray(labels), return_inverse=True)
+    if same_pairs is not None and len(same_pairs):
+        same_pairs = np.asarray(same_pairs, dtype=np.int64).reshape(-1, 2)
+        labels = _join(labels, labels[same_pairs[:, 0]], labels[same_pairs[:, 1]])
+    if len(pairs) == 0:
+        return labels
+    pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+    actions = np.asarray(actions, dtype=np.float64)
+    if not directed and actions.shape[-1] % 2 == 0:
+        pairs = np.concatenate([pairs, pairs[:, ::-1]])
+        actions = np.concatenate([actions, reverse_action(actions)])
+    act = np.round(actions / tol).astype(np.int64)
+    for _ in range(rounds):
+        _, labels = np.unique(labels, return_inverse=True)
+        before, after = labels[pairs[:, 0]], labels[pairs[:, 1]]
+        a, b = [], []
+        for src, dst in ((before, after), (after, before)):
+            _, group = np.unique(np.column_stack([src, act]), axis=0, return_inverse=True)
+            group = group.ravel()
+            first = np.zeros(int(group.max()) + 1, dtype=np.int64)
+            first[group[::-1]] = np.arange(len(group))[::-1]  # each group's first tuple
+            a.append(dst), b.append(dst[first[group]])
+        joined = _join(labels, np.concatenate(a), np.concatenate(b))
+        if len(np.unique(joined)) == len(np.unique(labels)):
+            return joined
+        labels = joined
+    return labels
+
+
 def merge_clusters(latents: np.ndarray, labels: np.ndarray, tau: float, metric: str) -> np.ndarray:
     """Labels after joining clusters whose centroids lie within ``tau`` of each other
     (single linkage over the centroids: the clustering cut, then this scale's repair)."""
@@ -587,8 +647,9 @@ def build_roadmap(
 ) -> Roadmap:
     """Build the roadmap at the exactly optimal cut of one average-linkage clustering.
 
-    ``same_pairs`` (row pairs of two views of one scene, the no-action tuples) set the
-    merge distance (``config.merge_quantile``); without them nothing is merged."""
+    ``same_pairs`` (row pairs of two views of one scene, the no-action tuples) are evidence
+    for :func:`merge_by_evidence` (``config.merge_evidence``) and set the merge distance
+    (``config.merge_quantile``)."""
     latents, obs_ids, pairs, actions = _validate(latents, obs_ids, pairs, actions)
     z = compute_linkage(latents, config.metric)
     thr, n_e, n_c = sweep_cuts(z, pairs, directed=directed, min_node_size=config.min_node_size)
@@ -606,9 +667,13 @@ def build_roadmap(
             f"rebuild at {threshold} gives {len(g.edges)} edges/"
             f"{g.n_components} components, sweep said {n_e[best]}/{n_c[best]}"
         )
+    merged = g.labels
+    if config.merge_evidence:
+        merged = merge_by_evidence(merged, same_pairs, pairs, actions, directed=directed)
     if config.merge_quantile is not None and same_pairs is not None and len(same_pairs):
         tau = merge_distance(latents, same_pairs, pairs, config.merge_quantile, config.metric)
-        merged = merge_clusters(latents, g.labels, tau, config.metric)
+        merged = merge_clusters(latents, merged, tau, config.metric)
+    if merged is not g.labels:
         g = cut_graph(merged, pairs, actions, directed=directed, min_node_size=config.min_node_size)
     edges, edge_actions, counts = g.edges, g.edge_actions, g.edge_counts
     if config.compose:  # inferred edges carry count 0: no tuple crossed them

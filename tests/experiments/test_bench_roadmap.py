@@ -54,7 +54,12 @@ def test_run_bench_on_given_latents_and_published_build():
     r = run_bench(lat, ids, pairs, acts, directed=True, cmax=3)
     assert r["source"] == "member" and r["points"] == 300
     ours = build_roadmap(
-        lat, ids, pairs, acts, directed=True, config=RoadmapConfig(cmax=3, compose=False)
+        lat,
+        ids,
+        pairs,
+        acts,
+        directed=True,
+        config=RoadmapConfig(cmax=3, compose=False, merge_evidence=False),
     )
     assert r["edges_ours"] == len(ours.edges)
     pub = published_build(lat, ids, pairs, acts, directed=True, cmax=3, min_node_size=1)

@@ -57,6 +57,7 @@ def test_quality_compares_every_option(ran):
     rows = res["quality"]["options"]
     assert [r["option"] for r in rows] == [o[0] for o in Q.QUALITY_OPTIONS]
     assert rows[0]["distinct"] is False and rows[-1]["compose"] and rows[-1]["merge_quantile"]
+    assert any(r["merge_evidence"] and r["compose"] and not r["merge_quantile"] for r in rows)
     for r in rows[1:]:
         assert r["ensemble_duplicates"] in (0.0, None)
     assert (out / "quality-stacking.md").read_text().startswith("| option |")

@@ -130,11 +130,16 @@ def test_build_merges_split_scenes_and_keeps_the_cut_otherwise():
         a = np.flatnonzero(scene == s)
         same += [(a[0], a[4]), (a[1], a[5]), (a[2], a[6])]
     args = (lat, np.arange(len(lat)), np.array(pairs), np.array(acts, float))
-    split = build_roadmap(*args, directed=False, config=RoadmapConfig(cmax=2, merge_quantile=None))
-    whole = build_roadmap(*args, directed=False, config=RoadmapConfig(cmax=2), same_pairs=same)
-    assert len(split.centroids) > 6 and len(whole.centroids) == 6
-    for comp in whole.compositions:
-        assert len(set(scene[comp])) == 1
+    off = RoadmapConfig(cmax=2, merge_evidence=False)
+    split = build_roadmap(*args, directed=False, config=off)
+    by_distance = RoadmapConfig(cmax=2, merge_evidence=False, merge_quantile=0.99)
+    whole = build_roadmap(*args, directed=False, config=by_distance, same_pairs=same)
+    evidence = build_roadmap(*args, directed=False, config=RoadmapConfig(cmax=2), same_pairs=same)
+    assert len(split.centroids) > 6
+    for roadmap in (whole, evidence):
+        assert len(roadmap.centroids) == 6
+        for comp in roadmap.compositions:
+            assert len(set(scene[comp])) == 1
 
 
 @pytest.mark.parametrize("q", [0.0, 1.5, True])
@@ -143,3 +148,41 @@ def test_merge_quantile_is_checked(q):
 
     with pytest.raises(ConfigError, match="merge_quantile"):
         RoadmapConfig(merge_quantile=q)
+
+
+def test_evidence_joins_split_scenes_and_never_two_scenes():
+    """Scene S split into clusters 0 and 1; 2 and 3 are other scenes. The same action from
+    cluster 4 leads into 0 and into 1 (one scene then), a no-action pair links 2 with 5,
+    and different actions keep 2 and 3 apart."""
+    from enslsr.worker.roadmap import merge_by_evidence
+
+    labels = np.array([0, 1, 2, 3, 4, 5])  # one observation per cluster
+    pairs = np.array([[4, 0], [4, 1], [4, 2], [4, 3]])
+    acts = np.array([[0, 0, 1, 0], [0, 0, 1, 0], [0, 0, 2, 0], [1, 1, 2, 0]], float)
+    merged = merge_by_evidence(labels, np.array([[2, 5]]), pairs, acts, directed=True)
+    assert merged[0] == merged[1]  # forward determinism
+    assert merged[2] == merged[5]  # two views of one scene
+    assert len({merged[0], merged[2], merged[3], merged[4]}) == 4  # nothing else joined
+    # backwards: one action into one cluster comes from one scene
+    back = merge_by_evidence(labels, None, np.array([[0, 4], [1, 4]]), acts[:2], directed=True)
+    assert back[0] == back[1]
+    # undirected: a tuple counts backwards with its reversed action, so 0 -> 4 and
+    # 4 -> 1 (the way back of 1 -> 4 by the reversed action) also say 0 and 1 are one
+    rev = np.array([[1, 0, 0, 0]], float)  # the reversed action of (0, 0, 1, 0)
+    pairs_u, acts_u = np.array([[0, 4], [4, 1]]), np.concatenate([acts[:1], rev])
+    assert merge_by_evidence(labels, None, pairs_u, acts_u, directed=True)[0] != 1
+    und = merge_by_evidence(labels, None, pairs_u, acts_u, directed=False)
+    assert und[0] == und[1]
+
+
+def test_the_default_build_joins_a_scene_split_by_the_cut_from_the_data_alone():
+    """A scene whose views the cut splits in two, with no-action pairs across the split:
+    the default build gives it one node, far apart in latent space as the halves are."""
+    lat = np.array([[0.0, 0], [0.05, 0], [3.0, 0], [3.05, 0], [9.0, 0], [9.05, 0]])
+    pairs = np.array([[0, 4], [2, 5]])
+    acts = np.array([[0, 0, 1, 0], [0, 0, 1, 0]], float)
+    args = (lat, np.arange(6), pairs, acts)
+    off = RoadmapConfig(cmax=1, merge_evidence=False, compose=False)
+    assert len(build_roadmap(*args, directed=True, config=off).centroids) == 3
+    on = build_roadmap(*args, directed=True, config=RoadmapConfig(cmax=1), same_pairs=[[1, 3]])
+    assert len(on.centroids) == 2

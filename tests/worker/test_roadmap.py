@@ -134,7 +134,7 @@ def test_build_is_exact_optimum_and_well_formed(params, data):
         pairs,
         acts,
         directed=directed,
-        config=RoadmapConfig(cmax=cmax, min_node_size=m, compose=False),
+        config=RoadmapConfig(cmax=cmax, min_node_size=m, compose=False, merge_evidence=False),
     )
     z = compute_linkage(lat)
     best = brute_best(z, pairs, directed=directed, min_node_size=m, cmax=cmax)
@@ -174,7 +174,7 @@ def test_undirected_actions_are_oriented(params, data):
     flip = np.random.default_rng(seed + 1).random(len(pairs)) < 0.5
     pairs2 = np.where(flip[:, None], pairs[:, ::-1], pairs)
     acts2 = np.where(flip[:, None], reverse_action(acts), acts)
-    cfg = RoadmapConfig(cmax=cmax, min_node_size=m, compose=False)
+    cfg = RoadmapConfig(cmax=cmax, min_node_size=m, compose=False, merge_evidence=False)
     a = build_roadmap(lat, ids, pairs, acts, directed=False, config=cfg)
     b = build_roadmap(lat, ids, pairs2, acts2, directed=False, config=cfg)
     np.testing.assert_array_equal(a.edges, b.edges)
@@ -195,7 +195,7 @@ def test_well_separated_clusters_recovered_exactly(seed, k, m, directed):
         pairs,
         acts,
         directed=directed,
-        config=RoadmapConfig(cmax=1, min_node_size=m, compose=False),
+        config=RoadmapConfig(cmax=1, min_node_size=m, compose=False, merge_evidence=False),
     )
     want = sorted(tuple(np.sort(ids[truth == s]).tolist()) for s in range(k))
     assert sorted(tuple(c.tolist()) for c in rm.compositions) == want
@@ -215,7 +215,7 @@ def test_directed_keeps_both_directions_undirected_merges_them():
     pairs = np.array([[0, 2], [3, 1], [1, 2]])
     u = np.array([1.0, 2.0, 3.0, 4.0])
     acts = np.stack([u, reverse_action(u), u + 2])
-    cfg = RoadmapConfig(cmax=1, min_node_size=2)
+    cfg = RoadmapConfig(cmax=1, min_node_size=2, merge_evidence=False)
     d = build_roadmap(lat, ids, pairs, acts, directed=True, config=cfg)
     assert sorted(map(tuple, d.edges.tolist())) == [(0, 1), (1, 0)]
     e01 = d.edges.tolist().index([0, 1])
@@ -237,7 +237,7 @@ def test_pruning_drops_small_and_isolated_nodes():
         pairs,
         acts,
         directed=False,
-        config=RoadmapConfig(cmax=1, min_node_size=2),
+        config=RoadmapConfig(cmax=1, min_node_size=2, merge_evidence=False),
     )
     assert [c.tolist() for c in rm.compositions] == [[0, 1], [2, 3]]
     assert rm.edge_counts.tolist() == [2]
