@@ -5,8 +5,17 @@ On disk a dataset is a folder:
 - ``observations.npy``  uint8 (N, S, S, 3), every training observation once;
 - ``tuples.npz``        ``i``, ``j`` (observation indices), ``a`` (1 = action), ``u`` (T, 4);
 - ``holdout.npy``       uint8 (H, S, S, 3), observations no member trains on;
-- ``states.npz``        true state ids of both, read by evaluation only;
+- ``states.npz``        true state ids of both, read by evaluation only (``labels``: the
+                        names of the ids, for imported string labels); absent for an
+                        unlabelled imported dataset;
 - ``manifest.json``     task, sizes, seed, mix, and a content fingerprint.
+
+A dataset is *simulated* (rendered here: ``task`` names a simulated task, whose rules judge
+plans) or *imported* (``origin: imported``, from the LSR pickle or the folder format of
+:mod:`tasks.formats`): then ``task`` is the dataset's name, ``action`` says what its action
+vectors are (:class:`tasks.actions.ActionSpec`), ``directed`` whether its roadmaps are,
+``labelled`` whether it has state labels, and ``rules`` names a simulated task only when its
+labels are that task's state ids (an export of a simulated dataset).
 
 Each tuple renders two fresh observations (as in the paper, where every tuple carries two
 images). With probability ``action_fraction`` a tuple applies a uniformly chosen legal
@@ -26,6 +35,7 @@ import numpy as np
 from enslsr.errors import ConfigError, DatasetError
 from enslsr.seeding import make_rng
 from enslsr.tasks import Task, get_task
+from enslsr.tasks.actions import ActionSpec, spec_of_task
 
 FORMAT = "enslsr.dataset"
 VERSION = 1
@@ -39,12 +49,12 @@ DEFAULT_ACTION_FRACTION = 0.7
 
 @dataclass
 class Dataset:
-    task: Task
+    task: Task | None  # the simulated task whose rules judge plans; None: imported data
     observations: np.ndarray  # (N, S, S, 3) uint8
     i: np.ndarray  # (T,) int64
     j: np.ndarray  # (T,) int64
     a: np.ndarray  # (T,) uint8
-    u: np.ndarray  # (T, 4) float32
+    u: np.ndarray  # (T, A) float32
     holdout: np.ndarray  # (H, S, S, 3) uint8
     manifest: dict
     _states: dict | None = None
@@ -58,20 +68,75 @@ class Dataset:
     def n_tuples(self) -> int:
         return len(self.i)
 
+    @property
+    def name(self) -> str:
+        """The simulated task's name, or the imported dataset's."""
+        return str(self.manifest["task"])
+
+    @property
+    def imported(self) -> bool:
+        return self.manifest.get("origin", "simulated") == "imported"
+
+    @property
+    def directed(self) -> bool:
+        """Whether roadmaps built on this dataset are directed graphs."""
+        if self.imported:
+            return bool(self.manifest["directed"])
+        return bool(self.task.directed)
+
+    @property
+    def action(self) -> ActionSpec:
+        """What the action vectors are (the simulated tasks: grid pick-and-places)."""
+        if self.imported:
+            return ActionSpec.from_dict(self.manifest["action"])
+        return spec_of_task(self.task)
+
+    @property
+    def labelled(self) -> bool:
+        """Whether every observation has a state label (simulated datasets: true states)."""
+        return bool(self.manifest.get("labelled", True))
+
     def states(self) -> tuple[np.ndarray, np.ndarray]:
-        """True state ids of (observations, holdout). For evaluation only."""
+        """True state ids (or state label ids) of (observations, holdout). For evaluation
+        only; an unlabelled dataset raises DatasetError."""
         if self._states is None:
+            if not self.labelled:
+                raise DatasetError(
+                    f"{self.path or self.name} has no state labels: import it with "
+                    "states.csv or the pickle's state fields to evaluate plans"
+                )
             if self.path is None:
                 raise DatasetError("this dataset has no true states attached")
             try:
                 with np.load(self.path / "states.npz", allow_pickle=False) as f:
                     self._states = {"observations": f["observations"], "holdout": f["holdout"]}
+                    if "labels" in f:
+                        self._states["labels"] = f["labels"]
             except (OSError, ValueError, KeyError) as e:
                 raise DatasetError(f"{self.path}: cannot read the true states ({e})") from e
         return self._states["observations"], self._states["holdout"]
 
+    @property
+    def label_names(self) -> np.ndarray | None:
+        """The names of the state label ids (imported string labels), else None: the ids
+        are the labels themselves."""
+        self.states()
+        return self._states.get("labels")
+
+
+def content_key(manifest: dict) -> str:
+    """What, beside the arrays, the fingerprint covers: the simulated task whose rules the
+    dataset follows, else (imported data) its graph direction and action spec."""
+    if manifest.get("origin", "simulated") != "imported":
+        return str(manifest["task"])
+    if manifest.get("rules"):
+        return str(manifest["rules"])
+    spec = json.dumps(manifest["action"], sort_keys=True)
+    return f"imported/{'directed' if manifest['directed'] else 'undirected'}/{spec}"
+
 
 def fingerprint(task: str, observations, i, j, a, u, holdout) -> str:
+    """Content fingerprint; ``task`` is :func:`content_key` (a simulated task's name)."""
     h = hashlib.sha256(f"{FORMAT}/{VERSION}/{task}".encode())
     for arr in (observations, i, j, a, u, holdout):
         arr = np.ascontiguousarray(arr)
@@ -157,11 +222,16 @@ def generate(
 def save(ds: Dataset, out: str | Path) -> Path:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    obs_states, hold_states = ds.states()
     np.save(out / "observations.npy", ds.observations)
     np.save(out / "holdout.npy", ds.holdout)
     np.savez(out / "tuples.npz", i=ds.i, j=ds.j, a=ds.a, u=ds.u)
-    np.savez(out / "states.npz", observations=obs_states, holdout=hold_states)
+    if ds.labelled:
+        obs_states, hold_states = ds.states()
+        names = ds.label_names
+        extra = {} if names is None else {"labels": names}
+        np.savez(out / "states.npz", observations=obs_states, holdout=hold_states, **extra)
+    else:
+        (out / "states.npz").unlink(missing_ok=True)
     (out / "manifest.json").write_text(json.dumps(ds.manifest, indent=2) + "\n")
     ds.path = out
     return out
@@ -189,7 +259,17 @@ def load(path: str | Path, *, verify: bool = True) -> Dataset:
         if not isinstance(made, dict) or not set(made) <= set(OLD_RENDER):
             raise DatasetError(f"{mpath}: unknown render settings {made!r}")
         made = {**OLD_RENDER, **made}
-        task = get_task(manifest["task"], made["lighting"], made["contrast"])
+        origin = manifest.get("origin", "simulated")
+        if origin == "simulated":
+            task = get_task(manifest["task"], made["lighting"], made["contrast"])
+        elif origin == "imported":
+            rules = manifest.get("rules")
+            task = get_task(rules, made["lighting"], made["contrast"]) if rules else None
+            ActionSpec.from_dict(manifest["action"])
+            if not isinstance(manifest.get("directed"), bool):
+                raise DatasetError(f"{mpath}: 'directed' must be true or false")
+        else:
+            raise DatasetError(f"{mpath}: unknown dataset origin {origin!r}")
         obs = np.load(path / "observations.npy", allow_pickle=False)
         holdout = np.load(path / "holdout.npy", allow_pickle=False)
         with np.load(path / "tuples.npz", allow_pickle=False) as f:
@@ -199,7 +279,7 @@ def load(path: str | Path, *, verify: bool = True) -> Dataset:
     except (OSError, ValueError, KeyError, json.JSONDecodeError, ConfigError) as e:
         raise DatasetError(f"{path}: unreadable dataset ({e})") from e
     if verify:
-        got = fingerprint(task.name, obs, i, j, a, u, holdout)
+        got = fingerprint(content_key(manifest), obs, i, j, a, u, holdout)
         if got != expected:
             raise DatasetError(
                 f"{path}: content fingerprint {got} does not match the manifest's "
@@ -225,7 +305,9 @@ def preview(ds: Dataset, out: str | Path, *, n: int = 12, seed: int = 0, scale: 
         for m, idx in enumerate((ds.i[t], ds.j[t])):
             im = Image.fromarray(ds.observations[idx]).resize((s, s), Image.NEAREST)
             sheet.paste(im, (x0 + m * (s + 2), y0))
-        label = f"a=1 u={tuple(int(v) for v in ds.u[t])}" if ds.a[t] else "a=0 (no action)"
+        grid = ds.action.kind == "grid"
+        shown = tuple(int(v) if grid else round(float(v), 2) for v in ds.u[t])
+        label = f"a=1 u={shown}" if ds.a[t] else "a=0 (no action)"
         draw.text((x0 + 2, y0 + s + 2), label, fill=(0, 0, 0))
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
