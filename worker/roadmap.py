@@ -65,10 +65,18 @@ class RoadmapConfig:
         }
 
 
-def reverse_action(actions: np.ndarray) -> np.ndarray:
-    """Swap pick and place, (p_x, p_y, r_x, r_y) -> (r_x, r_y, p_x, p_y): the way back. An
-    action vector of width 2h is a pick (first h) and a place (last h)."""
+REVERSALS = ("swap", "negate", "none")  # how an action is walked back along an edge
+
+
+def reverse_action(actions: np.ndarray, how: str = "swap") -> np.ndarray:
+    """The way back along an edge. ``swap``: pick and place trade places, (p_x, p_y, r_x,
+    r_y) -> (r_x, r_y, p_x, p_y) (an action vector of width 2h is a pick, the first h, and a
+    place, the last h); ``negate``: -u (a displacement); ``none``: there is no way back."""
     actions = np.asarray(actions)
+    if how == "negate":
+        return -actions
+    if how != "swap":
+        raise ValueError(f"actions reversed by {how!r} cannot be walked backwards")
     width = actions.shape[-1]
     if width % 2:
         raise ValueError(f"an action of width {width} has no pick and place halves to swap")
@@ -88,6 +96,7 @@ class Roadmap:
     edges: np.ndarray
     edge_actions: np.ndarray
     edge_counts: np.ndarray
+    reverse: str = "swap"  # how an undirected edge's action is walked back (REVERSALS)
     _graph: nx.Graph | None = field(default=None, init=False, repr=False, compare=False)
     _adj: tuple | None = field(default=None, init=False, repr=False, compare=False)
     _hop_table: np.ndarray | None = field(default=None, init=False, repr=False, compare=False)
@@ -139,7 +148,7 @@ class Roadmap:
             acts = np.asarray(self.edge_actions, dtype=np.float32).reshape(-1, self.action_dim)
             for (a, b), act in zip(np.asarray(self.edges).reshape(-1, 2).tolist(), acts):
                 if not self.directed:  # a later duplicate wins, as in graph()
-                    steps[b, a] = reverse_action(act)
+                    steps[b, a] = reverse_action(act, self.reverse)
                 steps[a, b] = act
             self._steps = steps
         return self._steps[u, v]
@@ -193,6 +202,7 @@ class Roadmap:
             "edges": np.asarray(self.edges, dtype=np.int64),
             "edge_actions": np.asarray(self.edge_actions, dtype=np.float32),
             "edge_counts": np.asarray(self.edge_counts, dtype=np.int64),
+            "reverse": str(self.reverse),
         }
 
     @classmethod
@@ -243,8 +253,15 @@ class Roadmap:
             raise ValueError("roadmap fields 'edge_actions'/'edge_counts' do not match 'edges'")
         if not (np.isfinite(centroids).all() and np.isfinite(actions).all()):
             raise ValueError("roadmap field 'centroids' or 'edge_actions' is not finite")
+        reverse = d.get("reverse", "swap")  # roadmaps written before it was recorded: swap
+        if not isinstance(reverse, str) or reverse not in REVERSALS:
+            raise ValueError(f"roadmap field 'reverse' must be one of {REVERSALS}, got {reverse!r}")
+        if not directed and reverse == "none":
+            raise ValueError("an undirected roadmap needs a way to reverse its actions")
         comps = [ids[ptr[i] : ptr[i + 1]].copy() for i in range(n)]
-        return cls(bool(directed), int(cmax), threshold, centroids, comps, edges, actions, counts)
+        return cls(
+            bool(directed), int(cmax), threshold, centroids, comps, edges, actions, counts, reverse
+        )
 
 
 @dataclass(frozen=True)
@@ -266,8 +283,10 @@ def cut_graph(
     *,
     directed: bool,
     min_node_size: int,
+    reverse: str = "swap",
 ) -> CutGraph:
-    """Graph of one flat clustering: no self-loops, small then isolated nodes pruned."""
+    """Graph of one flat clustering: no self-loops, small then isolated nodes pruned;
+    undirected edges are stored (low, high) with their actions reversed by ``reverse``."""
     _, labels = np.unique(np.asarray(labels), return_inverse=True)
     labels = labels.astype(np.int64)
     k = int(labels.max()) + 1 if len(labels) else 0
@@ -291,7 +310,7 @@ def cut_graph(
         flip = su > sv
         su, sv = np.where(flip, sv, su), np.where(flip, su, sv)
         if acts is not None:
-            acts = np.where(flip[:, None], reverse_action(acts), acts)
+            acts = np.where(flip[:, None], reverse_action(acts, reverse), acts)
     keys, inv = np.unique(su * max(len(kept), 1) + sv, return_inverse=True)
     counts = np.bincount(inv, minlength=len(keys)).astype(np.int64)
     mean = np.zeros((len(keys), 4 if acts is None else acts.shape[1]))
@@ -584,11 +603,20 @@ def build_roadmap(
     directed: bool,
     config: RoadmapConfig = RoadmapConfig(),
     same_pairs: np.ndarray | None = None,
+    pick_place: bool = True,
+    reverse: str = "swap",
 ) -> Roadmap:
     """Build the roadmap at the exactly optimal cut of one average-linkage clustering.
 
     ``same_pairs`` (row pairs of two views of one scene, the no-action tuples) set the
-    merge distance (``config.merge_quantile``); without them nothing is merged."""
+    merge distance (``config.merge_quantile``); without them nothing is merged. Edges are
+    composed (``config.compose``) only where the actions are pick-and-places
+    (``pick_place``); an undirected roadmap walks an edge back with ``reverse``
+    (:func:`reverse_action`; ``none`` only for directed roadmaps)."""
+    if reverse not in REVERSALS:
+        raise ValueError(f"reverse must be one of {REVERSALS}, got {reverse!r}")
+    if not directed and reverse == "none":
+        raise ValueError("an undirected roadmap needs a way to reverse its actions")
     latents, obs_ids, pairs, actions = _validate(latents, obs_ids, pairs, actions)
     z = compute_linkage(latents, config.metric)
     thr, n_e, n_c = sweep_cuts(z, pairs, directed=directed, min_node_size=config.min_node_size)
@@ -600,6 +628,7 @@ def build_roadmap(
         actions,
         directed=directed,
         min_node_size=config.min_node_size,
+        reverse=reverse,
     )
     if len(g.edges) != n_e[best] or g.n_components != n_c[best]:
         raise RuntimeError(
@@ -609,9 +638,16 @@ def build_roadmap(
     if config.merge_quantile is not None and same_pairs is not None and len(same_pairs):
         tau = merge_distance(latents, same_pairs, pairs, config.merge_quantile, config.metric)
         merged = merge_clusters(latents, g.labels, tau, config.metric)
-        g = cut_graph(merged, pairs, actions, directed=directed, min_node_size=config.min_node_size)
+        g = cut_graph(
+            merged,
+            pairs,
+            actions,
+            directed=directed,
+            min_node_size=config.min_node_size,
+            reverse=reverse,
+        )
     edges, edge_actions, counts = g.edges, g.edge_actions, g.edge_counts
-    if config.compose:  # inferred edges carry count 0: no tuple crossed them
+    if config.compose and pick_place:  # inferred edges carry count 0: no tuple crossed them
         more, more_u = compose_edges(edges, edge_actions, directed=directed)
         edges = np.concatenate([edges, more])
         edge_actions = np.concatenate([edge_actions, more_u])
@@ -633,4 +669,5 @@ def build_roadmap(
         edges,
         edge_actions.astype(np.float32),
         counts,
+        reverse,
     )

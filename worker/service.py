@@ -42,8 +42,13 @@ class WorkerConfig:
     lease_ms: int = LEASE_MS  # a hung worker is declared gone after this
     queue_size: int = 32  # queries waiting per member before OVERLOADED
     threads: int = 1  # torch threads per process
+    device: str = "cpu"  # where the encoder and decoder run: cpu, cuda or auto
 
     def __post_init__(self) -> None:
+        from enslsr.worker.model import DEVICES
+
+        if self.device not in DEVICES:
+            raise ConfigError(f"device must be one of {DEVICES}, got {self.device!r}", "device")
         if not self.slsr:
             raise ConfigError("a worker needs at least one S-LSR file", "slsr")
         if self.member is not None and len(self.slsr) != 1:
@@ -62,6 +67,16 @@ class WorkerConfig:
                 raise ConfigError(f"{name} must be an integer >= {lo}, got {value!r}", name)
 
 
+def _action_of(manifest: dict) -> dict:
+    """The action spec the S-LSR records (older ones: their simulated task's), as a map."""
+    from enslsr.tasks.actions import spec_of_manifest
+
+    try:
+        return spec_of_manifest(manifest).to_dict()
+    except ConfigError:
+        return {}
+
+
 def member_info(slsr, member: str, ensemble: str) -> MemberInfo:
     """The facts the aggregator needs to decide whether this member belongs to its ensemble."""
     m = slsr.manifest
@@ -78,6 +93,7 @@ def member_info(slsr, member: str, ensemble: str) -> MemberInfo:
         edges=int(m.get("edges", len(slsr.roadmap.edges))),
         pid=os.getpid(),
         host=socket.gethostname(),
+        action=_action_of(m),
     )
 
 
@@ -197,7 +213,7 @@ def serve(cfg: WorkerConfig, stop: StopSignal, ready: threading.Event | None = N
     torch.set_num_threads(cfg.threads)
     single_thread_blas()  # idle BLAS threads would spin on the cores the other members need
     log.info("BLAS threads: %s", blas_threads())
-    slsrs = [SLSR.load(p) for p in cfg.slsr]
+    slsrs = [SLSR.load(p, device=cfg.device) for p in cfg.slsr]
     names = [cfg.member or name_of(s) for s in slsrs]
     if len(set(names)) != len(names):
         raise ConfigError(f"two S-LSRs share a member name: {names}", "slsr")

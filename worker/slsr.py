@@ -17,7 +17,7 @@ from enslsr.errors import ArtifactError, InputError
 from enslsr.plan import Plan, image_kind
 from enslsr.tasks.dataset import Dataset
 from enslsr.worker import artifact
-from enslsr.worker.model import VAE, ModelConfig, to_tensor
+from enslsr.worker.model import VAE, ModelConfig, resolve_device, to_tensor
 from enslsr.worker.planner import plan_paths
 from enslsr.worker.roadmap import Roadmap, RoadmapConfig, build_roadmap
 from enslsr.worker.train import TrainConfig
@@ -30,13 +30,14 @@ def read_manifest(path: str | Path) -> dict:
     return artifact.read(path, "slsr").get("manifest", {})
 
 
-def load_mapping(path: str | Path) -> tuple[VAE, dict]:
-    """A trained mapping module and its manifest, from ``mapping.pt``."""
+def load_mapping(path: str | Path, device: str = "cpu") -> tuple[VAE, dict]:
+    """A trained mapping module (on ``device``) and its manifest, from ``mapping.pt``."""
     data = artifact.read(path, "mapping")
-    return _model_from(data, path), data["manifest"]
+    return _model_from(data, path, device), data["manifest"]
 
 
-def _model_from(data: dict, path) -> VAE:
+def _model_from(data: dict, path, device: str = "cpu") -> VAE:
+    dev = resolve_device(device)
     try:
         cfg = TrainConfig.from_dict(data["manifest"]["config"]).model
         model = VAE(cfg)
@@ -44,7 +45,7 @@ def _model_from(data: dict, path) -> VAE:
     except (KeyError, TypeError, RuntimeError) as e:
         raise ArtifactError(f"{path}: the weights do not fit the recorded model ({e})") from e
     model.eval()
-    return model
+    return model.to(dev)
 
 
 class SLSR:
@@ -82,18 +83,19 @@ class SLSR:
     def encode(self, images: np.ndarray) -> np.ndarray:
         """Latent means (N, d) float32 of uint8 images (N, S, S, 3)."""
         arr = self.check_images(images)
+        dev = self.model.device
         out = [
-            self.model.encode(to_tensor(arr[k : k + ENCODE_BATCH]))[0]
+            self.model.encode(to_tensor(torch.as_tensor(arr[k : k + ENCODE_BATCH]).to(dev)))[0]
             for k in range(0, len(arr), ENCODE_BATCH)
         ]
-        return torch.cat(out).numpy().astype(np.float32)
+        return torch.cat(out).cpu().numpy().astype(np.float32)
 
     @torch.no_grad()
     def decode(self, z: np.ndarray) -> np.ndarray:
-        x = self.model.decode(torch.as_tensor(np.asarray(z, np.float32)))
+        x = self.model.decode(torch.as_tensor(np.asarray(z, np.float32)).to(self.model.device))
         if self.model.pool > 1:  # back to the dataset's image size for display
             x = torch.nn.functional.interpolate(x, scale_factor=self.model.pool, mode="bilinear")
-        return (x.permute(0, 2, 3, 1).clamp(0, 1).numpy() * 255 + 0.5).astype(np.uint8)
+        return (x.permute(0, 2, 3, 1).clamp(0, 1).cpu().numpy() * 255 + 0.5).astype(np.uint8)
 
     def plan_latent(self, z_start, z_goal, *, max_plans: int = 100) -> list[Plan]:
         return plan_paths(self.roadmap, z_start, z_goal, max_plans=max_plans)
@@ -130,12 +132,15 @@ class SLSR:
         return out
 
     def save(self, path: str | Path) -> Path:
+        state = self.model.state_dict()
+        if self.model.device.type != "cpu":
+            state = {k: v.cpu() for k, v in state.items()}
         return artifact.write(
             path,
             "slsr",
             {
                 "manifest": self.manifest,
-                "state_dict": self.model.state_dict(),
+                "state_dict": state,
                 "roadmap": {
                     k: (torch.as_tensor(v) if isinstance(v, np.ndarray) else v)
                     for k, v in self.roadmap.to_arrays().items()
@@ -149,8 +154,11 @@ class SLSR:
         )
 
     @classmethod
-    def load(cls, path: str | Path, *, dataset_fingerprint: str | None = None) -> SLSR:
-        """Load an S-LSR; with ``dataset_fingerprint`` refuse one built on other data."""
+    def load(
+        cls, path: str | Path, *, dataset_fingerprint: str | None = None, device: str = "cpu"
+    ) -> SLSR:
+        """Load an S-LSR (its encoder and decoder on ``device``); with
+        ``dataset_fingerprint`` refuse one built on other data."""
         data = artifact.read(path, "slsr")
         manifest = data.get("manifest", {})
         if dataset_fingerprint is not None and manifest.get("dataset_fingerprint") != (
@@ -168,7 +176,7 @@ class SLSR:
             roadmap = Roadmap.from_arrays(arrays)
         except (KeyError, ValueError, TypeError) as e:
             raise ArtifactError(f"{path}: malformed roadmap ({e})") from e
-        model = _model_from(data, path)
+        model = _model_from(data, path, device)
         node_images = data.get("node_images")
         if node_images is not None:
             node_images = node_images.numpy()
@@ -194,11 +202,17 @@ def nearest_members(roadmap: Roadmap, latents: np.ndarray) -> np.ndarray:
 
 
 def build_slsr(
-    mapping_path: str | Path, ds: Dataset, *, config: RoadmapConfig | None = None
+    mapping_path: str | Path,
+    ds: Dataset,
+    *,
+    config: RoadmapConfig | None = None,
+    device: str = "cpu",
 ) -> SLSR:
-    """Build the S-LSR of one mapping module on all of the dataset's tuples."""
+    """Build the S-LSR of one mapping module on all of the dataset's tuples (encoded on
+    ``device``). Edges are composed only for pick-and-place actions; an undirected
+    roadmap walks an edge back the way the dataset's action spec says."""
     config = RoadmapConfig() if config is None else config
-    model, manifest = load_mapping(mapping_path)
+    model, manifest = load_mapping(mapping_path, device)
     if manifest["dataset_fingerprint"] != ds.fingerprint:
         raise ArtifactError(
             f"{mapping_path} was trained on dataset "
@@ -208,14 +222,17 @@ def build_slsr(
     latents = member.encode(ds.observations)
     act = ds.a.astype(bool)
     pairs = np.stack([ds.i[act], ds.j[act]], axis=1)
+    spec = ds.action
     member.roadmap = build_roadmap(
         latents,
         np.arange(len(latents), dtype=np.int64),
         pairs,
         ds.u[act],
-        directed=ds.task.directed,
+        directed=ds.directed,
         config=config,
         same_pairs=np.stack([ds.i[~act], ds.j[~act]], axis=1),
+        pick_place=spec.pick_place,
+        reverse=spec.reverse or "none",
     )
     member.node_images = ds.observations[nearest_members(member.roadmap, latents)]
     member.manifest.update(
@@ -226,6 +243,9 @@ def build_slsr(
             "nodes": len(member.roadmap.centroids),
             "edges": int(len(member.roadmap.edges)),
             "threshold": float(member.roadmap.threshold),
+            "task": ds.name,
+            "action": spec.to_dict(),
+            "directed": ds.directed,
             "mapping_id": f"{manifest['dataset_fingerprint'][:8]}-"
             f"m{manifest['member']:02d}-s{manifest['member_seed']}",
         }

@@ -23,7 +23,7 @@ from enslsr.errors import ArtifactError, ConfigError
 from enslsr.seeding import make_rng
 from enslsr.tasks.dataset import Dataset
 from enslsr.worker import artifact
-from enslsr.worker.model import VAE, ModelConfig, to_tensor
+from enslsr.worker.model import VAE, ModelConfig, resolve_device, to_tensor
 
 
 @dataclass(frozen=True)
@@ -120,12 +120,15 @@ def train_member(
     cfg: TrainConfig = TrainConfig(),
     progress: bool = True,
     max_epochs_this_call: int | None = None,
+    device: str = "cpu",
 ) -> Path:
     """Train (or resume) one member into ``out``; return the path of its ``mapping.pt``.
 
     A checkpoint is written after every epoch, so an interrupted run resumes where it
-    stopped. ``max_epochs_this_call`` stops early on purpose (tests of resuming).
+    stopped (on any device). ``max_epochs_this_call`` stops early on purpose (tests of
+    resuming). ``device``: ``cpu``, ``cuda`` or ``auto`` (see :func:`resolve_device`).
     """
+    dev = resolve_device(device)
     out = Path(out)
     final = out / "mapping.pt"
     mseed = member_seed(seed, member)
@@ -140,15 +143,15 @@ def train_member(
             f"expects {cfg.model.image_size}"
         )
     torch.manual_seed(mseed)
-    model = VAE(cfg.model)
+    model = VAE(cfg.model).to(dev)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     state = {"epoch": 0, "dm": 0.0, "elapsed": 0.0, "history": []}
     ckpt = out / "checkpoint.pt"
     if ckpt.exists():
         state = _resume(ckpt, ds, cfg, mseed, model, opt)
-    images = torch.as_tensor(ds.observations)
-    i_all, j_all = torch.as_tensor(ds.i), torch.as_tensor(ds.j)
-    a_all = torch.as_tensor(ds.a)
+    images = torch.as_tensor(ds.observations).to(dev)  # uint8, one copy on the device
+    i_all, j_all = torch.as_tensor(ds.i).to(dev), torch.as_tensor(ds.j).to(dev)
+    a_all = torch.as_tensor(ds.a).to(dev)
     bar = None
     if progress:
         from tqdm import tqdm
@@ -167,7 +170,7 @@ def train_member(
         beta = _beta(cfg, epoch)
         gen.manual_seed(mseed + 7919 * (epoch + 1))  # resumable: the order depends on the epoch
         torch.manual_seed(mseed + 104729 * (epoch + 1))
-        order = torch.as_tensor(train_idx)[torch.randperm(len(train_idx), generator=gen)]
+        order = torch.as_tensor(train_idx)[torch.randperm(len(train_idx), generator=gen)].to(dev)
         sums = np.zeros(3)
         min_act, max_noact = np.inf, -np.inf
         model.train()
@@ -223,7 +226,9 @@ def train_member(
         "member": int(member),
         "seed": int(seed),
         "member_seed": mseed,
-        "task": ds.task.name,
+        "task": ds.name,
+        "action": ds.action.to_dict(),
+        "directed": ds.directed,
         "dataset_fingerprint": ds.fingerprint,
         "config": cfg.to_dict(),
         "train_tuples": int(len(train_idx)),
@@ -235,7 +240,11 @@ def train_member(
     artifact.write(
         final,
         "mapping",
-        {"manifest": manifest, "state_dict": model.state_dict(), "history": state["history"]},
+        {
+            "manifest": manifest,
+            "state_dict": _cpu(model.state_dict(), dev),
+            "history": state["history"],
+        },
     )
     ckpt.unlink(missing_ok=True)
     return final
@@ -249,13 +258,28 @@ def validation_loss(
     if len(idx) == 0:
         return {}
     model.eval()
+    dev = model.device
     images = torch.as_tensor(ds.observations)
-    x1 = to_tensor(images[torch.as_tensor(ds.i[idx])])
-    x2 = to_tensor(images[torch.as_tensor(ds.j[idx])])
+    x1 = to_tensor(images[torch.as_tensor(ds.i[idx])].to(dev))
+    x2 = to_tensor(images[torch.as_tensor(ds.j[idx])].to(dev))
     recon, kl, contrast, _, _ = loss_terms(
-        model, x1, x2, torch.as_tensor(ds.a[idx]), dm, contrast_on
+        model, x1, x2, torch.as_tensor(ds.a[idx]).to(dev), dm, contrast_on
     )
     return {"recon": recon.item(), "kl": kl.item(), "contrast": contrast.item()}
+
+
+def _cpu(obj, dev: torch.device):
+    """Tensors (in nested dicts and lists) trained on ``dev`` moved to the CPU, so
+    artifacts load anywhere; a CPU run's objects are passed through as they are."""
+    if dev.type == "cpu":
+        return obj
+    if isinstance(obj, torch.Tensor):
+        return obj.cpu()
+    if isinstance(obj, dict):
+        return {k: _cpu(v, dev) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return type(obj)(_cpu(v, dev) for v in obj)
+    return obj
 
 
 def _checkpoint(path, ds, cfg, mseed, model, opt, state) -> None:
@@ -266,8 +290,8 @@ def _checkpoint(path, ds, cfg, mseed, model, opt, state) -> None:
             "dataset_fingerprint": ds.fingerprint,
             "config": cfg.to_dict(),
             "member_seed": mseed,
-            "state_dict": model.state_dict(),
-            "optimizer": opt.state_dict(),
+            "state_dict": _cpu(model.state_dict(), model.device),
+            "optimizer": _cpu(opt.state_dict(), model.device),
             "state": state,
         },
     )

@@ -64,7 +64,7 @@ def write_train_info(models: Path, ds: D.Dataset, seed: int) -> Path:
     info = {
         "data": str(Path(ds.path).resolve()),
         "dataset_fingerprint": ds.fingerprint,
-        "task": ds.task.name,
+        "task": ds.name,
         "seed": int(seed),
     }
     path = Path(models) / TRAIN_INFO
@@ -114,22 +114,24 @@ def train_members(
     cfg: TrainConfig,
     progress: bool = True,
     redo_stale: bool = False,
+    device: str = "cpu",
 ) -> list[Path]:
     """Train (or resume, or reuse) the given members; their ``mapping.pt`` paths. With
     ``redo_stale`` a member trained with other settings is deleted with its S-LSRs and
     trained again (for caches that are the caller's own, like the demo's)."""
     write_train_info(models, ds, seed)
     out = []
+    kw = {"seed": seed, "cfg": cfg, "progress": progress, "device": device}
     for m in members:
         folder = member_dir(models, m)
         try:
-            out.append(train_member(ds, folder, member=m, seed=seed, cfg=cfg, progress=progress))
+            out.append(train_member(ds, folder, member=m, **kw))
         except ArtifactError:
             if not redo_stale:
                 raise
             for path in [*folder.glob("*.pt"), *Path(models, SLSR_DIR).glob(f"m{m:02d}-*")]:
                 path.unlink()
-            out.append(train_member(ds, folder, member=m, seed=seed, cfg=cfg, progress=progress))
+            out.append(train_member(ds, folder, member=m, **kw))
     return out
 
 
@@ -141,16 +143,18 @@ def load_or_build(
     cmax: int,
     min_node_size: int = 1,
     folder: Path | None = None,
+    device: str = "cpu",
 ) -> SLSR:
     """The S-LSR of ``member`` at (``cmax``, ``min_node_size``): loaded when its file was
-    built on this dataset with today's roadmap settings, else built and saved."""
+    built on this dataset with today's roadmap settings, else built (encoding on
+    ``device``) and saved."""
     config = RoadmapConfig(cmax=cmax, min_node_size=min_node_size)
     path = slsr_path(models, member, cmax, min_node_size, folder)
     if path.is_file():
-        slsr = SLSR.load(path, dataset_fingerprint=ds.fingerprint)
+        slsr = SLSR.load(path, dataset_fingerprint=ds.fingerprint, device=device)
         if slsr.manifest.get("roadmap_config") == config.to_dict():
             return slsr
-    slsr = build_slsr(mapping_path(models, member), ds, config=config)
+    slsr = build_slsr(mapping_path(models, member), ds, config=config, device=device)
     slsr.save(path)
     return slsr
 
