@@ -1,8 +1,10 @@
 """ENS-LSR plan selection (the paper's Algorithm 1), pure numpy, no network.
 
 Input: for each of the m members, the list of its candidate plans for one query. A plan is
-anything with ``actions`` ((k, 4) pick-and-place actions) and ``compositions`` (k + 1
-arrays of training-observation ids, one per node), e.g. :class:`worker.planner.Plan`.
+anything with ``actions`` ((k, A) actions of one width A for every plan: A = 4 for the
+simulated tasks' pick-and-places, any A for an imported dataset's action vectors) and
+``compositions`` (k + 1 arrays of training-observation ids, one per node), e.g.
+:class:`worker.planner.Plan`.
 
 For a plan P_ij (member i, plan j) the cumulative score is
 
@@ -11,8 +13,9 @@ For a plan P_ij (member i, plan j) the cumulative score is
 and the output is every plan whose score equals the maximum (ties kept). The similarity
 ``s`` is by default s^u + s^n:
 
-* ``s^u`` action similarity: the action plans are flattened (p_x, p_y, r_x, r_y, ...),
-  the shorter zero-padded to the longer, and s^u = (1 + cos) / 2, in [0, 1].
+* ``s^u`` action similarity: the action plans are flattened (p_x, p_y, r_x, r_y, ...; A
+  values per action), the shorter zero-padded to the longer, and s^u = (1 + cos) / 2, in
+  [0, 1].
 * ``s^n`` node similarity: Jaccard similarity of the unions of the plans' node
   compositions, in [0, 1].
 
@@ -68,19 +71,34 @@ class Candidates:
     member: np.ndarray  # (P,) member index of each plan (members in input order)
     index: np.ndarray  # (P,) the plan's index within its member's list
     lengths: np.ndarray  # (P,) number of actions
-    actions: np.ndarray  # (P, 4 * L) flattened, zero-padded action plans
+    actions: np.ndarray  # (P, A * L) flattened, zero-padded action plans
     node_sets: np.ndarray  # (P, N) bool: union of the plan's node compositions
     node_ids: np.ndarray  # (M,) renumbered observation id of each (node, observation) entry
     node_of: np.ndarray  # (M,) global node number t of each entry (plans' nodes in order)
     node_start: np.ndarray  # (P + 1,) plan p's nodes are node numbers node_start[p]..[p+1]-1
     n_members: int
+    width: int = 4  # A, the values of one action
 
     @classmethod
     def from_plans(cls, plan_sets: Sequence[Sequence]) -> Candidates:
         member, index, acts, comps = [], [], [], []
+        width = None
         for i, plans in enumerate(plan_sets):
             for j, p in enumerate(plans):
-                a = np.asarray(p.actions, dtype=np.float64).reshape(-1, 4)
+                a = np.asarray(p.actions, dtype=np.float64)
+                if a.ndim != 2 and a.size == 0:
+                    a = a.reshape(0, width or 4)
+                if a.ndim != 2:
+                    raise ValueError(
+                        f"plan {j} of member {i} has actions of shape {a.shape}, not (k, A)"
+                    )
+                if width is None and len(a):
+                    width = a.shape[1]
+                if len(a) and a.shape[1] != width:
+                    raise ValueError(
+                        f"plan {j} of member {i} has actions of width {a.shape[1]}, "
+                        f"another plan's have {width}"
+                    )
                 c = [np.asarray(x, dtype=np.int64).ravel() for x in p.compositions]
                 if len(c) != len(a) + 1:
                     raise ValueError(
@@ -88,9 +106,9 @@ class Candidates:
                     )
                 member.append(i), index.append(j), acts.append(a), comps.extend(c)
         n = len(member)
+        width = width or 4
         lengths = np.array([len(a) for a in acts], dtype=np.int64)
-        width = 4 * int(lengths.max()) if n else 0
-        flat = np.zeros((n, width))
+        flat = np.zeros((n, width * int(lengths.max()) if n else 0))
         for p, a in enumerate(acts):
             flat[p, : a.size] = a.ravel()
         node_start = np.concatenate([[0], np.cumsum(lengths + 1)]).astype(np.int64)
@@ -112,6 +130,7 @@ class Candidates:
             node_of,
             node_start,
             len(plan_sets),
+            int(width),
         )
 
     def node_bits(self, nodes: np.ndarray) -> np.ndarray:
@@ -171,7 +190,7 @@ def _edit(c: Candidates) -> np.ndarray:
     dynamic programming vectorised over all pairs at once."""
     n = len(c)
     lmax = int(c.lengths.max()) if n else 0
-    acts = c.actions.reshape(n, lmax, 4)
+    acts = c.actions.reshape(n, lmax, c.width)
     ii, jj = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
     ii, jj = ii.ravel(), jj.ravel()
     la, lb = c.lengths[ii], c.lengths[jj]

@@ -2,12 +2,15 @@
 
 Each row is one plan: the start image, the images of the plan's nodes and the goal image;
 a plan can have two rows, the decoder's images of its latent plan and a real observation
-of each node. On every image that precedes an action the pick position is drawn as a
-ring and the place position as a dot, with an arrow between them.
+of each node. Where the actions are pick-and-places (grid or image coordinates, see
+:class:`~enslsr.tasks.actions.ActionSpec`), every image that precedes an action shows the
+pick position as a ring and the place position as a dot, with a line between them; a
+plain action vector is printed under the image instead.
 """
 
 from __future__ import annotations
 
+import textwrap
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -15,10 +18,13 @@ import numpy as np
 from PIL import Image, ImageDraw
 
 from enslsr.tasks import Task
+from enslsr.tasks.actions import ActionSpec
 
 PICK = (40, 110, 255)
 PLACE = (40, 200, 60)
 PAD = 6
+LINE = 11  # pixels per line of printed action text
+CHAR = 6  # pixels per character of PIL's default font
 
 
 def _tile(img: np.ndarray, scale: int) -> Image.Image:
@@ -26,12 +32,28 @@ def _tile(img: np.ndarray, scale: int) -> Image.Image:
     return im.resize((im.width * scale, im.height * scale), Image.NEAREST)
 
 
-def draw_action(im: Image.Image, task: Task, action: np.ndarray) -> None:
-    """Mark pick (ring) and place (dot) of ``action`` on ``im`` in place."""
+def _positions(kind: Task | ActionSpec, action: np.ndarray):
+    if isinstance(kind, Task):
+        px, py, rx, ry = kind.discretize(action)
+        return kind.cell_center(px, py), kind.cell_center(rx, ry)
+    return kind.positions(action)
+
+
+def action_text(action: np.ndarray) -> str:
+    """A plain action vector as text: ``u = (v0, v1, ...)`` with three significant digits."""
+    return "u = (" + ", ".join(f"{float(v):.3g}" for v in np.ravel(action)) + ")"
+
+
+def _wrap(text: str, pixels: int) -> list[str]:
+    return textwrap.wrap(text, max(pixels // CHAR, 4), break_long_words=True) or [""]
+
+
+def draw_action(im: Image.Image, kind: Task | ActionSpec, action: np.ndarray) -> None:
+    """Mark pick (ring) and place (dot) of a pick-and-place ``action`` on ``im`` in place;
+    ``kind`` is a simulated task (its cells) or the dataset's action spec."""
     draw = ImageDraw.Draw(im)
     w, h = im.size
-    px, py, rx, ry = task.discretize(action)
-    (pu, pv), (ru, rv) = task.cell_center(px, py), task.cell_center(rx, ry)
+    (pu, pv), (ru, rv) = _positions(kind, action)
     p, r = (pu * w, pv * h), (ru * w, rv * h)
     rad = max(w // 14, 3)
     draw.line([p, r], fill=(255, 255, 255), width=max(w // 80, 1))
@@ -57,7 +79,7 @@ def plan_rows(selected: Sequence) -> list[tuple[np.ndarray, np.ndarray, str]]:
 
 
 def render_plans(
-    task: Task,
+    kind: Task | ActionSpec,
     start: np.ndarray,
     goal: np.ndarray,
     plans: Sequence[tuple[np.ndarray, np.ndarray, str]],
@@ -66,30 +88,43 @@ def render_plans(
     scale: int = 2,
     max_rows: int = 8,
 ) -> Path:
-    """Write a PNG: one row per plan (images (k+1, S, S, 3), actions (k, 4), caption).
+    """Write a PNG: one row per plan (images (k+1, S, S, 3), actions (k, A), caption).
+    ``kind`` says what the actions are: a simulated task (pick-and-places on its cells) or
+    an action spec (pick-and-places drawn, plain vectors printed under the images).
 
     With no plans the strip shows start and goal and says that no plan was found.
     """
     s = np.asarray(start).shape[0] * scale
     rows = list(plans)[:max_rows]
+    drawn = isinstance(kind, Task) or kind.pick_place
+    texts = [
+        [[] if drawn else _wrap(action_text(a), s) for a in np.asarray(actions)]
+        for _, actions, _ in rows
+    ]
+    heights = [s + 2 * PAD + 12 + LINE * max([len(t) for t in row] + [0]) for row in texts]
     n_cols = max([2] + [len(imgs) + 2 for imgs, _, _ in rows])
     width = n_cols * (s + PAD) + PAD
-    height = PAD + max(len(rows), 1) * (s + 2 * PAD + 12)
+    height = PAD + (sum(heights) if rows else s + 2 * PAD + 12)
     sheet = Image.new("RGB", (width, height), (250, 250, 250))
     draw = ImageDraw.Draw(sheet)
     if not rows:
         sheet.paste(_tile(start, scale), (PAD, PAD + 12))
         sheet.paste(_tile(goal, scale), (2 * PAD + s, PAD + 12))
         draw.text((PAD, 2), "start -> goal: no plan found", fill=(160, 0, 0))
+    y = PAD
     for r, (imgs, actions, caption) in enumerate(rows):
-        y = PAD + r * (s + 2 * PAD + 12)
         draw.text((PAD, y), caption, fill=(0, 0, 0))
         tiles = [_tile(start, scale)] + [_tile(im, scale) for im in imgs] + [_tile(goal, scale)]
         for c, tile in enumerate(tiles):
             k = c - 1  # action index leaving decoded image k
+            x = PAD + c * (s + PAD)
             if 0 <= k < len(actions):
-                draw_action(tile, task, actions[k])
-            sheet.paste(tile, (PAD + c * (s + PAD), y + 12))
+                if drawn:
+                    draw_action(tile, kind, actions[k])
+                for n, line in enumerate(texts[r][k]):
+                    draw.text((x, y + 12 + s + 2 + n * LINE), line, fill=(0, 0, 0))
+            sheet.paste(tile, (x, y + 12))
+        y += heights[r]
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     sheet.save(out)

@@ -23,7 +23,7 @@ def algorithm1_loop(plan_sets) -> list[tuple[int, int]]:
     """Algorithm 1 line by line: Python loops, sets for compositions, s = s^u + s^n."""
 
     def preprocess_actions(p):
-        return [float(x) for row in np.asarray(p.actions).reshape(-1, 4) for x in row]
+        return [float(x) for x in np.asarray(p.actions, dtype=np.float64).ravel()]
 
     def preprocess_nodes(p):
         out = set()

@@ -108,6 +108,9 @@ class MemberInfo:
     edges: int
     pid: int = 0
     host: str = ""
+    # what the member's actions are: kind (grid, image, vector), width, and for a grid
+    # grid/layout, for image actions image_size, reverse (the dataset's action spec)
+    action: dict = field(default_factory=dict)
 
     KIND = "member_info"
 
@@ -122,7 +125,8 @@ class MemberInfo:
         spec = {"member": s, "ensemble": s, "task": s, "dataset_fingerprint": s, "cmax": i}
         spec |= {"mapping_id": s, "image_size": i, "latent_dim": i, "nodes": i, "edges": i}
         vals = {k: get(m, k, t) for k, t in spec.items()}
-        return cls(**vals, pid=get(m, "pid", int, 0), host=get(m, "host", str, ""))
+        action = _action_map(get(m, "action", dict, {}))
+        return cls(**vals, pid=get(m, "pid", int, 0), host=get(m, "host", str, ""), action=action)
 
     def encode(self) -> bytes:
         return encode_map(self.KIND, {"info": self.to_map()})
@@ -130,6 +134,23 @@ class MemberInfo:
     @classmethod
     def decode(cls, payload: bytes) -> MemberInfo:
         return cls.from_map(decode_map(payload, (cls.KIND,)).get("info"))
+
+
+ACTION_FIELDS = {"kind": str, "width": int, "grid": list, "image_size": list}
+ACTION_FIELDS |= {"layout": str, "reverse": str}
+
+
+def _action_map(m: dict) -> dict:
+    """A member's action spec: known fields of the right types (unknown ones dropped)."""
+    out = {}
+    for key, kind in ACTION_FIELDS.items():
+        v = get(m, key, kind, None)
+        if v is None:
+            continue
+        if kind is list and (len(v) != 2 or not all(type(x) is int for x in v)):
+            raise WireError(Code.BAD_MESSAGE, f"action field {key!r} must be two integers")
+        out[key] = list(v) if kind is list else v
+    return out
 
 
 def plan_to_map(p: Plan) -> dict:
