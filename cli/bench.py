@@ -44,6 +44,31 @@ def cmd_serve(args) -> int:
     return 0
 
 
+def cmd_train(args) -> int:
+    import torch
+
+    from enslsr.experiments.bench_train import run_bench
+
+    if args.threads is not None:
+        torch.set_num_threads(args.threads)
+    res = run_bench(
+        args.sizes,
+        steps=args.steps,
+        warmup=args.warmup,
+        batch_size=args.batch_size,
+        device=args.device,
+        seed=args.seed,
+        arch=args.arch,
+    )
+    human = "\n".join(
+        f"{r['size']:>4} px {r['arch']:<6} {r['images_per_s']:>9.1f} images/s "
+        f"({r['step_ms']} ms per step of {r['batch_size']} tuples) on {res['device']}"
+        for r in res["results"]
+    )
+    emit(args, res, human)
+    return 0
+
+
 def register(sub) -> None:
     be = sub.add_parser("bench", help="benchmarks that print JSON")
     bsub = be.add_subparsers(dest="bench", required=True)
@@ -81,3 +106,17 @@ def register(sub) -> None:
     sv.add_argument("--cmax", type=int, default=20, help="serve the folder's S-LSRs of this c_max")
     add_output(sv)
     sv.set_defaults(fn=cmd_serve)
+
+    bt = bsub.add_parser("train", help="training throughput (images per second) per image size")
+    bt.add_argument("--sizes", type=int, nargs="+", default=[64, 128, 256])
+    bt.add_argument("--steps", type=int, default=5, help="timed training steps per size")
+    bt.add_argument("--warmup", type=int, default=1, help="untimed steps first")
+    bt.add_argument("--batch-size", type=int, default=64, help="tuples per step (2 images each)")
+    bt.add_argument("--arch", choices=["auto", "conv", "resnet"], default="auto")
+    bt.add_argument(
+        "--device", choices=["auto", "cpu", "cuda"], default="auto", help="auto: cuda if seen"
+    )
+    bt.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
+    bt.add_argument("--seed", type=int, default=0)
+    add_output(bt, progress=False)
+    bt.set_defaults(fn=cmd_train)

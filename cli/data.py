@@ -1,16 +1,34 @@
-"""``enslsr data``, ``enslsr train``, ``enslsr build``: datasets, mapping modules, S-LSRs."""
+"""``enslsr data`` (render, ``import``, ``export``), ``enslsr train``, ``enslsr build``:
+datasets, mapping modules, S-LSRs."""
 
 from __future__ import annotations
 
+import argparse
 import time
 from pathlib import Path
 
 from enslsr.cli.common import add_output, emit, progress
 
+DEVICE_HELP = "auto (cuda when torch sees one), cpu or cuda"
+
+
+def add_device(p) -> None:
+    from enslsr.worker.model import DEVICES
+
+    p.add_argument("--device", choices=DEVICES, default="auto", help=DEVICE_HELP)
+
 
 def cmd_data(args) -> int:
+    from enslsr.errors import ConfigError
     from enslsr.tasks import dataset as D
 
+    if args.data_command == "import":
+        return cmd_import(args)
+    if args.data_command == "export":
+        return cmd_export(args)
+    for name in ("task", "out"):
+        if getattr(args, name) is None:
+            raise ConfigError(f"{name} is required to render a dataset", name)
     ds = D.generate(
         args.task,
         args.tuples,
@@ -29,11 +47,55 @@ def cmd_data(args) -> int:
     return 0
 
 
+def cmd_import(args) -> int:
+    from enslsr.tasks import dataset as D
+    from enslsr.tasks.formats import ImportOptions, import_data, parse_grid
+
+    opts = ImportOptions(
+        size=args.size,
+        directed=args.directed,
+        holdout=args.holdout,
+        holdout_from=args.holdout_from,
+        seed=args.seed,
+        action=args.action,
+        grid=parse_grid(args.grid) if args.grid else None,
+        reverse=args.reverse,
+        task=args.task,
+        name=args.name,
+    )
+    ds = import_data(args.format, args.source, opts)
+    D.save(ds, args.out)
+    if args.preview:
+        D.preview(ds, args.preview, seed=args.seed)
+    m = ds.manifest
+    human = (
+        f"{m['task']}: {m['tuples']} tuples ({m['action_tuples']} with an action), "
+        f"{m['observations']} observations, {m['holdout']} holdout, {m['size']} px, "
+        f"{'directed' if m['directed'] else 'undirected'}, {m['action']['kind']} actions of "
+        f"width {m['action']['width']}, {'labelled' if m['labelled'] else 'unlabelled'}; "
+        f"wrote {args.out}"
+    )
+    emit(args, {"out": str(args.out), **m}, human)
+    return 0
+
+
+def cmd_export(args) -> int:
+    from enslsr.tasks import dataset as D
+    from enslsr.tasks.formats import export_data
+
+    ds = D.load(args.data)
+    paths = export_data(args.format, ds, args.out)
+    res = {"format": args.format, "written": [str(p) for p in paths], "tuples": ds.n_tuples}
+    res |= {"holdout": int(len(ds.holdout)), "labelled": ds.labelled}
+    emit(args, res, f"wrote {', '.join(res['written'])}")
+    return 0
+
+
 def cmd_train(args) -> int:
     import torch
 
     from enslsr.tasks import dataset as D
-    from enslsr.worker.model import ModelConfig
+    from enslsr.worker.model import model_for_size
     from enslsr.worker.train import TrainConfig
     from enslsr.worker.workspace import train_members
 
@@ -41,7 +103,7 @@ def cmd_train(args) -> int:
     ds = D.load(args.data)
     cfg = TrainConfig(
         subset=args.subset,
-        model=ModelConfig(image_size=ds.manifest["size"], width=args.width),
+        model=model_for_size(ds.manifest["size"], args.arch, width=args.width),
         epochs=args.epochs,
         **({"steps": args.steps} if args.steps is not None else {}),
     )
@@ -49,7 +111,13 @@ def cmd_train(args) -> int:
     for m in range(args.first_member, args.first_member + args.members):
         t0 = time.perf_counter()
         [path] = train_members(
-            ds, Path(args.out), [m], seed=args.seed, cfg=cfg, progress=progress(args)
+            ds,
+            Path(args.out),
+            [m],
+            seed=args.seed,
+            cfg=cfg,
+            progress=progress(args),
+            device=args.device,
         )
         rows.append(
             {"member": m, "mapping": str(path), "wall_s": round(time.perf_counter() - t0, 2)}
@@ -73,7 +141,13 @@ def cmd_build(args) -> int:
         for c in args.cmax:
             t0 = time.perf_counter()
             slsr = load_or_build(
-                models, m, ds, cmax=c, min_node_size=args.min_node_size, folder=args.out
+                models,
+                m,
+                ds,
+                cmax=c,
+                min_node_size=args.min_node_size,
+                folder=args.out,
+                device=args.device,
             )
             rows.append(
                 {
@@ -92,13 +166,80 @@ def cmd_build(args) -> int:
     return 0
 
 
+def _register_import(dsub) -> None:
+    from enslsr.tasks import TASKS
+    from enslsr.tasks.actions import KINDS, REVERSALS
+    from enslsr.tasks.formats import FORMATS
+
+    im = dsub.add_parser(
+        "import", help="import a dataset: an LSR pickle or a folder (docs/DATA.md)"
+    )
+    im.add_argument("source", help="the pickle file or the folder")
+    im.add_argument("--format", choices=FORMATS, required=True)
+    im.add_argument("--out", required=True, help="the dataset folder to write")
+    im.add_argument("--size", type=int, default=None, help="resize images to PX x PX")
+    im.add_argument(
+        "--directed",
+        action="store_const",
+        const=True,
+        default=None,
+        help="the roadmaps are directed graphs (default: undirected, or the folder's)",
+    )
+    im.add_argument(
+        "--undirected", dest="directed", action="store_const", const=False, help=argparse.SUPPRESS
+    )
+    im.add_argument(
+        "--holdout",
+        type=int,
+        default=0,
+        help="set N observations apart for evaluation (seeded draw of tuples)",
+    )
+    im.add_argument(
+        "--holdout-from", default=None, help="a pickle whose observations are the holdout"
+    )
+    im.add_argument("--seed", type=int, default=0, help="seed of the holdout draw")
+    im.add_argument(
+        "--action",
+        choices=KINDS,
+        default=None,
+        help="what the actions are: grid or image pick-and-places, or a plain vector "
+        "(default: the folder's dataset.json, else grid)",
+    )
+    im.add_argument("--grid", default=None, help="COLSxROWS of grid actions (default: inferred)")
+    im.add_argument(
+        "--reverse",
+        choices=REVERSALS,
+        default=None,
+        help="how a vector action is walked back on an undirected edge",
+    )
+    im.add_argument(
+        "--task",
+        choices=sorted(TASKS),
+        default=None,
+        help="the labels are this simulated task's state ids: judge plans by its rules",
+    )
+    im.add_argument("--name", default=None, help="the dataset's name (default: the file's)")
+    im.add_argument("--preview", default=None, help="write a contact sheet PNG of sample tuples")
+    add_output(im, progress=False)
+
+    ex = dsub.add_parser("export", help="export a dataset to the folder or LSR pickle format")
+    ex.add_argument("--format", choices=FORMATS, required=True)
+    ex.add_argument("--data", required=True, help="the dataset folder")
+    ex.add_argument(
+        "--out", required=True, help="the folder, or the pickle (holdout: NAME.holdout.pkl)"
+    )
+    add_output(ex, progress=False)
+
+
 def register(sub) -> None:
-    d = sub.add_parser("data", help="render a simulated dataset")
-    d.add_argument("--task", choices=["stacking", "harvesting"], required=True)
+    d = sub.add_parser(
+        "data", help="render a simulated dataset, or import / export one (data import --help)"
+    )
+    d.add_argument("--task", choices=["stacking", "harvesting"], default=None)
     d.add_argument("--tuples", type=int, default=None, help="default: 2500 / 5000 as in the paper")
     d.add_argument("--holdout", type=int, default=1000, help="holdout observations")
     d.add_argument("--seed", type=int, default=0)
-    d.add_argument("--out", required=True)
+    d.add_argument("--out", default=None)
     d.add_argument("--size", type=int, default=64, help="image side in pixels")
     d.add_argument(
         "--action-fraction", type=float, default=0.7, help="share of tuples with an action (a = 1)"
@@ -114,7 +255,10 @@ def register(sub) -> None:
         help="how far apart the object colours are, (0, 1] (default 1.0; lower is harder)",
     )
     add_output(d)
-    d.set_defaults(fn=cmd_data)
+    d.set_defaults(fn=cmd_data, data_command=None)
+    _register_import(
+        d.add_subparsers(dest="data_command", required=False, metavar="{import,export}")
+    )
 
     t = sub.add_parser("train", help="train the mapping modules of an ensemble's members")
     t.add_argument("--data", required=True)
@@ -128,7 +272,14 @@ def register(sub) -> None:
     )
     t.add_argument("--subset", type=float, default=0.85)
     t.add_argument("--width", type=int, default=32, help="channels of the first convolution")
+    t.add_argument(
+        "--arch",
+        choices=["auto", "conv", "resnet"],
+        default="auto",
+        help="the mapping module: auto (conv below 128 px, residual from 128), conv, resnet",
+    )
     t.add_argument("--threads", type=int, default=2)
+    add_device(t)
     add_output(t)
     t.set_defaults(fn=cmd_train)
 
@@ -138,5 +289,6 @@ def register(sub) -> None:
     b.add_argument("--min-node-size", type=int, default=1)
     b.add_argument("--data", default=None, help="default: the dataset the models were trained on")
     b.add_argument("--out", default=None, help="folder of the S-LSR files (default MODELS/slsr)")
+    add_device(b)
     add_output(b, progress=False)
     b.set_defaults(fn=cmd_build)

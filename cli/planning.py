@@ -7,9 +7,22 @@ from enslsr.defaults import DEFAULT_METHOD, METHODS
 from enslsr.plan import IMAGE_KINDS
 
 
+def _strip_kind(manifests: list[dict], width: int | None):
+    """What the strip draws: the members' action spec (pick-and-place marks or printed
+    vectors); a plain vector spec where the members do not say."""
+    from enslsr.errors import ConfigError
+    from enslsr.tasks.actions import ActionSpec, spec_of_manifest
+
+    for m in manifests:
+        try:
+            return spec_of_manifest(m)
+        except ConfigError:
+            continue
+    return ActionSpec("vector", width or 1, reverse="negate")
+
+
 def cmd_plan(args) -> int:
     from enslsr.client.strip import plan_rows, render_plans
-    from enslsr.tasks import get_task
 
     start, goal = read_png(args.start), read_png(args.goal)
     if args.slsr:  # in this process: one S-LSR, or the in-process ensemble of several
@@ -17,11 +30,11 @@ def cmd_plan(args) -> int:
         from enslsr.worker.slsr import SLSR
         from enslsr.worker.workspace import slsr_files
 
-        slsrs = [SLSR.load(p) for p in slsr_files(args.slsr)]
+        slsrs = [SLSR.load(p, device=args.device) for p in slsr_files(args.slsr)]
         selected = plan_ensemble(
             slsrs, start, goal, method=args.method, max_plans=args.max_plans, images=args.images
         )
-        task = get_task(slsrs[0].manifest["task"])
+        manifests = [slsrs[0].manifest]
         extra: dict = {"answered": sorted({p.member for p in selected})}
     else:
         from enslsr.client.api import Client
@@ -35,12 +48,14 @@ def cmd_plan(args) -> int:
                 method=args.method,
                 images=args.images,
             )
-            tasks = {i.task for i in c.status().members}
+            infos = {i.member: i for i in c.status().members}
         selected = reply.plans
-        task = get_task(tasks.pop() if len(tasks) == 1 else "stacking")
+        members = [infos[p.member] for p in selected if p.member in infos] or list(infos.values())
+        manifests = [{"task": i.task, "action": i.action or None} for i in members]
         extra = {"answered": reply.answered, "missing": reply.missing}
         extra |= {"excluded": reply.excluded, "timings_ms": reply.timings_ms}
-    render_plans(task, start, goal, plan_rows(selected), args.out)
+    width = next((p.plan.actions.shape[1] for p in selected if p.plan.actions.ndim == 2), None)
+    render_plans(_strip_kind(manifests, width), start, goal, plan_rows(selected), args.out)
     res = {
         "out": str(args.out),
         "plans": len(selected),
@@ -62,7 +77,7 @@ def _result_line(res: dict) -> str:
 def cmd_evaluate(args) -> int:
     import torch
 
-    from enslsr.errors import ConfigError
+    from enslsr.errors import ConfigError, DatasetError
     from enslsr.experiments.evaluate import evaluate_ensemble, evaluate_single, sample_pairs
     from enslsr.tasks import dataset as D
     from enslsr.worker.slsr import SLSR
@@ -72,10 +87,32 @@ def cmd_evaluate(args) -> int:
         raise ConfigError("a similarity measure applies to the ensemble method only", "similarity")
     torch.set_num_threads(args.threads)
     ds = D.load(args.data)
+    if not ds.labelled:
+        raise DatasetError(
+            f"{args.data} has no state labels, and evaluation judges plans by them: import "
+            "the data with states.csv or the pickle's state fields"
+        )
+    judge = args.judge if args.judge != "auto" else ("rules" if ds.task else "labels")
+    if judge == "rules" and ds.task is None:
+        raise ConfigError(
+            f"{args.data} follows no simulated task's rules; judge it by its labels", "judge"
+        )
     _, hold_states = ds.states()
-    pairs = sample_pairs(ds.task, hold_states, args.pairs, seed=args.seed)
-    slsrs = [SLSR.load(p, dataset_fingerprint=ds.fingerprint) for p in slsr_files(args.slsr)]
-    if args.method == "single":
+    if judge == "labels":
+        from enslsr.experiments.labels import LabelRules, evaluate_labels, sample_label_pairs
+
+        pairs = sample_label_pairs(
+            LabelRules.from_dataset(ds), hold_states, args.pairs, seed=args.seed
+        )
+    else:
+        pairs = sample_pairs(ds.task, hold_states, args.pairs, seed=args.seed)
+    slsrs = [
+        SLSR.load(p, dataset_fingerprint=ds.fingerprint, device=args.device)
+        for p in slsr_files(args.slsr)
+    ]
+    if judge == "labels":
+        results = evaluate_labels(slsrs, ds, pairs, method=args.method, measure=args.similarity)
+    elif args.method == "single":
         results = [evaluate_single(s, ds, pairs) for s in slsrs]
     else:
         results = [evaluate_ensemble(slsrs, ds, pairs, method=args.method, measure=args.similarity)]
@@ -110,6 +147,7 @@ def cmd_experiment(args) -> int:
 
 def register(sub) -> None:
     from enslsr.aggregator.selection import MEASURES
+    from enslsr.worker.model import DEVICES
 
     pl = sub.add_parser("plan", help="plan from a start to a goal image")
     pl.add_argument("--start", required=True)
@@ -131,6 +169,9 @@ def register(sub) -> None:
         default="both",
         help="rows of the strip: decoded node images, real node observations, or both",
     )
+    pl.add_argument(
+        "--device", choices=DEVICES, default="auto", help="with --slsr: auto, cpu or cuda"
+    )
     add_transport(pl)
     add_output(pl, progress=False)
     pl.set_defaults(fn=cmd_plan)
@@ -149,7 +190,15 @@ def register(sub) -> None:
         default="s",
         help="ENS-LSR similarity: s (= s^u + s^n), su, sn, su_eucl, su_edit, sn_indiv",
     )
+    e.add_argument(
+        "--judge",
+        choices=["auto", "rules", "labels"],
+        default="auto",
+        help="judge plans by the simulated task's rules or by the state labels (auto: rules "
+        "when the dataset follows a simulated task)",
+    )
     e.add_argument("--threads", type=int, default=2)
+    e.add_argument("--device", choices=DEVICES, default="auto", help="auto, cpu or cuda")
     add_output(e, progress=False)
     e.set_defaults(fn=cmd_evaluate)
 

@@ -21,6 +21,7 @@ def cmd_worker(args) -> int:
         lease_ms=args.lease_ms,
         queue_size=args.queue_size,
         threads=args.threads,
+        device=args.device,
     )
     return main(cfg)
 
@@ -73,6 +74,12 @@ def register(sub) -> None:
     )
     w.add_argument("--queue-size", type=int, default=32, help="waiting queries before OVERLOADED")
     w.add_argument("--threads", type=int, default=1, help="torch threads")
+    w.add_argument(
+        "--device",
+        choices=["auto", "cpu", "cuda"],
+        default="auto",
+        help="where the encoder and decoder run (auto: cuda when torch sees one)",
+    )
     _common(w)
     w.set_defaults(fn=cmd_worker)
 

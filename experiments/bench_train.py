@@ -1,0 +1,111 @@
+"""Training throughput of the mapping module per image size, on the device it runs on.
+
+``enslsr bench train --json`` renders a small stacking dataset at each size (64, 128 and
+256 px by default), builds the mapping module ``--arch auto`` would train at that size
+(:func:`worker.model.model_for_size`: the conv VAE below 128 px, the residual VAE from
+128), and times full training steps of :mod:`worker.train` (forward pass on both images of
+each tuple, the loss of the LSR papers, backward pass, Adam step) after ``warmup``
+untimed steps. Throughput is training images per second (two per tuple).
+"""
+
+from __future__ import annotations
+
+import platform
+import time
+from collections.abc import Sequence
+
+import numpy as np
+import torch
+
+from enslsr.errors import ConfigError
+from enslsr.tasks import dataset as D
+from enslsr.worker.model import VAE, model_for_size, resolve_device, to_tensor
+from enslsr.worker.train import TrainConfig, loss_terms
+
+SIZES = (64, 128, 256)
+
+
+def _sync(dev: torch.device) -> None:
+    if dev.type == "cuda":
+        torch.cuda.synchronize(dev)
+
+
+def time_size(
+    size: int,
+    dev: torch.device,
+    *,
+    steps: int,
+    warmup: int,
+    batch_size: int,
+    seed: int,
+    arch: str = "auto",
+) -> dict:
+    """Train ``warmup + steps`` steps at ``size`` px; the timed steps' throughput."""
+    cfg = TrainConfig(batch_size=batch_size, model=model_for_size(size, arch))
+    ds = D.generate("stacking", batch_size, 2, seed=seed, size=size)
+    torch.manual_seed(seed)
+    model = VAE(cfg.model).to(dev).train()
+    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
+    images = torch.as_tensor(ds.observations).to(dev)
+    i, j = torch.as_tensor(ds.i).to(dev), torch.as_tensor(ds.j).to(dev)
+    a = torch.as_tensor(ds.a).to(dev)
+    elapsed = 0.0
+    for step in range(warmup + steps):
+        _sync(dev)
+        t0 = time.perf_counter()
+        x1, x2 = to_tensor(images[i]), to_tensor(images[j])
+        recon, kl, contrast, _, _ = loss_terms(model, x1, x2, a, 1.0, cfg.contrast_on)
+        loss = cfg.recon_scale * recon + cfg.beta_max * kl + cfg.gamma * contrast
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        _sync(dev)
+        if step >= warmup:
+            elapsed += time.perf_counter() - t0
+    n_images = 2 * batch_size * steps
+    return {
+        "size": int(size),
+        "arch": cfg.model.arch,
+        "input_size": int(cfg.model.input_size),
+        "parameters": int(sum(p.numel() for p in model.parameters())),
+        "batch_size": int(batch_size),
+        "steps": int(steps),
+        "step_ms": round(1e3 * elapsed / steps, 1),
+        "images_per_s": round(n_images / elapsed, 1),
+        "finite_loss": bool(np.isfinite(loss.item())),
+    }
+
+
+def run_bench(
+    sizes: Sequence[int] = SIZES,
+    *,
+    steps: int = 5,
+    warmup: int = 1,
+    batch_size: int = 64,
+    device: str = "auto",
+    seed: int = 0,
+    arch: str = "auto",
+) -> dict:
+    """Training throughput at each size on ``device`` (auto: cuda when torch sees one)."""
+    for name, value, lo in (
+        ("steps", steps, 1),
+        ("warmup", warmup, 0),
+        ("batch_size", batch_size, 2),
+    ):
+        if isinstance(value, bool) or not isinstance(value, int) or value < lo:
+            raise ConfigError(f"{name} must be an integer >= {lo}, got {value!r}", name)
+    dev = resolve_device(device)
+    name = torch.cuda.get_device_name(dev) if dev.type == "cuda" else platform.processor()
+    rows = [
+        time_size(s, dev, steps=steps, warmup=warmup, batch_size=batch_size, seed=seed, arch=arch)
+        for s in sizes
+    ]
+    return {
+        "bench": "train",
+        "device": dev.type,
+        "device_name": name or platform.machine(),
+        "cuda_available": bool(torch.cuda.is_available()),
+        "torch": torch.__version__,
+        "threads": int(torch.get_num_threads()),
+        "results": rows,
+    }
