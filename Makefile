@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml $(CONSTRAINTS)
 venv: $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/python -m experiments.demo --out $(DEMO_DIR)
+	$(BIN)/enslsr demo --out $(DEMO_DIR)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest
@@ -35,7 +35,9 @@ lint: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/enslsr bench roadmap --json
 	$(BIN)/enslsr bench select --json
+	$(BIN)/enslsr bench serve --members 2 --json
 	$(BIN)/enslsr bench serve --members 10 --json
+	$(BIN)/enslsr bench serve --members 30 --cmax 1 5 10 --json
 
 clean:
 	rm -rf $(VENV) $(DEMO_DIR) build *.egg-info

@@ -1,4 +1,5 @@
-"""``enslsr bench roadmap|select|serve``: benchmarks against baselines of the same run."""
+"""``enslsr bench roadmap|select|serve|soak``: benchmarks against baselines of the same run,
+and a soak run of the deployed ensemble."""
 
 from __future__ import annotations
 
@@ -37,7 +38,35 @@ def cmd_serve(args) -> int:
         queries=args.queries,
         slsr=args.slsr,
         concurrency=tuple(args.concurrency),
+        cmax=tuple(args.cmax),
+        progress=progress(args) and not args.json,
+    )
+    emit(args, res)
+    return 0
+
+
+def cmd_floor_peer(args) -> int:
+    from enslsr.runtime.floor import serve_peer
+    from enslsr.runtime.logs import setup_logging
+    from enslsr.runtime.signals import StopSignal
+
+    setup_logging("INFO")
+    return serve_peer(args.role, args.connect, StopSignal().install(), args.reply_bytes)
+
+
+def cmd_soak(args) -> int:
+    from enslsr.experiments.bench_soak import run_soak
+
+    res = run_soak(
+        queries=args.queries,
+        sessions=args.sessions,
+        members=args.members,
+        slsr=args.slsr,
         cmax=args.cmax,
+        bad_every=args.bad_every,
+        far_every=args.far_every,
+        max_seconds=args.max_seconds,
+        secure=args.secure,
         progress=progress(args) and not args.json,
     )
     emit(args, res)
@@ -103,9 +132,41 @@ def register(sub) -> None:
     sv.add_argument(
         "--slsr", default=None, help="a folder of S-LSR files (default: the bench's own ensemble)"
     )
-    sv.add_argument("--cmax", type=int, default=20, help="serve the folder's S-LSRs of this c_max")
+    sv.add_argument(
+        "--cmax",
+        type=int,
+        nargs="+",
+        default=[20],
+        help="serve the S-LSRs of these c_max (the bench's own ensemble: each mapping module "
+        "at every one, e.g. --members 30 --cmax 1 5 10)",
+    )
     add_output(sv)
     sv.set_defaults(fn=cmd_serve)
+
+    fp = bsub.add_parser(
+        "floor-peer", help="bench serve's helper: an echo or relay peer for the transport floor"
+    )
+    fp.add_argument("--role", choices=["echo", "relay"], required=True)
+    fp.add_argument("--connect", action="append", required=True, help="router endpoint")
+    fp.add_argument("--reply-bytes", type=int, default=1024)
+    fp.set_defaults(fn=cmd_floor_peer)
+
+    so = bsub.add_parser(
+        "soak", help="many default-settings client sessions, valid and bad requests, RSS"
+    )
+    so.add_argument("--queries", type=int, default=20000, help="requests in all")
+    so.add_argument("--sessions", type=int, default=20, help="client sessions at once")
+    so.add_argument("--members", type=int, default=4)
+    so.add_argument(
+        "--slsr", default=None, help="a folder of S-LSR files (default: the bench's own ensemble)"
+    )
+    so.add_argument("--cmax", type=int, default=20, help="serve the folder's S-LSRs of this c_max")
+    so.add_argument("--bad-every", type=int, default=5, help="one bad request in this many")
+    so.add_argument("--far-every", type=int, default=2000, help="one 48 MiB request in this many")
+    so.add_argument("--max-seconds", type=float, default=3600.0, help="no new request after this")
+    so.add_argument("--secure", action="store_true", help="deploy with per-role credentials")
+    add_output(so)
+    so.set_defaults(fn=cmd_soak)
 
     bt = bsub.add_parser("train", help="training throughput (images per second) per image size")
     bt.add_argument("--sizes", type=int, nargs="+", default=[64, 128, 256])

@@ -59,3 +59,53 @@ def read_png(path: str) -> np.ndarray:
             return np.asarray(im.convert("RGB"), dtype=np.uint8)
     except (OSError, UnidentifiedImageError) as e:
         raise InputError(f"cannot read image {path}: {e}") from e
+
+
+RENDER_OPTIONS = (
+    ("lighting", "scale of the random lighting range (task default 1.0; higher is harder)"),
+    (
+        "contrast",
+        "how far apart the object colours are, (0, 1] (task default 1.0; lower is harder)",
+    ),
+    ("noise", "scale of the pixel noise (task default 1.0)"),
+    ("jitter", "scale of the random object position offsets (task default 1.0)"),
+    ("harsh", "fraction of images rendered under harsh lighting, [0, 1]"),
+    ("harsh_lighting", "lighting scale of the harsh images, times --lighting"),
+)
+
+
+def add_render(p: argparse.ArgumentParser) -> None:
+    """The preset and render settings of a new dataset (each setting left out: the
+    preset's, else the task's own)."""
+    from enslsr.defaults import DEFAULT_PRESET, PRESETS
+
+    p.add_argument(
+        "--preset",
+        choices=sorted(PRESETS),
+        default=DEFAULT_PRESET,
+        help=f"task settings: paper = the paper's regime, easy = the tasks' own rendering "
+        f"(default {DEFAULT_PRESET})",
+    )
+    for name, text in RENDER_OPTIONS:
+        p.add_argument("--" + name.replace("_", "-"), type=float, default=None, help=text)
+
+
+def render_kwargs(args, task: str) -> dict:
+    """The render settings of a new ``task`` dataset: the ones given on the command line,
+    the rest from ``--preset`` (None: the task's own)."""
+    from enslsr.defaults import preset
+
+    chosen = preset(args.preset, task)
+    return {
+        name: getattr(args, name) if getattr(args, name) is not None else chosen.get(name)
+        for name, _ in RENDER_OPTIONS
+    }
+
+
+def preset_steps(args, task: str) -> int | None:
+    """The members' optimizer steps: ``--steps`` if given, else the preset's."""
+    from enslsr.defaults import preset
+
+    if getattr(args, "steps", None) is not None:
+        return args.steps
+    return preset(args.preset, task).get("steps")

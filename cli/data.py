@@ -7,7 +7,8 @@ import argparse
 import time
 from pathlib import Path
 
-from enslsr.cli.common import add_output, emit, progress
+from enslsr.cli.common import add_output, add_render, emit, progress, render_kwargs
+from enslsr.defaults import PRESETS
 
 DEVICE_HELP = "auto (cuda when torch sees one), cpu or cuda"
 
@@ -37,8 +38,7 @@ def cmd_data(args) -> int:
         size=args.size,
         action_fraction=args.action_fraction,
         progress=progress(args),
-        lighting=args.lighting,
-        contrast=args.contrast,
+        **render_kwargs(args, args.task),
     )
     D.save(ds, args.out)
     if args.preview:
@@ -94,6 +94,7 @@ def cmd_export(args) -> int:
 def cmd_train(args) -> int:
     import torch
 
+    from enslsr.defaults import preset, preset_of
     from enslsr.tasks import dataset as D
     from enslsr.worker.model import model_for_size
     from enslsr.worker.train import TrainConfig
@@ -101,11 +102,19 @@ def cmd_train(args) -> int:
 
     torch.set_num_threads(args.threads)
     ds = D.load(args.data)
+    steps = args.steps
+    if steps is None and args.epochs is None:
+        # the budget of the preset the data was rendered with (--preset, else recognised
+        # from the dataset's render settings)
+        # (an imported dataset that follows no simulated task: the default budget)
+        task = ds.task.name if ds.task is not None else None
+        name = args.preset or (preset_of(task, ds.manifest.get("render", {})) if task else None)
+        steps = preset(name, ds.name).get("steps") if name else None
     cfg = TrainConfig(
         subset=args.subset,
         model=model_for_size(ds.manifest["size"], args.arch, width=args.width),
         epochs=args.epochs,
-        **({"steps": args.steps} if args.steps is not None else {}),
+        **({"steps": steps} if steps is not None else {}),
     )
     rows = []
     for m in range(args.first_member, args.first_member + args.members):
@@ -245,15 +254,7 @@ def register(sub) -> None:
         "--action-fraction", type=float, default=0.7, help="share of tuples with an action (a = 1)"
     )
     d.add_argument("--preview", default=None, help="write a contact sheet PNG of sample tuples")
-    d.add_argument(
-        "--lighting", type=float, default=None, help="scale of the random lighting (default 1.0)"
-    )
-    d.add_argument(
-        "--contrast",
-        type=float,
-        default=None,
-        help="how far apart the object colours are, (0, 1] (default 1.0; lower is harder)",
-    )
+    add_render(d)
     add_output(d)
     d.set_defaults(fn=cmd_data, data_command=None)
     _register_import(
@@ -268,7 +269,17 @@ def register(sub) -> None:
     t.add_argument("--out", required=True, help="the models folder")
     t.add_argument("--epochs", type=int, default=None, help="default: from --steps")
     t.add_argument(
-        "--steps", type=int, default=None, help="optimizer steps per member (default 2400)"
+        "--steps",
+        type=int,
+        default=None,
+        help="optimizer steps per member (default: the preset's; paper: 3000 stacking, "
+        "2400 harvesting)",
+    )
+    t.add_argument(
+        "--preset",
+        choices=sorted(PRESETS),
+        default=None,
+        help="training budget of this preset (default: the preset the data was rendered with)",
     )
     t.add_argument("--subset", type=float, default=0.85)
     t.add_argument("--width", type=int, default=32, help="channels of the first convolution")

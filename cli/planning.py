@@ -2,7 +2,17 @@
 
 from __future__ import annotations
 
-from enslsr.cli.common import add_output, add_transport, emit, endpoints, progress, read_png
+from enslsr.cli.common import (
+    add_output,
+    add_render,
+    add_transport,
+    emit,
+    endpoints,
+    preset_steps,
+    progress,
+    read_png,
+    render_kwargs,
+)
 from enslsr.defaults import DEFAULT_METHOD, METHODS
 from enslsr.plan import IMAGE_KINDS
 
@@ -47,6 +57,8 @@ def cmd_plan(args) -> int:
                 max_plans=args.max_plans,
                 method=args.method,
                 images=args.images,
+                quorum=args.quorum,
+                grace=args.grace,
             )
             infos = {i.member: i for i in c.status().members}
         selected = reply.plans
@@ -87,6 +99,15 @@ def cmd_evaluate(args) -> int:
         raise ConfigError("a similarity measure applies to the ensemble method only", "similarity")
     torch.set_num_threads(args.threads)
     ds = D.load(args.data)
+    if args.holdout_seed is not None:
+        if ds.task is None:
+            raise ConfigError(
+                f"{args.data} follows no simulated task: its holdout cannot be rendered anew",
+                "holdout_seed",
+            )
+        from enslsr.tasks.holdout import render_holdout, with_holdout
+
+        ds = with_holdout(ds, render_holdout(ds, args.holdout_seed))
     if not ds.labelled:
         raise DatasetError(
             f"{args.data} has no state labels, and evaluation judges plans by them: import "
@@ -124,12 +145,44 @@ def cmd_evaluate(args) -> int:
     return 0
 
 
+def cmd_q4(args) -> int:
+    from enslsr.experiments import q4
+
+    scale = {**render_kwargs(args, args.task), "steps": preset_steps(args, args.task)}
+    common = dict(
+        runs=args.runs,
+        out=args.out,
+        members_n=args.members,
+        seed=args.seed,
+        episodes=args.episodes,
+        max_steps=args.max_steps,
+        progress=progress(args),
+        scale=scale,
+    )
+    if args.zenoh:
+        from enslsr.experiments import q4_zenoh
+
+        res = q4_zenoh.run(
+            args.task,
+            members_per_worker=args.members_per_worker,
+            deadline=args.deadline,
+            **common,
+        )
+        emit(args, res, q4_zenoh.zenoh_table(res))
+        return 0
+    res = q4.run(args.task, repetitions=args.repetitions, scarce=args.scarce_tuples, **common)
+    emit(args, res, q4.table(res))
+    return 0
+
+
 def cmd_experiment(args) -> int:
     import torch
 
     from enslsr.experiments.questions import run, table
 
     torch.set_num_threads(args.threads)
+    if args.experiment == "q4":
+        return cmd_q4(args)
     res = run(
         args.experiment,
         args.task,
@@ -139,7 +192,11 @@ def cmd_experiment(args) -> int:
         seed=args.seed,
         pairs=args.pairs,
         progress=progress(args),
-        scale={"lighting": args.lighting, "contrast": args.contrast, "steps": args.steps},
+        scale={
+            **render_kwargs(args, args.task),
+            "steps": preset_steps(args, args.task),
+            "holdout_seed": args.holdout_seed,
+        },
     )
     emit(args, res, table(res))
     return 0
@@ -147,6 +204,8 @@ def cmd_experiment(args) -> int:
 
 def register(sub) -> None:
     from enslsr.aggregator.selection import MEASURES
+    from enslsr.experiments.execute import DEFAULT_MAX_STEPS
+    from enslsr.experiments.q4 import EPISODES, REPETITIONS, SCARCE_TUPLES
     from enslsr.worker.model import DEVICES
 
     pl = sub.add_parser("plan", help="plan from a start to a goal image")
@@ -162,6 +221,15 @@ def register(sub) -> None:
     )
     pl.add_argument("--method", choices=METHODS, default=DEFAULT_METHOD)
     pl.add_argument("--deadline", type=float, default=2.0, help="seconds (over Zenoh)")
+    pl.add_argument(
+        "--quorum",
+        type=int,
+        default=0,
+        help="select once this many members answered and --grace passed (0: wait for all)",
+    )
+    pl.add_argument(
+        "--grace", type=float, default=0.0, help="seconds to wait after the quorum (over Zenoh)"
+    )
     pl.add_argument("--max-plans", type=int, default=20, help="candidate plans per member")
     pl.add_argument(
         "--images",
@@ -182,6 +250,12 @@ def register(sub) -> None:
         "--slsr", nargs="+", action="extend", required=True, help="S-LSR files or folders"
     )
     e.add_argument("--pairs", type=int, default=1000)
+    e.add_argument(
+        "--holdout-seed",
+        type=int,
+        default=None,
+        help="query the holdout states rendered anew with this seed (fresh nuisance)",
+    )
     e.add_argument("--seed", type=int, default=0)
     e.add_argument("--method", choices=["single", *METHODS], default="single")
     e.add_argument(
@@ -202,29 +276,49 @@ def register(sub) -> None:
     add_output(e, progress=False)
     e.set_defaults(fn=cmd_evaluate)
 
-    x = sub.add_parser("experiment", help="the paper's experiments q1, q2, q3 (resumable)")
-    x.add_argument("experiment", choices=["q1", "q2", "q3"])
+    x = sub.add_parser(
+        "experiment", help="the paper's experiments q1-q3, closed loop q4, plan quality (resumable)"
+    )
+    x.add_argument("experiment", choices=["q1", "q2", "q3", "q4", "quality"])
     x.add_argument("--task", choices=["stacking", "harvesting"], required=True)
     x.add_argument("--runs", default="runs", help="cache of data, members and S-LSRs")
     x.add_argument("--out", default="results", help="where JSON, table and plot go")
+    add_render(x)
     x.add_argument(
-        "--lighting",
-        type=float,
+        "--steps",
+        type=int,
         default=None,
-        help="scale of the random lighting of a new dataset (default 1.0; a harder task)",
+        help="optimizer steps per member (default: the preset's; paper: 3000 stacking, "
+        "2400 harvesting)",
     )
     x.add_argument(
-        "--contrast",
-        type=float,
+        "--holdout-seed",
+        type=int,
         default=None,
-        help="object colour contrast of a new dataset, (0, 1] (default 1.0; lower is harder)",
-    )
-    x.add_argument(
-        "--steps", type=int, default=None, help="optimizer steps per member (default 2400)"
+        help="evaluate on the holdout states rendered anew with this seed (fresh nuisance)",
     )
     x.add_argument("--members", type=int, default=10)
     x.add_argument("--pairs", type=int, default=1000)
     x.add_argument("--seed", type=int, default=0)
     x.add_argument("--threads", type=int, default=2)
+    q = x.add_argument_group("q4 (closed loop)")
+    q.add_argument("--episodes", type=int, default=EPISODES, help="random start/goal episodes")
+    q.add_argument("--repetitions", type=int, default=REPETITIONS, help="runs of each fixed goal")
+    q.add_argument(
+        "--max-steps", type=int, default=DEFAULT_MAX_STEPS, help="actions per episode at most"
+    )
+    q.add_argument(
+        "--scarce-tuples",
+        type=int,
+        default=SCARCE_TUPLES,
+        help="training tuples of the scarce-data run (its own runs folder; 0: skip it)",
+    )
+    q.add_argument(
+        "--zenoh",
+        action="store_true",
+        help="the random episodes over a deployment, clean and with faults injected",
+    )
+    q.add_argument("--members-per-worker", type=int, default=5, help="S-LSRs per worker")
+    q.add_argument("--deadline", type=float, default=5.0, help="seconds per query (--zenoh)")
     add_output(x)
     x.set_defaults(fn=cmd_experiment)

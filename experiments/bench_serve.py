@@ -31,23 +31,37 @@ from enslsr.errors import ConfigError
 CACHE = Path("runs/bench-serve")
 
 
-def ensure_ensemble(members: int, root: Path = CACHE, *, progress: bool = True) -> Path:
-    """A folder of ``members`` S-LSRs (32 px stacking, 400 tuples, width 32, 3 epochs)."""
+def ensure_ensemble(
+    members: int,
+    root: Path = CACHE,
+    *,
+    cmaxes: tuple[int, ...] = (20,),
+    preset_name: str = "paper",
+    progress: bool = True,
+) -> Path:
+    """A folder of ``members`` S-LSRs: ceil(members / len(cmaxes)) mapping modules (32 px
+    stacking in the preset's rendering, 400 tuples, width 32, 3 epochs), each built at
+    every c_max of ``cmaxes`` (10 modules x c_max 1, 5, 10 is the paper's 30-member
+    ensemble)."""
+    from enslsr.defaults import RENDER_KEYS, preset
     from enslsr.tasks import dataset as D
     from enslsr.worker.model import ModelConfig
     from enslsr.worker.train import TrainConfig
     from enslsr.worker.workspace import SLSR_DIR, load_or_build, train_members
 
-    data, models = root / "data", root / "models"
+    render = {k: v for k, v in preset(preset_name, "stacking").items() if k in RENDER_KEYS}
+    data, models = root / f"data-{preset_name}", root / f"models-{preset_name}"
     if (data / "manifest.json").is_file():
         ds = D.load(data)
     else:
-        ds = D.generate("stacking", 400, 200, seed=0, size=32, progress=progress)
+        ds = D.generate("stacking", 400, 200, seed=0, size=32, progress=progress, **render)
         D.save(ds, data)
     cfg = TrainConfig(model=ModelConfig(image_size=32, width=32), epochs=3)
-    train_members(ds, models, range(members), seed=0, cfg=cfg, progress=progress)
-    for m in range(members):
-        load_or_build(models, m, ds, cmax=20)
+    modules = -(-members // len(cmaxes))
+    train_members(ds, models, range(modules), seed=0, cfg=cfg, progress=progress)
+    for m in range(modules):
+        for c in cmaxes:
+            load_or_build(models, m, ds, cmax=c)
     return models / SLSR_DIR
 
 
@@ -70,10 +84,11 @@ def run_bench(
     concurrency: tuple[int, ...] = (1, 4),
     warmup: int = 20,
     seed: int = 0,
-    cmax: int = 20,
+    cmax: int | tuple[int, ...] = 20,
     progress: bool = True,
 ) -> dict:
-    """Latency and throughput of the distributed ensemble, with the in-process baseline."""
+    """Latency and throughput of the distributed ensemble, with the in-process baseline;
+    ``cmax``: the c_max (or several) of the S-LSRs served."""
     import torch
 
     from enslsr.aggregator.ensemble import plan_ensemble
@@ -85,13 +100,15 @@ def run_bench(
     torch.set_num_threads(1)  # as each worker; tiny models gain nothing from more
     single_thread_blas()  # as the aggregator, so the baseline's BLAS does not spin either
     load_before = os.getloadavg()[0]  # other jobs on the machine, before ours start
-    folder = Path(slsr) if slsr else ensure_ensemble(members, progress=progress)
+    cmaxes = (cmax,) if isinstance(cmax, int) else tuple(cmax)
+    folder = Path(slsr) if slsr else ensure_ensemble(members, cmaxes=cmaxes, progress=progress)
     pauses = machine_pauses()
     loaded = [(p, SLSR.load(p)) for p in slsr_files([folder])]
-    chosen = [(p, s) for p, s in loaded if s.roadmap.cmax == cmax][:members]
+    chosen = [(p, s) for p, s in loaded if s.roadmap.cmax in cmaxes][:members]
     if len(chosen) < members:
+        at = " or ".join(map(str, cmaxes))
         raise ConfigError(
-            f"{folder} holds {len(chosen)} S-LSRs at c_max {cmax}, not {members}", "members"
+            f"{folder} holds {len(chosen)} S-LSRs at c_max {at}, not {members}", "members"
         )
     paths, slsrs = [p for p, _ in chosen], [s for _, s in chosen]
     ds = dataset_for(folder)
@@ -105,6 +122,7 @@ def run_bench(
             pids = {"router": dep.router.pid, "aggregator": dep.aggregator.pid}
             pids |= {f"w{k}": p.pid for k, p in enumerate(dep.workers.values())}
             res = _measure(client, slsrs, qs, warmup, concurrency, plan_ensemble, progress, pids)
+        res.update(transport_floor(dep, queries, res["member_plan_max_p50_ms"], res))
         worker_rss = [_rss_mb(p.pid) for p in dep.workers.values()]
         res.update(
             {
@@ -118,13 +136,69 @@ def run_bench(
                 "loadavg_1m_before": round(load_before, 2),
                 "loadavg_1m_after": round(os.getloadavg()[0], 2),
                 "images": False,
-                "cmax": cmax,
+                "cmax": list(cmaxes),
+                "rss_mb_total": round(
+                    float(np.sum(worker_rss))
+                    + _rss_mb(dep.aggregator.pid)
+                    + _rss_mb(dep.router.pid),
+                    1,
+                ),
                 **pauses,
             }
         )
         return res
     finally:
         dep.down()
+
+
+def transport_floor(dep, queries: int, plan_p50_ms: float, res: dict) -> dict:
+    """The transport's floor through the deployment's router, in the same run: bare gets of
+    one hop (client -> router -> echo) and two (client -> relay -> echo), replies the size
+    of a typical plan reply; and the limit ``slowest member's plan p50 + two-hop floor``
+    against which the distributed p50 is put."""
+    from enslsr.deploy.process import spawn, wait_until
+    from enslsr.runtime import floor
+    from enslsr.runtime.transport import open_session, zenoh_config
+
+    logs = Path(dep.logs)
+    peers = [
+        spawn(
+            f"floor-{role}",
+            [
+                "bench",
+                "floor-peer",
+                "--role",
+                role,
+                "--connect",
+                dep.endpoint,
+                "--reply-bytes",
+                "2048",
+            ],
+            logs / f"floor-{role}.log",
+        )
+        for role in floor.ROLES
+    ]
+    session = open_session(zenoh_config("client", connect=[dep.endpoint]), "bench floor")
+    try:
+        for role in floor.ROLES:
+            if not wait_until(lambda role=role: floor.ready(session, role), 30):
+                raise ConfigError(f"the floor's {role} peer did not start (see {logs})", "floor")
+        floor.measure(session, floor.KEY_RELAY, 20)  # warm both paths
+        one = floor.measure(session, floor.KEY_ECHO, queries)
+        two = floor.measure(session, floor.KEY_RELAY, queries)
+    finally:
+        session.close()
+        for p in peers:
+            p.stop()
+    two_p50 = _pct(two, 50)
+    limit = round(plan_p50_ms + two_p50, 3)
+    return {
+        "floor_one_hop_p50_ms": _pct(one, 50),
+        "floor_two_hop_p50_ms": two_p50,
+        "limit_p50_ms": limit,  # slowest member's plan time + the two-hop floor
+        "distributed_over_limit": round(res["distributed_p50_ms"] / limit, 3),
+        "distributed_minus_limit_ms": round(res["distributed_p50_ms"] - limit, 3),
+    }
 
 
 def machine_pauses(seconds: float = 3.0, over_ms: float = 2.0) -> dict:

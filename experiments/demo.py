@@ -8,14 +8,13 @@ S-LSR artifacts), so a second run takes seconds. Sized to finish in under 10 min
 
 from __future__ import annotations
 
-import argparse
 import json
-import sys
 import time
 from pathlib import Path
 
 import torch
 
+from enslsr.errors import ConfigError
 from enslsr.experiments.evaluate import evaluate_ensemble, evaluate_single, sample_pairs
 from enslsr.tasks import dataset as D
 from enslsr.worker.train import TrainConfig
@@ -34,16 +33,27 @@ def run(
     cmax: int = 20,
     pairs: int = 300,
     steps: int = DEMO_STEPS,
+    render: dict | None = None,
     distributed: bool = True,
 ) -> dict:
+    """``render``: the dataset's render settings (see :func:`tasks.dataset.generate`; None
+    or a missing key: the task's own)."""
     torch.set_num_threads(2)
     t0 = time.perf_counter()
+    render = {k: v for k, v in (render or {}).items() if v is not None}
     data_dir = out / f"data-{task}"
     if (data_dir / "manifest.json").is_file():
         ds = D.load(data_dir)
+        for key, value in render.items():
+            if float(getattr(ds.task, key)) != float(value):
+                raise ConfigError(
+                    f"{data_dir} was rendered with {key} {getattr(ds.task, key)}, not {value}; "
+                    "use another --out folder",
+                    "out",
+                )
     else:
         print(f"[demo] rendering {tuples} {task} tuples -> {data_dir}", flush=True)
-        ds = D.generate(task, tuples, seed=seed, progress=True)
+        ds = D.generate(task, tuples, seed=seed, progress=True, **render)
         D.save(ds, data_dir)
         D.preview(ds, out / "preview.png", seed=seed)
     models = out / "models"
@@ -63,9 +73,14 @@ def run(
     _, hold_states = ds.states()
     query = sample_pairs(ds.task, hold_states, pairs, seed=seed)
     summary = {
-        "single_all": [evaluate_single(s, ds, query)["all"] for s in slsrs],
+        "task": task,
+        "render": ds.task.render_params,
+        "steps": steps,
+        "pairs": pairs,
+        "cmax": cmax,
+        "single": [evaluate_single(s, ds, query) for s in slsrs],
+        "naive": evaluate_ensemble(slsrs, ds, query, method="naive"),
         "ensemble": evaluate_ensemble(slsrs, ds, query),
-        "naive_all": evaluate_ensemble(slsrs, ds, query, method="naive")["all"],
     }
     if distributed:
         from enslsr.experiments.demo_distributed import run as run_distributed
@@ -83,31 +98,29 @@ def run(
             render_plans(ds.task, start, goal, plan_rows(chosen), out / "plan.png")
         )
     summary["wall_s"] = round(time.perf_counter() - t0, 1)
+    (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
     return summary
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--out", default="demo-out")
-    p.add_argument("--task", default="stacking", choices=["stacking", "harvesting"])
-    p.add_argument("--tuples", type=int, default=2500)
-    p.add_argument("--members", type=int, default=3)
-    p.add_argument("--steps", type=int, default=DEMO_STEPS, help="training steps per member")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--in-process", action="store_true", help="skip the Zenoh deployment")
-    args = p.parse_args(argv)
-    summary = run(
-        Path(args.out),
-        task=args.task,
-        tuples=args.tuples,
-        members=args.members,
-        seed=args.seed,
-        steps=args.steps,
-        distributed=not args.in_process,
-    )
-    print(json.dumps(summary))
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())
+def report(summary: dict) -> str:
+    """The demo's summary for a person: single members, the naive ensemble, ENS-LSR."""
+    lines = [f"on {summary['pairs']} holdout pairs, c_max {summary['cmax']}:"]
+    for r in summary["single"]:
+        lines.append(
+            f"  single {r['member']:<8} % all {r['all']:5.1f}   % exists {r['exists']:5.1f}"
+        )
+    for name, key in (("naive ensemble", "naive"), ("ENS-LSR", "ensemble")):
+        r = summary[key]
+        lines.append(f"  {name:<15} % all {r['all']:5.1f}   % exists {r['exists']:5.1f}")
+    ens, nai = summary["ensemble"]["all"], summary["naive"]["all"]
+    lines.append(f"  ENS-LSR {'above' if ens > nai else 'not above'} the naive ensemble")
+    d = summary.get("distributed")
+    if d:
+        lines.append(
+            f"over Zenoh: {len(d['answered'])} members answered ({', '.join(d['answered'])}), "
+            f"{d['plans']} plans in {d['query_ms']} ms; picture {d['plan_png']}"
+        )
+    elif "plan_png" in summary:
+        lines.append(f"picture {summary['plan_png']}")
+    lines.append(f"{summary['wall_s']} s")
+    return "\n".join(lines)

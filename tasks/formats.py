@@ -471,7 +471,7 @@ def _assemble(
     manifest["fingerprint"] = D.fingerprint(D.content_key(manifest), obs, i, j, a, u, holdout)
     task = None
     if rules is not None:
-        task = get_task(rules, manifest["render"]["lighting"], manifest["render"]["contrast"])
+        task = get_task(rules, **manifest["render"])
     return D.Dataset(task, obs, i, j, a, u, holdout, manifest, states)
 
 

@@ -50,11 +50,17 @@ class PlanRequest:
     min_members: int = 1
     method: str = DEFAULT_METHOD
     query_id: str = ""
+    # gather policy: 0 waits for every live member (until the deadline); q > 0 answers
+    # once q members have answered and ``grace_ms`` more has passed (or all answered)
+    quorum: int = 0
+    grace_ms: int = 0
 
     KIND = "plan_request"
 
     def encode(self) -> bytes:
-        return encode_map(
+        """The request's bytes; a request over the limit is refused here (``TOO_LARGE``),
+        since the routers drop it without a reply."""
+        body = encode_map(
             self.KIND,
             {
                 "query_id": self.query_id,
@@ -65,8 +71,18 @@ class PlanRequest:
                 "images": image_kind(self.images),
                 "min_members": int(self.min_members),
                 "method": self.method,
+                "quorum": int(self.quorum),
+                "grace_ms": int(self.grace_ms),
             },
         )
+        if len(body) > MAX_REQUEST_BYTES:
+            shapes = f"start {np.shape(self.start)}, goal {np.shape(self.goal)}"
+            raise WireError(
+                Code.TOO_LARGE,
+                f"plan request of {len(body)} bytes ({shapes}) is over the "
+                f"{MAX_REQUEST_BYTES}-byte limit",
+            )
+        return body
 
     @classmethod
     def decode(cls, payload: bytes) -> PlanRequest:
@@ -83,6 +99,8 @@ class PlanRequest:
             min_members=get_int(m, "min_members", 0, MAX_MIN_MEMBERS, 1),
             method=method,
             query_id=get_str(m, "query_id", MAX_QUERY_ID),
+            quorum=get_int(m, "quorum", 0, MAX_MIN_MEMBERS, 0),
+            grace_ms=get_int(m, "grace_ms", 0, MAX_DEADLINE_MS, 0),
         )
 
 
@@ -246,6 +264,7 @@ class PlanReply:
     failed: dict[str, str] = field(default_factory=dict)
     timings_ms: dict[str, float] = field(default_factory=dict)
     query_id: str = ""
+    agreement: float | None = None  # in [0, 1]; None from an aggregator that does not say
 
     KIND = "plan_reply"
 
@@ -256,7 +275,8 @@ class PlanReply:
         ]
         names = ("ensemble", "method", "answered", "missing", "excluded", "failed", "timings_ms")
         body = {k: getattr(self, k) for k in (*names, "query_id")}
-        return encode_map(self.KIND, {**body, "plans": plans})
+        agreement = None if self.agreement is None else float(self.agreement)
+        return encode_map(self.KIND, {**body, "plans": plans, "agreement": agreement})
 
     @classmethod
     def decode(cls, payload: bytes) -> PlanReply:
@@ -278,6 +298,9 @@ class PlanReply:
             raise WireError(Code.BAD_MESSAGE, "field 'failed' must map names to strings")
         if not all(isinstance(v, (int, float)) for v in timings.values()):
             raise WireError(Code.BAD_MESSAGE, "field 'timings_ms' must hold numbers")
+        agreement = get(m, "agreement", (int, float), None)
+        if agreement is not None and not 0.0 <= agreement <= 1.0:  # NaN fails both
+            raise WireError(Code.BAD_MESSAGE, f"field 'agreement' = {agreement} outside [0, 1]")
         return cls(
             ensemble=get(m, "ensemble", str),
             method=get(m, "method", str),
@@ -288,6 +311,7 @@ class PlanReply:
             failed=dict(failed),
             timings_ms={k: float(v) for k, v in timings.items()},
             query_id=get_str(m, "query_id", MAX_QUERY_ID),
+            agreement=None if agreement is None else float(agreement),
         )
 
 

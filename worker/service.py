@@ -23,8 +23,9 @@ from dataclasses import dataclass, field
 from enslsr import wire
 from enslsr.defaults import DEFAULT_ENDPOINT, DEFAULT_ENSEMBLE, LEASE_MS
 from enslsr.errors import Code, ConfigError, InputError, RemoteError, WireError
+from enslsr.runtime.logs import Tally
 from enslsr.runtime.signals import StopSignal
-from enslsr.runtime.transport import open_session, zenoh_config
+from enslsr.runtime.transport import limit_heap_growth, open_session, zenoh_config
 from enslsr.wire import MemberInfo, MemberReply, PlanRequest
 
 log = logging.getLogger("enslsr.worker")
@@ -123,12 +124,20 @@ def answer(slsr, info: MemberInfo, payload: bytes, waited_ms: float = 0.0) -> tu
 
 
 def warm_up(slsr) -> None:
-    """One throw-away plan so the first real query does not pay torch's lazy start-up."""
+    """What a first query would pay once, paid before the member joins: torch's start-up in
+    the planning thread (its thread pool is per thread), one encode and decode, the
+    planner's hop table, and the images of a plan between two distinct nodes."""
     import numpy as np
 
-    img = np.zeros((slsr.cfg.image_size, slsr.cfg.image_size, 3), np.uint8)
+    size = slsr.cfg.image_size
+    start = goal = np.zeros((size, size, 3), np.uint8)
+    nodes = len(slsr.roadmap.centroids)
+    if slsr.node_images is not None and nodes >= 2:
+        start, goal = slsr.node_images[0], slsr.node_images[nodes - 1]
     try:
-        slsr.plan(img, img, images=True, max_plans=1)
+        if nodes:
+            slsr.roadmap.hops_to(0)  # the whole table on first use (small roadmaps)
+        slsr.plan(start, goal, images="both", max_plans=1)
     except Exception as e:  # an empty roadmap fails here and in every query alike
         log.warning("warm-up plan failed: %s", e)
 
@@ -141,9 +150,10 @@ class Member:
 
         self.slsr, self.info, self.session = slsr, info, session
         self.threads_torch = cfg.threads
-        warm_up(slsr)
+        self.warm = threading.Event()  # set by the planning thread once it has warmed up
         self.key = wire.member_plan_key(info.ensemble, info.member)
         self.work: queue.Queue = queue.Queue(cfg.queue_size)
+        self.overloaded = Tally(f"{info.member}: queue full, answered OVERLOADED", log)
         self.plan_q = session.declare_queryable(self.key, zenoh.handlers.FifoChannel(256))
         self.info_q = session.declare_queryable(
             wire.member_info_key(info.ensemble, info.member), zenoh.handlers.FifoChannel(16)
@@ -155,6 +165,7 @@ class Member:
         ]
         for t in self.threads:
             t.start()
+        self.warm.wait()  # joins (token) only once the first query costs what the others do
         self.token = session.liveliness().declare_token(
             wire.member_token_key(info.ensemble, info.member)
         )
@@ -165,8 +176,8 @@ class Member:
             try:
                 self.work.put_nowait((query, time.perf_counter()))
             except queue.Full:
+                self.overloaded.hit()
                 with query:
-                    log.warning("%s: queue full, answering OVERLOADED", self.info.member)
                     msg = f"member {self.info.member} has {self.work.maxsize} queries waiting"
                     query.reply_err(wire.error_reply(Code.OVERLOADED, msg, "", self.info.member))
         self.work.put(None)
@@ -175,17 +186,25 @@ class Member:
         import torch
 
         torch.set_num_threads(self.threads_torch)  # OpenMP settings are per thread
+        try:
+            warm_up(self.slsr)
+        finally:
+            self.warm.set()
         while (item := self.work.get()) is not None:
-            query, t_in = item
-            with query:
-                payload = query.payload.to_bytes() if query.payload is not None else b""
-                waited = (time.perf_counter() - t_in) * 1e3
-                ok, body = answer(self.slsr, self.info, payload, waited)
-                if ok:
-                    query.reply(self.key, body, express=True)
-                else:
-                    query.reply_err(body)
-            self.served += 1
+            self._serve(*item)
+            item = None  # an idle planner holds no query (nor its payload)
+
+    def _serve(self, query, t_in: float) -> None:
+        """Plan and answer one query; the payload and the reply are freed on return."""
+        with query:
+            payload = query.payload.to_bytes() if query.payload is not None else b""
+            waited = (time.perf_counter() - t_in) * 1e3
+            ok, body = answer(self.slsr, self.info, payload, waited)
+            if ok:
+                query.reply(self.key, body, express=True)
+            else:
+                query.reply_err(body)
+        self.served += 1
 
     def _info(self) -> None:
         body = self.info.encode()
@@ -213,6 +232,7 @@ def serve(cfg: WorkerConfig, stop: StopSignal, ready: threading.Event | None = N
     torch.set_num_threads(cfg.threads)
     single_thread_blas()  # idle BLAS threads would spin on the cores the other members need
     log.info("BLAS threads: %s", blas_threads())
+    limit_heap_growth()  # replies with images must not fragment the thread heaps
     slsrs = [SLSR.load(p, device=cfg.device) for p in cfg.slsr]
     names = [cfg.member or name_of(s) for s in slsrs]
     if len(set(names)) != len(names):
@@ -235,7 +255,9 @@ def serve(cfg: WorkerConfig, stop: StopSignal, ready: threading.Event | None = N
         stop.wait()
         for m in members:
             m.withdraw()
-        log.info("stopped after %d queries", sum(m.served for m in members))
+        served = sum(m.served for m in members)
+        overloaded = sum(m.overloaded.total for m in members)
+        log.info("stopped after %d queries (%d answered OVERLOADED)", served, overloaded)
     return 0
 
 

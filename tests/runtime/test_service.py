@@ -84,9 +84,12 @@ BAD_INPUT = {
     "wrong-shape": (_raw(start=wire.pack_array(np.zeros((16, 16, 3), np.uint8))), Code.BAD_IMAGE),
     "wrong-dtype": (_raw(goal=wire.pack_array(np.zeros((32, 32, 3), np.int64))), Code.BAD_IMAGE),
     "nan": (_raw(goal=wire.pack_array(np.full((32, 32, 3), np.nan, np.float32))), Code.BAD_IMAGE),
-    "far-over-size": (_raw(start=wire.pack_array(np.zeros((2048, 2048, 3), np.uint8))), None),
+    # over 4 MiB, under the routers' drop limit: refused by whoever gets it
+    "over-size": (
+        _raw(start=wire.pack_array(np.zeros(wire.MAX_REQUEST_BYTES, np.uint8))),
+        Code.TOO_LARGE,
+    ),
 }
-BAD_INPUT["far-over-size"] = (BAD_INPUT["far-over-size"][0], Code.TOO_LARGE)
 
 
 @pytest.mark.parametrize("name", list(BAD_INPUT))
@@ -247,6 +250,16 @@ def test_selected_set_is_published_on_the_result_key(up):
     finally:
         sub.undeclare()
     res, seen = got["res"], got["pub"]
+    # with nobody subscribed (once the aggregator has seen the subscriber leave), replies
+    # are no longer published
+    count = lambda: client.status().counters["published"]  # noqa: E731
+
+    def unpublished():
+        before = count()
+        client.plan(s, g, deadline=10.0)
+        return count() == before
+
+    assert wait_until(unpublished, 10, interval=0.05)
     assert seen.answered == res.answered
     assert [(p.member, p.index) for p in seen.plans] == [(p.member, p.index) for p in res.plans]
 
@@ -258,3 +271,24 @@ def test_quorum_not_met_is_an_error(up):
         client.plan(s, g, deadline=5.0, min_members=len(paths) + 1)
     assert e.value.code == Code.QUORUM
     assert len(client.plan(s, g, deadline=5.0, min_members=len(paths)).answered) == len(paths)
+
+
+@pytest.mark.parametrize(
+    ("kw", "field"),
+    [
+        ({"quorum": -1}, "quorum"),
+        ({"quorum": True}, "quorum"),
+        ({"grace": -0.1}, "grace"),
+        ({"grace": float("nan")}, "grace"),
+        ({"grace": 9.0, "deadline": 2.0}, "grace"),
+    ],
+)
+def test_a_bad_gather_policy_is_refused_by_the_client_naming_it(up, kw, field):
+    from enslsr.errors import ConfigError
+
+    ds, _, _, client = up
+    s, g = pairs(ds, 1, seed=2)[0]
+    with pytest.raises(ConfigError, match=field) as err:
+        client.plan(s, g, **kw)
+    assert err.value.field == field
+    assert client.plan(s, g, quorum=1, grace=0.0).plans is not None  # still serving
