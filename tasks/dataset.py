@@ -148,7 +148,8 @@ def fingerprint(task: str, observations, i, j, a, u, holdout) -> str:
     for arr in (observations, i, j, a, u, holdout):
         arr = np.ascontiguousarray(arr)
         h.update(f"{arr.dtype.str}{arr.shape}".encode())
-        h.update(memoryview(arr).cast("B"))
+        if arr.size:  # (an empty holdout: its shape alone)
+            h.update(memoryview(arr).cast("B"))
     return h.hexdigest()[:32]
 
 

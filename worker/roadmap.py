@@ -254,6 +254,8 @@ class Roadmap:
         if not (np.isfinite(centroids).all() and np.isfinite(actions).all()):
             raise ValueError("roadmap field 'centroids' or 'edge_actions' is not finite")
         reverse = d.get("reverse", "swap")  # roadmaps written before it was recorded: swap
+        if isinstance(reverse, np.ndarray) and reverse.shape == () and reverse.dtype.kind == "U":
+            reverse = str(reverse)  # as np.load gives it
         if not isinstance(reverse, str) or reverse not in REVERSALS:
             raise ValueError(f"roadmap field 'reverse' must be one of {REVERSALS}, got {reverse!r}")
         if not directed and reverse == "none":

@@ -1,0 +1,188 @@
+"""Bring your own data: the LSR pickle and folder formats (import, export, refusals)."""
+
+from __future__ import annotations
+
+import csv
+import os
+import pickle
+
+import numpy as np
+import pytest
+
+from enslsr.cli import main as cli_main
+from enslsr.errors import DatasetError
+from enslsr.tasks import dataset as D
+from enslsr.tasks.formats import (
+    ImportOptions,
+    export_data,
+    import_data,
+    import_lsr_pickle,
+    load_pickle,
+)
+
+ARRAYS = ("observations", "i", "j", "a", "u", "holdout")
+
+
+@pytest.fixture(scope="module")
+def stacking(tmp_path_factory):
+    """A small simulated stacking dataset, saved and loaded back."""
+    ds = D.generate("stacking", 40, 12, seed=5, size=16)
+    return D.load(D.save(ds, tmp_path_factory.mktemp("stacking")))
+
+
+def _same(got: D.Dataset, want: D.Dataset) -> None:
+    for name in ARRAYS:
+        g, w = getattr(got, name), getattr(want, name)
+        assert g.dtype == w.dtype and g.shape == w.shape, name
+        assert g.tobytes() == w.tobytes(), name
+    for g, w in zip(got.states(), want.states(), strict=True):
+        assert g.dtype == w.dtype and g.tobytes() == w.tobytes()
+
+
+@pytest.mark.parametrize("fmt", ["folder", "lsr-pickle"])
+def test_round_trip_is_bit_for_bit(stacking, tmp_path, fmt):
+    out = tmp_path / ("export" if fmt == "folder" else "export.pkl")
+    argv = ["data", "export", "--format", fmt, "--data", str(stacking.path), "--out", str(out)]
+    assert cli_main([*argv, "--json"]) == 0
+    source = out
+    if fmt == "lsr-pickle":  # the holdout travels as a second pickle
+        extra = ["--holdout-from", str(tmp_path / "export.holdout.pkl"), "--task", "stacking"]
+    else:
+        extra = []
+    back_dir = tmp_path / "back"
+    argv = ["data", "import", str(source), "--format", fmt, "--out", str(back_dir), *extra]
+    assert cli_main([*argv, "--json"]) == 0
+    back = D.load(back_dir)
+    _same(back, stacking)
+    assert back.imported and back.labelled and back.task.name == "stacking"
+    assert back.directed == stacking.directed
+    assert back.fingerprint == stacking.fingerprint  # the same content: the same members
+    assert len(back.manifest["source"]["sha256"]) == 64
+
+
+def test_pickle_dedupes_and_records_the_checksum(tmp_path):
+    import hashlib
+
+    rng = np.random.default_rng(0)
+    imgs = [rng.integers(0, 256, (20, 20, 3), dtype=np.uint8) for _ in range(3)]
+    recs = [
+        (imgs[0], imgs[1], 1, np.array([[0, 0], [1, 2]])),
+        (imgs[1], imgs[2], 1, np.array([[1, 2], [2, 2]])),
+        (imgs[2], imgs[2].copy(), 0, np.zeros((2, 2))),
+    ]
+    path = tmp_path / "data.pkl"
+    path.write_bytes(pickle.dumps(recs, protocol=2))
+    ds = import_lsr_pickle(path, ImportOptions(size=16))
+    assert len(ds.observations) == 3 and ds.observations.shape[1:] == (16, 16, 3)
+    assert ds.i.tolist() == [0, 1, 2] and ds.j.tolist() == [1, 2, 2]
+    assert ds.u.shape == (3, 4) and ds.u[1].tolist() == [1, 2, 2, 2]
+    assert not ds.labelled
+    assert ds.manifest["source"]["sha256"] == hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def test_python2_pickle_read_with_latin1(tmp_path):
+    # a protocol-2 pickle as Python 2 writes a str label: a SHORT_BINSTRING of raw bytes
+    img = np.full((16, 16, 3), 7, np.uint8)
+    recs = [(img, img, 0, np.zeros(4), "a", "a")]
+    raw = pickle.dumps(recs, protocol=2).replace(b"X\x01\x00\x00\x00a", b"U\x01\xe9")
+    path = tmp_path / "py2.pkl"
+    path.write_bytes(raw)
+    content, _ = load_pickle(path)
+    assert content[0][4] == "\xe9"
+
+
+class _Evil:
+    def __init__(self, target: str) -> None:
+        self.target = target
+
+    def __reduce__(self):
+        return (os.system, (f"touch {self.target}",))
+
+
+def test_malicious_pickle_refused_and_not_run(tmp_path, capsys):
+    target = tmp_path / "pwned"
+    img = np.zeros((16, 16, 3), np.uint8)
+    path = tmp_path / "evil.pkl"
+    path.write_bytes(pickle.dumps([(img, img, 1, _Evil(str(target)))]))
+    code = cli_main(
+        ["data", "import", str(path), "--format", "lsr-pickle", "--out", str(tmp_path / "o")]
+    )
+    err = capsys.readouterr().err.strip()
+    assert code == 2
+    assert len(err.splitlines()) == 1
+    assert f"{os.system.__module__}.system" in err and "refused" in err
+    assert not target.exists()
+    assert not (tmp_path / "o").exists()
+
+
+def _records(n: int = 3, size: int = 16):
+    rng = np.random.default_rng(1)
+    return [
+        (
+            rng.integers(0, 256, (size, size, 3), dtype=np.uint8),
+            rng.integers(0, 256, (size, size, 3), dtype=np.uint8),
+            1,
+            np.array([0.0, 1.0, 2.0, 1.0]),
+        )
+        for _ in range(n)
+    ]
+
+
+def _refusal(tmp_path, recs=None, raw: bytes | None = None) -> str:
+    path = tmp_path / "bad.pkl"
+    path.write_bytes(raw if raw is not None else pickle.dumps(recs))
+    with pytest.raises(DatasetError) as e:
+        import_lsr_pickle(path)
+    msg = str(e.value)
+    assert "\n" not in msg
+    return msg
+
+
+def test_truncated_pickle(tmp_path):
+    raw = pickle.dumps(_records())
+    assert "truncated" in _refusal(tmp_path, raw=raw[: len(raw) // 2])
+
+
+def test_wrong_arity(tmp_path):
+    recs = _records()
+    recs[1] = (*recs[1], 0)
+    msg = _refusal(tmp_path, recs)
+    assert "tuple 1" in msg and "5 fields" in msg
+
+
+def test_mixed_image_sizes(tmp_path):
+    recs = _records()
+    recs[2] = (recs[2][0], np.zeros((20, 16, 3), np.uint8), 1, recs[2][3])
+    msg = _refusal(tmp_path, recs)
+    assert "tuple 2 image_2" in msg and "one size" in msg
+
+
+def test_non_numeric_action(tmp_path):
+    recs = _records()
+    recs[1] = (recs[1][0], recs[1][1], 1, "left")
+    msg = _refusal(tmp_path, recs)
+    assert "tuple 1 action is not numeric" in msg
+
+
+def test_folder_errors_name_the_line(stacking, tmp_path):
+    out = tmp_path / "f"
+    export_data("folder", stacking, out)
+    rows = list(csv.reader(open(out / "tuples.csv")))
+    rows[3][4] = "north"
+    with open(out / "tuples.csv", "w", newline="") as f:
+        csv.writer(f).writerows(rows)
+    with pytest.raises(DatasetError, match=r"tuples.csv line 4 action column \w+ is not a number"):
+        import_data("folder", out)
+
+
+def test_unlabelled_folder(stacking, tmp_path):
+    out = tmp_path / "f"
+    export_data("folder", stacking, out)
+    (out / "states.csv").unlink()
+    back = D.load(D.save(import_data("folder", out), tmp_path / "d"))
+    assert not back.labelled and back.task is None
+    assert not (tmp_path / "d" / "states.npz").exists()
+    with pytest.raises(DatasetError, match="no state labels"):
+        back.states()
+    for name in ARRAYS:
+        assert getattr(back, name).tobytes() == getattr(stacking, name).tobytes(), name
