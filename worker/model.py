@@ -211,6 +211,10 @@ class VAE(nn.Module):
 
     def encode(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(mu, logvar) of images at the dataset's size."""
+        if self.cfg.arch == "resnet":
+            # to_tensor's permuted (channels-last) images corrupt the CPU heap in the
+            # residual stages' backward pass (torch 2.13): the network reads them contiguous
+            x = x.contiguous()
         mu, logvar = self.to_stats(self.encoder(self.shrink(x))).chunk(2, dim=1)
         return mu, logvar.clamp(-10.0, 10.0)
 
