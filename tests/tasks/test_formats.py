@@ -186,3 +186,27 @@ def test_unlabelled_folder(stacking, tmp_path):
         back.states()
     for name in ARRAYS:
         assert getattr(back, name).tobytes() == getattr(stacking, name).tobytes(), name
+
+
+def test_a_member_trained_on_the_import_equals_one_trained_on_the_original(stacking, tmp_path):
+    """Same content, same seed: the same weights (so the same % all at any c_max), and the
+    same preset's training budget."""
+    import torch
+
+    from enslsr.defaults import preset_of
+    from enslsr.worker import artifact
+    from enslsr.worker.model import model_for_size
+    from enslsr.worker.train import TrainConfig, train_member
+
+    export_data("folder", stacking, tmp_path / "f")
+    back = D.load(D.save(import_data("folder", tmp_path / "f"), tmp_path / "d"))
+    render = (stacking.manifest.get("render", {}), back.manifest["render"])
+    assert preset_of("stacking", render[0]) == preset_of(back.task.name, render[1])
+    cfg = TrainConfig(epochs=1, batch_size=16, model=model_for_size(16, width=2, hidden=8))
+    weights = []
+    for name, ds in (("orig", stacking), ("back", back)):
+        path = train_member(ds, tmp_path / name, member=1, seed=3, cfg=cfg, progress=False)
+        weights.append(artifact.read(path, "mapping")["state_dict"])
+    assert set(weights[0]) == set(weights[1])
+    for k in weights[0]:
+        assert torch.equal(weights[0][k], weights[1][k]), k
