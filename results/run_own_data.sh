@@ -1,0 +1,40 @@
+#!/usr/bin/env bash
+# Issue 12's acceptance figures (from the repository root, after `make venv`):
+#  1. the default stacking dataset exported to both formats and imported back; member 0
+#     trained with one seed on the original and on each import, built at c_max 20 and
+#     evaluated on 1000 holdout pairs -> results/own-data-stacking.json (the three % all
+#     must be equal: the imports hold the same content, so the same weights);
+#  2. `enslsr bench train` at 64, 128 and 256 px on this machine's device
+#     -> results/bench-train-<cpu|cuda>.json.
+# Resumable: finished steps are skipped. About 3 x (one member's training) on 2 cores.
+set -euo pipefail
+bin=.venv/bin/enslsr
+run=runs/own-data
+[ -f "$run/orig/manifest.json" ] || $bin data --task stacking --seed 1 --out "$run/orig" --quiet
+[ -f "$run/folder/tuples.csv" ] || $bin data export --format folder --data "$run/orig" \
+    --out "$run/folder"
+[ -f "$run/export.pkl" ] || $bin data export --format lsr-pickle --data "$run/orig" \
+    --out "$run/export.pkl"
+[ -f "$run/from-folder/manifest.json" ] || $bin data import --format folder "$run/folder" \
+    --out "$run/from-folder"
+[ -f "$run/from-pickle/manifest.json" ] || $bin data import --format lsr-pickle \
+    "$run/export.pkl" --holdout-from "$run/export.holdout.pkl" --task stacking \
+    --out "$run/from-pickle"
+rows=()
+for name in orig from-folder from-pickle; do
+    $bin train --data "$run/$name" --members 1 --seed 0 --out "$run/$name-ens" --quiet
+    [ -f "$run/$name-ens/slsr/m00-c20.slsr" ] || $bin build --models "$run/$name-ens" --cmax 20
+    rows+=("$($bin evaluate --data "$run/$name" --slsr "$run/$name-ens/slsr/m00-c20.slsr" \
+        --pairs 1000 --seed 0 --json)")
+done
+python3 - "${rows[@]}" > results/own-data-stacking.json <<'EOF'
+import json, sys
+names = ["original", "folder import", "lsr-pickle import"]
+rows = [dict(json.loads(r), dataset=n) for n, r in zip(names, sys.argv[1:])]
+print(json.dumps({"same_pct_all": len({r["all"] for r in rows}) == 1, "rows": rows}, indent=2))
+EOF
+cat results/own-data-stacking.json
+dev=$($bin bench train --json | tee /tmp/bench-train.json | python3 -c \
+    'import json,sys; print(json.load(sys.stdin)["device"])')
+cp /tmp/bench-train.json "results/bench-train-$dev.json"
+cat "results/bench-train-$dev.json"
