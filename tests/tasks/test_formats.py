@@ -210,3 +210,19 @@ def test_a_member_trained_on_the_import_equals_one_trained_on_the_original(stack
     assert set(weights[0]) == set(weights[1])
     for k in weights[0]:
         assert torch.equal(weights[0][k], weights[1][k]), k
+
+
+@pytest.mark.parametrize("protocol", [0, 2, 4, 5])
+def test_numpy_pickles_of_every_protocol_load(tmp_path, protocol):
+    recs = _records(2)
+    recs[0] = (*recs[0][:3], np.float32(1.5) * np.ones((2, 2), np.float32))
+    recs[1] = (*recs[1], np.int64(3), {"s": frozenset({1})})  # scalars and containers
+    path = tmp_path / "p.pkl"
+    path.write_bytes(pickle.dumps(recs, protocol=protocol))
+    content, _ = load_pickle(path)
+    for got, want in zip(content, recs, strict=True):
+        for g, w in zip(got, want, strict=True):
+            if isinstance(w, np.ndarray):
+                assert g.dtype == w.dtype and g.tobytes() == w.tobytes()
+            else:
+                assert g == w
