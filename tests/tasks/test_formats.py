@@ -30,6 +30,13 @@ def stacking(tmp_path_factory):
     return D.load(D.save(ds, tmp_path_factory.mktemp("stacking")))
 
 
+@pytest.fixture(scope="module")
+def harvesting(tmp_path_factory):
+    """A small simulated harvesting dataset (directed), saved and loaded back."""
+    ds = D.generate("harvesting", 40, 12, seed=6, size=16)
+    return D.load(D.save(ds, tmp_path_factory.mktemp("harvesting")))
+
+
 def _same(got: D.Dataset, want: D.Dataset) -> None:
     for name in ARRAYS:
         g, w = getattr(got, name), getattr(want, name)
@@ -39,14 +46,16 @@ def _same(got: D.Dataset, want: D.Dataset) -> None:
         assert g.dtype == w.dtype and g.tobytes() == w.tobytes()
 
 
+@pytest.mark.parametrize("task", ["stacking", "harvesting"])
 @pytest.mark.parametrize("fmt", ["folder", "lsr-pickle"])
-def test_round_trip_is_bit_for_bit(stacking, tmp_path, fmt):
+def test_round_trip_is_bit_for_bit(request, tmp_path, fmt, task):
+    stacking = request.getfixturevalue(task)
     out = tmp_path / ("export" if fmt == "folder" else "export.pkl")
     argv = ["data", "export", "--format", fmt, "--data", str(stacking.path), "--out", str(out)]
     assert cli_main([*argv, "--json"]) == 0
     source = out
     if fmt == "lsr-pickle":  # the holdout travels as a second pickle
-        extra = ["--holdout-from", str(tmp_path / "export.holdout.pkl"), "--task", "stacking"]
+        extra = ["--holdout-from", str(tmp_path / "export.holdout.pkl"), "--task", task]
     else:
         extra = []
     back_dir = tmp_path / "back"
@@ -54,7 +63,7 @@ def test_round_trip_is_bit_for_bit(stacking, tmp_path, fmt):
     assert cli_main([*argv, "--json"]) == 0
     back = D.load(back_dir)
     _same(back, stacking)
-    assert back.imported and back.labelled and back.task.name == "stacking"
+    assert back.imported and back.labelled and back.task.name == task
     assert back.directed == stacking.directed
     assert back.fingerprint == stacking.fingerprint  # the same content: the same members
     assert len(back.manifest["source"]["sha256"]) == 64
@@ -226,3 +235,21 @@ def test_numpy_pickles_of_every_protocol_load(tmp_path, protocol):
                 assert g.dtype == w.dtype and g.tobytes() == w.tobytes()
             else:
                 assert g == w
+
+
+def test_text_labels_survive_both_formats(tmp_path):
+    recs = [(*r, f"scene {k}", f"scene {k + 1}") for k, r in enumerate(_records(3))]
+    path = tmp_path / "l.pkl"
+    path.write_bytes(pickle.dumps(recs))
+    ds = D.load(D.save(import_lsr_pickle(path, ImportOptions(holdout=1)), tmp_path / "d"))
+    names = [str(ds.label_names[v]) for v in np.concatenate(ds.states())]
+    assert set(names) <= {f"scene {k}" for k in range(4)}
+    assert len(names) == len(ds.observations) + len(ds.holdout) and len(ds.holdout) == 1
+    export_data("folder", ds, tmp_path / "f")
+    back = D.load(D.save(import_data("folder", tmp_path / "f"), tmp_path / "b"))
+    assert [str(back.label_names[v]) for v in np.concatenate(back.states())] == names
+    export_data("lsr-pickle", back, tmp_path / "x.pkl")
+    opts = ImportOptions(holdout_from=tmp_path / "x.holdout.pkl")
+    again = import_lsr_pickle(tmp_path / "x.pkl", opts)
+    assert [str(again.label_names[v]) for v in np.concatenate(again.states())] == names
+    assert again.fingerprint == ds.fingerprint
