@@ -208,3 +208,31 @@ def test_naive_agreement_is_the_weakest_plans():
     weakest = min(float(x) for s in select(HAND).scores for x in s)
     assert nv.agreement == pytest.approx(weakest / (2 * 2.0))
     assert nv.agreement < ens.agreement
+
+
+def _widen(p: P, extra: int) -> P:
+    a = np.asarray(p.actions, dtype=np.float32)
+    return P(np.concatenate([a, np.zeros((len(a), extra), np.float32)], axis=1), p.compositions)
+
+
+@pytest.mark.parametrize("measure", ["s", "su", "sn", "su_eucl", "su_edit", "sn_indiv"])
+def test_any_action_width_zero_columns_change_no_score(measure):
+    wide = [[_widen(p, 2) for p in plans] for plans in HAND]
+    assert Candidates.from_plans(wide).width == 6
+    np.testing.assert_allclose(
+        cumulative_scores(Candidates.from_plans(wide), measure),
+        cumulative_scores(Candidates.from_plans(HAND), measure),
+    )
+
+
+def test_six_dim_actions_are_compared_on_all_their_values():
+    # equal first four values, different last two: no longer the same action plan
+    a = P(np.array([[0, 0, 1, 0, 5, 0]], np.float32), A.compositions)
+    b = P(np.array([[0, 0, 1, 0, 0, 5]], np.float32), A.compositions)
+    sim = similarity_matrix(Candidates.from_plans([[a], [b]]), "su")
+    assert sim[0, 1] < 1.0 - 1e-6
+
+
+def test_plans_of_two_action_widths_are_refused():
+    with pytest.raises(ValueError, match="width"):
+        Candidates.from_plans([[A], [_widen(B, 2)]])
