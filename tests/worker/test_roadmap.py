@@ -347,3 +347,57 @@ def test_square_symmetric_codes_are_clustered_as_codes_without_a_warning():
         warnings.simplefilter("ignore")
         want = linkage(codes, method="average", metric="cityblock")  # scipy warns here
     np.testing.assert_array_equal(z, want)
+
+
+def test_reverse_action_by_swap_or_negation():
+    u = np.array([[1.0, 2.0, 3.0, 4.0, 5.0, 6.0]])
+    assert reverse_action(u, "swap").tolist() == [[4.0, 5.0, 6.0, 1.0, 2.0, 3.0]]
+    assert reverse_action(u, "negate").tolist() == [(-u[0]).tolist()]
+    with pytest.raises(ValueError, match="cannot be walked backwards"):
+        reverse_action(u, "none")
+
+
+def _three_clusters():
+    rng = np.random.default_rng(0)
+    centres = np.array([[0.0, 0.0], [10.0, 0.0], [0.0, 10.0]])
+    latents = np.concatenate([c + 0.01 * rng.standard_normal((4, 2)) for c in centres])
+    return latents, np.arange(12)
+
+
+@pytest.mark.parametrize("reverse", ["negate", "swap"])
+def test_vector_actions_walk_back_their_own_way(reverse):
+    latents, ids = _three_clusters()
+    pairs = np.array([[4, 0], [8, 4]])  # observation 4 -> 0, 8 -> 4
+    u = np.array([[1, 2, 3, 4, 5, 6], [0, 1, 0, 1, 0, 1]], np.float64)
+    cfg = RoadmapConfig(cmax=5)
+    rm = build_roadmap(
+        latents, ids, pairs, u, directed=False, config=cfg, pick_place=False, reverse=reverse
+    )
+    assert rm.action_dim == 6
+
+    def node(obs: int) -> int:
+        return next(k for k, c in enumerate(rm.compositions) if obs in c.tolist())
+
+    np.testing.assert_allclose(rm.step_action(node(4), node(0)), u[0])
+    np.testing.assert_allclose(rm.step_action(node(0), node(4)), reverse_action(u[0], reverse))
+    back = Roadmap.from_arrays({k: np.asarray(v) for k, v in rm.to_arrays().items()})
+    assert back.reverse == reverse
+    np.testing.assert_allclose(back.step_action(node(0), node(4)), reverse_action(u[0], reverse))
+
+
+def test_plain_vectors_are_never_composed():
+    latents, ids = _three_clusters()
+    pairs = np.array([[0, 4], [4, 8]])
+    u = np.array([[0, 0, 1, 0], [1, 0, 2, 0]], np.float64)
+    cfg = RoadmapConfig(cmax=5, compose=True)
+    composed = build_roadmap(latents, ids, pairs, u, directed=True, config=cfg)
+    plain = build_roadmap(latents, ids, pairs, u, directed=True, config=cfg, pick_place=False)
+    assert len(plain.edges) == 2 and len(composed.edges) > len(plain.edges)
+
+
+def test_an_undirected_roadmap_needs_a_way_back():
+    latents, ids = _three_clusters()
+    with pytest.raises(ValueError, match="reverse"):
+        build_roadmap(
+            latents, ids, np.array([[0, 4]]), np.ones((1, 3)), directed=False, reverse="none"
+        )
