@@ -253,3 +253,31 @@ def test_text_labels_survive_both_formats(tmp_path):
     again = import_lsr_pickle(tmp_path / "x.pkl", opts)
     assert [str(again.label_names[v]) for v in np.concatenate(again.states())] == names
     assert again.fingerprint == ds.fingerprint
+
+
+def test_import_options_are_named_by_their_flags(tmp_path, capsys):
+    rng = np.random.default_rng(2)
+    recs = [
+        (
+            rng.integers(0, 256, (20, 30, 3), dtype=np.uint8),
+            rng.integers(0, 256, (20, 30, 3), dtype=np.uint8),
+            1,
+            rng.standard_normal(3),
+        )
+        for _ in range(3)
+    ]
+    path = tmp_path / "r.pkl"
+    path.write_bytes(pickle.dumps(recs))
+    base = ["data", "import", str(path), "--format", "lsr-pickle", "--out", str(tmp_path / "o")]
+    for extra, flag in (
+        (["--action", "vector", "--directed"], "--size"),  # 30 x 20: not square
+        (["--action", "vector", "--size", "16"], "--reverse"),  # undirected vectors
+        (["--size", "16"], "--action"),  # negative values are no grid cells
+    ):
+        assert cli_main([*base, *extra]) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and flag in err, (extra, err)
+    assert cli_main([*base, "--action", "vector", "--size", "16", "--reverse", "negate"]) == 0
+    ds = D.load(tmp_path / "o")
+    assert ds.observations.shape == (6, 16, 16, 3) and ds.u.shape == (3, 3)
+    assert ds.action.reverse == "negate" and ds.manifest["source_size"] == [30, 20]
