@@ -172,7 +172,12 @@ def register(sub) -> None:
     bt.add_argument("--sizes", type=int, nargs="+", default=[64, 128, 256])
     bt.add_argument("--steps", type=int, default=5, help="timed training steps per size")
     bt.add_argument("--warmup", type=int, default=1, help="untimed steps first")
-    bt.add_argument("--batch-size", type=int, default=64, help="tuples per step (2 images each)")
+    bt.add_argument(
+        "--batch-size",
+        type=int,
+        default=None,
+        help="tuples per step, 2 images each (default 64 on a GPU, 4 on the CPU)",
+    )
     bt.add_argument("--arch", choices=["auto", "conv", "resnet"], default="auto")
     bt.add_argument(
         "--device", choices=["auto", "cpu", "cuda"], default="auto", help="auto: cuda if seen"

@@ -81,12 +81,17 @@ def run_bench(
     *,
     steps: int = 5,
     warmup: int = 1,
-    batch_size: int = 64,
+    batch_size: int | None = None,
     device: str = "auto",
     seed: int = 0,
     arch: str = "auto",
 ) -> dict:
-    """Training throughput at each size on ``device`` (auto: cuda when torch sees one)."""
+    """Training throughput at each size on ``device`` (auto: cuda when torch sees one).
+    ``batch_size`` (tuples per step) defaults to 64 on a GPU and 4 on the CPU, where a
+    step of 64 tuples at 256 px takes minutes (about 2 s per tuple on one core)."""
+    dev = resolve_device(device)
+    if batch_size is None:
+        batch_size = 64 if dev.type == "cuda" else 4
     for name, value, lo in (
         ("steps", steps, 1),
         ("warmup", warmup, 0),
@@ -94,7 +99,6 @@ def run_bench(
     ):
         if isinstance(value, bool) or not isinstance(value, int) or value < lo:
             raise ConfigError(f"{name} must be an integer >= {lo}, got {value!r}", name)
-    dev = resolve_device(device)
     name = torch.cuda.get_device_name(dev) if dev.type == "cuda" else platform.processor()
     rows = [
         time_size(s, dev, steps=steps, warmup=warmup, batch_size=batch_size, seed=seed, arch=arch)
