@@ -261,3 +261,27 @@ def test_the_gather_policy_round_trips_and_bad_values_are_refused():
         with pytest.raises(WireError) as err:
             PlanRequest.decode(msgpack.packb(m))
         assert err.value.code == Code.BAD_MESSAGE and field in err.value.message
+
+
+def test_member_info_carries_the_action_spec_and_plans_of_any_width():
+    from dataclasses import replace
+
+    spec = {"kind": "image", "width": 6, "image_size": [256, 192]}
+    i = replace(info(), task="tshirt", action=spec)
+    p = Plan(
+        (0, 1, 2),
+        np.zeros((3, 12), np.float32),
+        np.arange(12, dtype=np.float32).reshape(2, 6) / 7,
+        tuple(np.asarray([k], np.int64) for k in range(3)),
+    )
+    back = MemberReply.decode(MemberReply(i, [p], query_id="q").encode())
+    assert back.info.action == spec and back.info.task == "tshirt"
+    assert back.plans[0].actions.shape == (2, 6)
+    assert back.plans[0].actions.tobytes() == p.actions.tobytes()
+    m = i.to_map() | {"action": {"kind": "grid", "width": 4, "grid": [3, "x"]}}
+    with pytest.raises(WireError) as e:
+        MemberInfo.from_map(m)
+    assert e.value.code == Code.BAD_MESSAGE and "grid" in str(e.value)
+    # unknown fields of a newer member are dropped, not refused
+    m = i.to_map() | {"action": {"kind": "vector", "width": 3, "future": 1}}
+    assert MemberInfo.from_map(m).action == {"kind": "vector", "width": 3}
