@@ -21,8 +21,8 @@ def _dataset(args, slsr_paths):
     if data is None:
         return None
     ds = D.load(data, verify=False)
-    if ds.task.name != args.task:
-        raise ConfigError(f"{data} is a {ds.task.name} dataset, not {args.task}", "data")
+    if ds.task is None or ds.task.name != args.task:
+        raise ConfigError(f"{data} is a {ds.name} dataset, not {args.task}", "data")
     return ds
 
 

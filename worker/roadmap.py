@@ -72,10 +72,18 @@ class RoadmapConfig:
         }
 
 
-def reverse_action(actions: np.ndarray) -> np.ndarray:
-    """Swap pick and place, (p_x, p_y, r_x, r_y) -> (r_x, r_y, p_x, p_y): the way back. An
-    action vector of width 2h is a pick (first h) and a place (last h)."""
+REVERSALS = ("swap", "negate", "none")  # how an action is walked back along an edge
+
+
+def reverse_action(actions: np.ndarray, how: str = "swap") -> np.ndarray:
+    """The way back along an edge. ``swap``: pick and place trade places, (p_x, p_y, r_x,
+    r_y) -> (r_x, r_y, p_x, p_y) (an action vector of width 2h is a pick, the first h, and a
+    place, the last h); ``negate``: -u (a displacement); ``none``: there is no way back."""
     actions = np.asarray(actions)
+    if how == "negate":
+        return -actions
+    if how != "swap":
+        raise ValueError(f"actions reversed by {how!r} cannot be walked backwards")
     width = actions.shape[-1]
     if width % 2:
         raise ValueError(f"an action of width {width} has no pick and place halves to swap")
@@ -95,6 +103,7 @@ class Roadmap:
     edges: np.ndarray
     edge_actions: np.ndarray
     edge_counts: np.ndarray
+    reverse: str = "swap"  # how an undirected edge's action is walked back (REVERSALS)
     _graph: nx.Graph | None = field(default=None, init=False, repr=False, compare=False)
     _adj: tuple | None = field(default=None, init=False, repr=False, compare=False)
     _hop_table: np.ndarray | None = field(default=None, init=False, repr=False, compare=False)
@@ -146,7 +155,7 @@ class Roadmap:
             acts = np.asarray(self.edge_actions, dtype=np.float32).reshape(-1, self.action_dim)
             for (a, b), act in zip(np.asarray(self.edges).reshape(-1, 2).tolist(), acts):
                 if not self.directed:  # a later duplicate wins, as in graph()
-                    steps[b, a] = reverse_action(act)
+                    steps[b, a] = reverse_action(act, self.reverse)
                 steps[a, b] = act
             self._steps = steps
         return self._steps[u, v]
@@ -200,6 +209,7 @@ class Roadmap:
             "edges": np.asarray(self.edges, dtype=np.int64),
             "edge_actions": np.asarray(self.edge_actions, dtype=np.float32),
             "edge_counts": np.asarray(self.edge_counts, dtype=np.int64),
+            "reverse": str(self.reverse),
         }
 
     @classmethod
@@ -250,8 +260,17 @@ class Roadmap:
             raise ValueError("roadmap fields 'edge_actions'/'edge_counts' do not match 'edges'")
         if not (np.isfinite(centroids).all() and np.isfinite(actions).all()):
             raise ValueError("roadmap field 'centroids' or 'edge_actions' is not finite")
+        reverse = d.get("reverse", "swap")  # roadmaps written before it was recorded: swap
+        if isinstance(reverse, np.ndarray) and reverse.shape == () and reverse.dtype.kind == "U":
+            reverse = str(reverse)  # as np.load gives it
+        if not isinstance(reverse, str) or reverse not in REVERSALS:
+            raise ValueError(f"roadmap field 'reverse' must be one of {REVERSALS}, got {reverse!r}")
+        if not directed and reverse == "none":
+            raise ValueError("an undirected roadmap needs a way to reverse its actions")
         comps = [ids[ptr[i] : ptr[i + 1]].copy() for i in range(n)]
-        return cls(bool(directed), int(cmax), threshold, centroids, comps, edges, actions, counts)
+        return cls(
+            bool(directed), int(cmax), threshold, centroids, comps, edges, actions, counts, reverse
+        )
 
 
 @dataclass(frozen=True)
@@ -273,8 +292,10 @@ def cut_graph(
     *,
     directed: bool,
     min_node_size: int,
+    reverse: str = "swap",
 ) -> CutGraph:
-    """Graph of one flat clustering: no self-loops, small then isolated nodes pruned."""
+    """Graph of one flat clustering: no self-loops, small then isolated nodes pruned;
+    undirected edges are stored (low, high) with their actions reversed by ``reverse``."""
     _, labels = np.unique(np.asarray(labels), return_inverse=True)
     labels = labels.astype(np.int64)
     k = int(labels.max()) + 1 if len(labels) else 0
@@ -298,7 +319,7 @@ def cut_graph(
         flip = su > sv
         su, sv = np.where(flip, sv, su), np.where(flip, su, sv)
         if acts is not None:
-            acts = np.where(flip[:, None], reverse_action(acts), acts)
+            acts = np.where(flip[:, None], reverse_action(acts, reverse), acts)
     keys, inv = np.unique(su * max(len(kept), 1) + sv, return_inverse=True)
     counts = np.bincount(inv, minlength=len(keys)).astype(np.int64)
     mean = np.zeros((len(keys), 4 if acts is None else acts.shape[1]))
@@ -527,6 +548,7 @@ def merge_by_evidence(
     actions: np.ndarray,
     *,
     directed: bool = True,
+    reverse: str = "swap",
     tol: float = SAME_ACTION_TOL,
     rounds: int = 20,
 ) -> np.ndarray:
@@ -535,7 +557,7 @@ def merge_by_evidence(
     leads to from one cluster, and the clusters from which one action leads into one
     cluster (a scene and an action within ``tol`` determine the scene after and before).
     Undirected (every action can be undone): each tuple counts backwards too, with its
-    reversed action."""
+    action reversed by ``reverse`` (:func:`reverse_action`)."""
     _, labels = np.unique(np.asarray(labels), return_inverse=True)
     if same_pairs is not None and len(same_pairs):
         same_pairs = np.asarray(same_pairs, dtype=np.int64).reshape(-1, 2)
@@ -544,9 +566,9 @@ def merge_by_evidence(
         return labels
     pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
     actions = np.asarray(actions, dtype=np.float64)
-    if not directed and actions.shape[-1] % 2 == 0:
+    if not directed and reverse != "none" and (reverse != "swap" or actions.shape[-1] % 2 == 0):
         pairs = np.concatenate([pairs, pairs[:, ::-1]])
-        actions = np.concatenate([actions, reverse_action(actions)])
+        actions = np.concatenate([actions, reverse_action(actions, reverse)])
     act = np.round(actions / tol).astype(np.int64)
     for _ in range(rounds):
         _, labels = np.unique(labels, return_inverse=True)
@@ -644,12 +666,20 @@ def build_roadmap(
     directed: bool,
     config: RoadmapConfig = RoadmapConfig(),
     same_pairs: np.ndarray | None = None,
+    pick_place: bool = True,
+    reverse: str = "swap",
 ) -> Roadmap:
     """Build the roadmap at the exactly optimal cut of one average-linkage clustering.
 
     ``same_pairs`` (row pairs of two views of one scene, the no-action tuples) are evidence
     for :func:`merge_by_evidence` (``config.merge_evidence``) and set the merge distance
-    (``config.merge_quantile``)."""
+    (``config.merge_quantile``). Edges are composed (``config.compose``) only where the
+    actions are pick-and-places (``pick_place``); an undirected roadmap walks an edge back
+    with ``reverse`` (:func:`reverse_action`; ``none`` only for directed roadmaps)."""
+    if reverse not in REVERSALS:
+        raise ValueError(f"reverse must be one of {REVERSALS}, got {reverse!r}")
+    if not directed and reverse == "none":
+        raise ValueError("an undirected roadmap needs a way to reverse its actions")
     latents, obs_ids, pairs, actions = _validate(latents, obs_ids, pairs, actions)
     z = compute_linkage(latents, config.metric)
     thr, n_e, n_c = sweep_cuts(z, pairs, directed=directed, min_node_size=config.min_node_size)
@@ -661,6 +691,7 @@ def build_roadmap(
         actions,
         directed=directed,
         min_node_size=config.min_node_size,
+        reverse=reverse,
     )
     if len(g.edges) != n_e[best] or g.n_components != n_c[best]:
         raise RuntimeError(
@@ -669,14 +700,30 @@ def build_roadmap(
         )
     merged = g.labels
     if config.merge_evidence:
-        merged = merge_by_evidence(merged, same_pairs, pairs, actions, directed=directed)
+        # a pick-and-place determines its outcome; other actions (a displacement, a
+        # command) need not, so only the views of one scene are joined there
+        merged = merge_by_evidence(
+            merged,
+            same_pairs,
+            pairs if pick_place else pairs[:0],
+            actions if pick_place else actions[:0],
+            directed=directed,
+            reverse=reverse,
+        )
     if config.merge_quantile is not None and same_pairs is not None and len(same_pairs):
         tau = merge_distance(latents, same_pairs, pairs, config.merge_quantile, config.metric)
         merged = merge_clusters(latents, merged, tau, config.metric)
     if merged is not g.labels:
-        g = cut_graph(merged, pairs, actions, directed=directed, min_node_size=config.min_node_size)
+        g = cut_graph(
+            merged,
+            pairs,
+            actions,
+            directed=directed,
+            min_node_size=config.min_node_size,
+            reverse=reverse,
+        )
     edges, edge_actions, counts = g.edges, g.edge_actions, g.edge_counts
-    if config.compose:  # inferred edges carry count 0: no tuple crossed them
+    if config.compose and pick_place:  # inferred edges carry count 0: no tuple crossed them
         more, more_u = compose_edges(edges, edge_actions, directed=directed)
         edges = np.concatenate([edges, more])
         edge_actions = np.concatenate([edge_actions, more_u])
@@ -698,4 +745,5 @@ def build_roadmap(
         edges,
         edge_actions.astype(np.float32),
         counts,
+        reverse,
     )
