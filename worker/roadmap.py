@@ -43,6 +43,10 @@ class RoadmapConfig:
     # comes from into one node), since a scene and a pick-and-place determine the next;
     # it never joins two scenes when the actions are exact (grid or quantised coordinates)
     merge_evidence: bool = True
+    # the second kind of evidence above (one action from one node leads to one scene);
+    # it iterates to a fixed point, so one node that mixes two scenes (a member that
+    # confuses them) spreads the mix along every action: off by default
+    merge_by_action: bool = False
     # also merge nodes whose centroids lie closer than this quantile of the latent
     # distances of no-action pairs (single linkage; None: not at all). Off by default:
     # where views of one scene spread as far as scenes lie apart it joins scenes
@@ -68,6 +72,7 @@ class RoadmapConfig:
             "metric": self.metric,
             "compose": bool(self.compose),
             "merge_evidence": bool(self.merge_evidence),
+            "merge_by_action": bool(self.merge_by_action),
             "merge_quantile": self.merge_quantile,
         }
 
@@ -705,8 +710,8 @@ def build_roadmap(
         merged = merge_by_evidence(
             merged,
             same_pairs,
-            pairs if pick_place else pairs[:0],
-            actions if pick_place else actions[:0],
+            pairs if pick_place and config.merge_by_action else pairs[:0],
+            actions if pick_place and config.merge_by_action else actions[:0],
             directed=directed,
             reverse=reverse,
         )
