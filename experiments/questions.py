@@ -264,13 +264,13 @@ def run_q3(task, runs, members, seed, n_pairs, progress=True, scale=None) -> dic
 
 # The roadmap and planner options compared by the quality experiment (the last is the
 # default): (name, compose pick-and-place edges, merge quantile, distinct action sequences)
-QUALITY_OPTIONS = (  # name, compose, merge_evidence, merge_quantile, distinct
-    ("published: shortest paths of the c_max cut", False, False, None, False),
-    ("distinct action sequences", False, False, None, True),
-    ("+ composed edges", True, False, None, True),
-    ("+ nodes merged by evidence", False, True, None, True),
-    ("+ composed edges + merged by evidence (default)", True, True, None, True),
-    ("+ composed edges + merged by distance (q 0.99)", True, False, 0.99, True),
+QUALITY_OPTIONS = (  # name, compose, merge_evidence, merge_by_action, merge_quantile, distinct
+    ("published: shortest paths of the c_max cut", False, False, False, None, False),
+    ("distinct action sequences", False, False, False, None, True),
+    ("+ composed edges", True, False, False, None, True),
+    ("+ composed edges + views of one scene joined (default)", True, True, False, None, True),
+    ("+ composed edges + views and actions joined", True, True, True, None, True),
+    ("+ composed edges + merged by distance (q 0.99)", True, False, False, 0.99, True),
 )
 
 
@@ -287,9 +287,13 @@ def run_quality(task, runs, members, seed, n_pairs, progress=True, scale=None) -
     everyone = tuple(range(members))
     rows = []
     t0 = time.perf_counter()
-    for name, compose, evidence, merge, distinct in QUALITY_OPTIONS:
+    for name, compose, evidence, by_action, merge, distinct in QUALITY_OPTIONS:
         config = RoadmapConfig(
-            cmax=CMAX, compose=compose, merge_evidence=evidence, merge_quantile=merge
+            cmax=CMAX,
+            compose=compose,
+            merge_evidence=evidence,
+            merge_by_action=by_action,
+            merge_quantile=merge,
         )
         slsrs = [build_slsr(mapping_path(models, m), ds, config=config) for m in everyone]
         grid = evaluate_grid(slsrs, ds, pairs, subsets=[everyone], distinct=distinct, read=False)
@@ -298,6 +302,7 @@ def run_quality(task, runs, members, seed, n_pairs, progress=True, scale=None) -
             "option": name,
             "compose": compose,
             "merge_evidence": evidence,
+            "merge_by_action": by_action,
             "merge_quantile": merge,
             "distinct": distinct,
         }
