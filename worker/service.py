@@ -137,7 +137,8 @@ def warm_up(slsr) -> None:
     try:
         if nodes:
             slsr.roadmap.hops_to(0)  # the whole table on first use (small roadmaps)
-        slsr.plan(start, goal, images="both", max_plans=1)
+        for _ in range(2):  # as a query asks: every image kind, the default plan count
+            slsr.plan(start, goal, images="both", max_plans=wire.DEFAULT_MAX_PLANS)
     except Exception as e:  # an empty roadmap fails here and in every query alike
         log.warning("warm-up plan failed: %s", e)
 

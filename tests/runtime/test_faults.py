@@ -250,7 +250,10 @@ def test_plan_command_line_errors_are_one_line(up, tmp_path):
         c.kill(p.stem, signal.SIGSTOP)
     try:
         rc, err = _cli_plan(c, tmp_path, s, g, "--deadline", "0.5")
-        assert rc == 2 and err.count("\n") == 1 and "DEADLINE" in err, err
+        # DEADLINE while the stopped members are still live; NO_MEMBERS if the command
+        # took longer to start than their 2 s lease (a busy machine): one line either way
+        assert rc == 2 and err.count("\n") == 1, err
+        assert "DEADLINE" in err or "NO_MEMBERS" in err, err
     finally:
         for p in paths:
             c.kill(p.stem, signal.SIGCONT)

@@ -18,7 +18,7 @@ def test_the_first_query_costs_what_the_following_ones_cost(ensemble, tmp_path):
     c = Cluster(tmp_path)
     try:
         c.aggregator()
-        for path in sorted(folder.glob("*.slsr"))[:3]:
+        for path in sorted(folder.glob("*.slsr")):
             c.worker(path)
             with Client(c.endpoint) as client:
                 c.wait_members(client, {path.stem})
@@ -33,6 +33,6 @@ def test_the_first_query_costs_what_the_following_ones_cost(ensemble, tmp_path):
             ratios.append(first / rest)
     finally:
         c.close()
-    # each fresh member's first query within 2x of its following ones (median over three
-    # members, so one scheduling hiccup on a busy machine cannot decide it)
+    # each fresh member's first query within 2x of its following ones (the median over
+    # the five members, so one scheduling hiccup on a busy machine cannot decide it)
     assert float(np.median(ratios)) <= 2.0, ratios
