@@ -33,7 +33,15 @@ def main() -> int:
     data = np.load(args.pairs)
     starts, goals = data["starts"], data["goals"]
     t_end = time.monotonic() + args.max_seconds
-    with Client([], config_file=args.config) as c:
+    client = None
+    while client is None:  # the router may still be starting on a busy machine
+        try:
+            client = Client([], config_file=args.config)
+        except TransportError:
+            if stop or time.monotonic() > t_end:
+                raise
+            time.sleep(0.5)
+    with client as c:
         for i in range(args.max_queries):
             if stop or time.monotonic() > t_end:
                 break
