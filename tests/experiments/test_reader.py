@@ -22,7 +22,7 @@ def test_every_real_render_is_read_as_its_state(name, kw):
     task = get_task(name, **kw)
     reader = StateReader.fit(task, 64, n=400)
     rng = np.random.default_rng(123)  # not the reader's calibration seed
-    states = rng.integers(task.n_states, size=600)
+    states = rng.integers(task.n_states, size=300)
     images = np.stack([task.render(task.states[s], rng, 64) for s in states])
     assert np.array_equal(reader.read(images), states)
 

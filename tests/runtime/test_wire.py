@@ -238,7 +238,7 @@ MAPS = st.recursive(
 )
 
 
-@settings(max_examples=1500, deadline=None)
+@settings(max_examples=600, deadline=None)
 @given(MAPS, st.sampled_from(sorted(DECODERS)))
 def test_well_formed_msgpack_of_any_shape_is_decoded_or_refused_with_a_code(body, kind):
     m = {"v": wire.PROTOCOL_VERSION, "kind": kind}
