@@ -20,7 +20,7 @@ from enslsr.tasks import dataset as D
 from enslsr.worker.train import TrainConfig
 from enslsr.worker.workspace import SLSR_DIR, load_or_build, name_of, train_members
 
-DEMO_STEPS = 1500  # per member; the experiments use the full default (2400)
+DEMO_STEPS = 1200  # per member; the experiments use the preset's budget (3000 stacking)
 
 
 def run(
