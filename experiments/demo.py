@@ -23,6 +23,30 @@ from enslsr.worker.workspace import SLSR_DIR, load_or_build, name_of, train_memb
 DEMO_STEPS = 1200  # per member; the experiments use the preset's budget (3000 stacking)
 
 
+def _train_one(job: tuple) -> int:
+    """One member in its own process, on one thread (see :func:`train_side_by_side`)."""
+    data_dir, models, member, seed, steps = job
+    torch.set_num_threads(1)
+    ds = D.load(data_dir)
+    cfg = TrainConfig(steps=steps)
+    train_members(ds, Path(models), [member], seed=seed, cfg=cfg, progress=False, redo_stale=True)
+    return member
+
+
+def train_side_by_side(data_dir: Path, ds, models: Path, members: int, *, seed: int, steps: int):
+    """Train (or reuse) the members in parallel processes of one thread each: on two cores
+    three single-thread trainers get through about 1.7 times the steps of one trainer on
+    two threads (the small network scales poorly across threads)."""
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from multiprocessing import get_context
+
+    train_members(ds, models, [], seed=seed, cfg=TrainConfig(steps=steps), redo_stale=True)
+    jobs = [(str(data_dir), str(models), m, seed, steps) for m in range(members)]
+    with ProcessPoolExecutor(max_workers=members, mp_context=get_context("spawn")) as pool:
+        for done in as_completed([pool.submit(_train_one, j) for j in jobs]):
+            print(f"[demo] member {done.result()} trained", flush=True)
+
+
 def run(
     out: Path,
     *,
@@ -58,9 +82,7 @@ def run(
         D.preview(ds, out / "preview.png", seed=seed)
     models = out / "models"
     print(f"[demo] {members} mapping modules (cached after the first run)", flush=True)
-    train_members(
-        ds, models, range(members), seed=seed, cfg=TrainConfig(steps=steps), redo_stale=True
-    )
+    train_side_by_side(data_dir, ds, models, members, seed=seed, steps=steps)
     slsrs = []
     for m in range(members):
         slsr = load_or_build(models, m, ds, cmax=cmax)
