@@ -61,6 +61,7 @@ def prepare(task: str, runs: Path, members: int, seed: int, progress: bool = Tru
     quick runs and tests, and may set the lighting range and colour contrast of a new dataset
     (``lighting``, ``contrast``) and the members' optimizer steps (``steps``)."""
     sc = {**SCALE, **(scale or {})}
+    from enslsr.defaults import RENDER_KEYS
     from enslsr.tasks import dataset as D
     from enslsr.worker.model import ModelConfig
     from enslsr.worker.train import TrainConfig
@@ -69,7 +70,7 @@ def prepare(task: str, runs: Path, members: int, seed: int, progress: bool = Tru
     data = runs / task / "data"
     if (data / "manifest.json").is_file():
         ds = D.load(data)
-        for name in ("lighting", "contrast", "noise", "jitter", "harsh", "harsh_lighting"):
+        for name in RENDER_KEYS:
             made = float(getattr(ds.task, name))
             if sc[name] is not None and made != sc[name]:
                 raise ConfigError(
@@ -89,12 +90,7 @@ def prepare(task: str, runs: Path, members: int, seed: int, progress: bool = Tru
             seed=DATA_SEED,
             size=sc["size"],
             progress=progress,
-            lighting=sc["lighting"],
-            contrast=sc["contrast"],
-            noise=sc["noise"],
-            jitter=sc["jitter"],
-            harsh=sc["harsh"],
-            harsh_lighting=sc["harsh_lighting"],
+            **{name: sc[name] for name in RENDER_KEYS},
         )
         D.save(ds, data)
     cfg = TrainConfig(
