@@ -20,7 +20,7 @@ demo: $(STAMP)
 	$(BIN)/enslsr demo --out $(DEMO_DIR)
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -n 2 --dist loadfile
+	$(BIN)/python -m pytest -n 2 --dist loadfile --durations=15
 
 # The layer check runs on the package as pip installs it (the folders become enslsr.*),
 # so it also proves that the installed layout imports.

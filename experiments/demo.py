@@ -17,8 +17,14 @@ import torch
 from enslsr.errors import ConfigError
 from enslsr.experiments.evaluate import evaluate_ensemble, evaluate_single, sample_pairs
 from enslsr.tasks import dataset as D
-from enslsr.worker.train import TrainConfig
-from enslsr.worker.workspace import SLSR_DIR, load_or_build, name_of, train_members
+from enslsr.worker.train import TrainConfig, is_trained
+from enslsr.worker.workspace import (
+    SLSR_DIR,
+    load_or_build,
+    member_dir,
+    name_of,
+    train_members,
+)
 
 DEMO_STEPS = 1200  # per member; the experiments use the preset's budget (3000 stacking)
 
@@ -36,13 +42,27 @@ def _train_one(job: tuple) -> int:
 def train_side_by_side(data_dir: Path, ds, models: Path, members: int, *, seed: int, steps: int):
     """Train (or reuse) the members in parallel processes of one thread each: on two cores
     three single-thread trainers get through about 1.7 times the steps of one trainer on
-    two threads (the small network scales poorly across threads)."""
+    two threads (the small network scales poorly across threads). Members already trained
+    with these settings are reused without starting a process; a single member left to
+    train is trained here."""
     from concurrent.futures import ProcessPoolExecutor, as_completed
     from multiprocessing import get_context
 
-    train_members(ds, models, [], seed=seed, cfg=TrainConfig(steps=steps), redo_stale=True)
-    jobs = [(str(data_dir), str(models), m, seed, steps) for m in range(members)]
-    with ProcessPoolExecutor(max_workers=members, mp_context=get_context("spawn")) as pool:
+    cfg = TrainConfig(steps=steps)
+    train_members(ds, models, [], seed=seed, cfg=cfg, redo_stale=True)
+    todo = [
+        m
+        for m in range(members)
+        if not is_trained(ds, member_dir(models, m), member=m, seed=seed, cfg=cfg)
+    ]
+    if len(todo) == 1:
+        train_members(ds, models, todo, seed=seed, cfg=cfg, progress=False, redo_stale=True)
+        print(f"[demo] member {todo[0]} trained", flush=True)
+        return
+    jobs = [(str(data_dir), str(models), m, seed, steps) for m in todo]
+    if not jobs:
+        return
+    with ProcessPoolExecutor(max_workers=len(jobs), mp_context=get_context("spawn")) as pool:
         for done in as_completed([pool.submit(_train_one, j) for j in jobs]):
             print(f"[demo] member {done.result()} trained", flush=True)
 

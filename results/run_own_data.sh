@@ -7,9 +7,13 @@
 #  2. `enslsr bench train` at 64, 128 and 256 px on this machine's device
 #     -> results/bench-train-<cpu|cuda>.json.
 # Resumable: finished steps are skipped. About 3 x (one member's training) on 2 cores.
+# STEPS=N trains each of the three members for N optimizer steps instead of the preset's
+# budget (the claim is equality, which holds at any budget; the committed result says
+# which budget it used).
 set -euo pipefail
 bin=.venv/bin/enslsr
-run=runs/own-data
+run=runs/own-data${STEPS:+-$STEPS}
+steps=${STEPS:-}
 [ -f "$run/orig/manifest.json" ] || $bin data --task stacking --seed 1 --out "$run/orig" --quiet
 [ -f "$run/folder/tuples.csv" ] || $bin data export --format folder --data "$run/orig" \
     --out "$run/folder"
@@ -22,16 +26,19 @@ run=runs/own-data
     --out "$run/from-pickle"
 rows=()
 for name in orig from-folder from-pickle; do
-    $bin train --data "$run/$name" --members 1 --seed 0 --out "$run/$name-ens" --quiet
+    $bin train --data "$run/$name" --members 1 --seed 0 --out "$run/$name-ens" --quiet \
+        ${steps:+--steps "$steps"}
     [ -f "$run/$name-ens/slsr/m00-c20.slsr" ] || $bin build --models "$run/$name-ens" --cmax 20
     rows+=("$($bin evaluate --data "$run/$name" --slsr "$run/$name-ens/slsr/m00-c20.slsr" \
         --pairs 1000 --seed 0 --json)")
 done
-python3 - "${rows[@]}" > results/own-data-stacking.json <<'EOF'
+python3 - "${steps:-preset}" "${rows[@]}" > results/own-data-stacking.json <<'EOF'
 import json, sys
 names = ["original", "folder import", "lsr-pickle import"]
-rows = [dict(json.loads(r), dataset=n) for n, r in zip(names, sys.argv[1:])]
-print(json.dumps({"same_pct_all": len({r["all"] for r in rows}) == 1, "rows": rows}, indent=2))
+steps, raw = sys.argv[1], sys.argv[2:]
+rows = [dict(json.loads(r), dataset=n) for n, r in zip(names, raw)]
+same = len({r["all"] for r in rows}) == 1
+print(json.dumps({"steps": steps, "same_pct_all": same, "rows": rows}, indent=2))
 EOF
 cat results/own-data-stacking.json
 dev=$($bin bench train --json | tee /tmp/bench-train.json | python3 -c \

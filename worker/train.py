@@ -310,6 +310,21 @@ def _check_same_run(path, record: dict, ds, cfg, mseed) -> None:
         )
 
 
+def is_trained(ds: Dataset, out: str | Path, *, member: int, seed: int, cfg: TrainConfig) -> bool:
+    """Whether ``out`` holds this member's finished ``mapping.pt`` for exactly this run
+    (dataset, settings, seed): :func:`train_member` would then return it untouched."""
+    final = Path(out) / "mapping.pt"
+    if not final.exists():
+        return False
+    mseed = member_seed(seed, member)
+    train_idx, _ = split_tuples(ds.n_tuples, cfg.subset, mseed)
+    try:
+        _check_done(final, ds, resolve_epochs(cfg, len(train_idx)), mseed)
+    except ArtifactError:
+        return False
+    return True
+
+
 def _check_done(path, ds, cfg, mseed) -> None:
     _check_same_run(path, artifact.read(path, "mapping")["manifest"], ds, cfg, mseed)
 

@@ -281,3 +281,17 @@ def test_the_step_budget_sets_the_epochs_unless_they_are_given():
     assert resolve_epochs(TrainConfig(), 2125).epochs == round(2400 / per_epoch) == 71
     assert resolve_epochs(TrainConfig(steps=640), 2125).epochs == round(640 / per_epoch)
     assert resolve_epochs(TrainConfig(epochs=3, steps=640), 2125).epochs == 3
+
+
+def test_is_trained_says_exactly_when_train_member_would_reuse(ds, other_ds, tmp_path):
+    from enslsr.worker.train import is_trained
+
+    assert not is_trained(ds, tmp_path, member=0, seed=0, cfg=CFG)  # nothing there
+    train(ds, tmp_path, max_epochs_this_call=1)
+    assert not is_trained(ds, tmp_path, member=0, seed=0, cfg=CFG)  # a checkpoint only
+    train(ds, tmp_path)
+    assert is_trained(ds, tmp_path, member=0, seed=0, cfg=CFG)
+    assert not is_trained(ds, tmp_path, member=1, seed=0, cfg=CFG)  # another member's seed
+    assert not is_trained(ds, tmp_path, member=0, seed=1, cfg=CFG)
+    assert not is_trained(other_ds, tmp_path, member=0, seed=0, cfg=CFG)
+    assert not is_trained(ds, tmp_path, member=0, seed=0, cfg=TrainConfig(epochs=3, model=MODEL))
