@@ -243,26 +243,25 @@ def test_plan_command_line_errors_are_one_line(up, tmp_path):
     import numpy as np
 
     ds, paths, c, client = up
+    names = [p.stem for p in paths]
     s, g = pairs(ds, 1, seed=17)[0]
     rc, err = _cli_plan(c, tmp_path, np.zeros((16, 16, 3), np.uint8), g)
     assert rc == 2 and err.count("\n") == 1 and "BAD_IMAGE" in err, err
-    for p in paths:
-        c.kill(p.stem, signal.SIGSTOP)
+    for name in names:
+        c.kill(name, signal.SIGSTOP)
     try:
         rc, err = _cli_plan(c, tmp_path, s, g, "--deadline", "0.5")
         # DEADLINE while the stopped members are still live; NO_MEMBERS if the command
         # took longer to start than their 2 s lease (a busy machine): one line either way
         assert rc == 2 and err.count("\n") == 1, err
         assert "DEADLINE" in err or "NO_MEMBERS" in err, err
+        c.wait_members(client, set(), timeout=30)  # every lease has expired
+        rc, err = _cli_plan(c, tmp_path, s, g)
+        assert rc == 2 and err.count("\n") == 1 and "NO_MEMBERS" in err, err
     finally:
-        for p in paths:
-            c.kill(p.stem, signal.SIGCONT)
-    for p in paths:
-        c.stop(p.stem)
-    c.wait_members(client, set())
-    rc, err = _cli_plan(c, tmp_path, s, g)
-    assert rc == 2 and err.count("\n") == 1 and "NO_MEMBERS" in err, err
-    restore(c, client, paths)
+        for name in names:
+            c.kill(name, signal.SIGCONT)
+    c.wait_members(client, set(names), timeout=30)  # the same processes, back by themselves
 
 
 def test_hung_member_is_dropped_after_its_lease_and_rejoins_on_resume(up):
