@@ -21,7 +21,7 @@ from enslsr import wire
 from enslsr.defaults import DEFAULT_ENDPOINT, DEFAULT_ENSEMBLE, DEFAULT_METHOD
 from enslsr.errors import Code, ConfigError, RemoteError, TransportError, WireError
 from enslsr.plan import image_kind
-from enslsr.runtime.transport import open_session, zenoh_config
+from enslsr.runtime.transport import CONNECT_TIMEOUT_MS, open_session, zenoh_config
 from enslsr.wire import PlanReply, PlanRequest, Status
 
 GRACE_S = 1.0  # how long past the deadline the client waits for the aggregator's reply
@@ -36,7 +36,10 @@ class Client:
         *,
         ensemble: str = DEFAULT_ENSEMBLE,
         config_file: str | None = None,
+        connect_timeout: float = CONNECT_TIMEOUT_MS / 1000,
     ) -> None:
+        """``connect_timeout``: seconds to reach the router before NO_AGGREGATOR (short by
+        default, so a wrong endpoint fails fast; longer on a heavily loaded machine)."""
         import zenoh
 
         self._z = zenoh
@@ -45,7 +48,18 @@ class Client:
         except WireError as e:
             raise ConfigError(e.message, "ensemble") from None
         endpoints = [connect] if isinstance(connect, str) else list(connect)
-        cfg = zenoh_config("client", connect=endpoints, config_file=config_file, lease_ms=None)
+        if not isinstance(connect_timeout, (int, float)) or not 0 < connect_timeout <= 600:
+            raise ConfigError(
+                f"connect_timeout must be in (0, 600] seconds, got {connect_timeout!r}",
+                "connect_timeout",
+            )
+        cfg = zenoh_config(
+            "client",
+            connect=endpoints,
+            config_file=config_file,
+            lease_ms=None,
+            connect_timeout_ms=round(connect_timeout * 1000),
+        )
         where = ", ".join(endpoints) or config_file
         self.session = open_session(cfg, f"cannot reach a Zenoh router at {where}")
 

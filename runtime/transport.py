@@ -93,6 +93,7 @@ def transport_settings(
     connect: list[str] | None = None,
     listen: list[str] | None = None,
     lease_ms: int | None = None,
+    connect_timeout_ms: int = CONNECT_TIMEOUT_MS,
 ) -> dict[str, Any]:
     """The Zenoh config keys every process of the project sets, as a plain dict so it is
     testable without Zenoh."""
@@ -109,7 +110,7 @@ def transport_settings(
     if mode == "router":
         s["low_pass_filter"] = request_filter()
     if mode == "client":
-        s["connect/timeout_ms"] = CONNECT_TIMEOUT_MS
+        s["connect/timeout_ms"] = int(connect_timeout_ms)
     if lease_ms is not None:
         s["transport/link/tx/lease"] = int(lease_ms)
     return s
@@ -122,6 +123,7 @@ def zenoh_config(
     listen: list[str] | None = None,
     config_file: str | None = None,
     lease_ms: int | None = LEASE_MS,
+    connect_timeout_ms: int = CONNECT_TIMEOUT_MS,
 ):
     """A ``zenoh.Config``: from ``config_file`` (JSON5, e.g. the deploy configs with TLS
     and access control) when given, then our settings on top; endpoints given here replace
@@ -132,7 +134,13 @@ def zenoh_config(
         cfg = zenoh.Config.from_file(config_file) if config_file else zenoh.Config()
     except zenoh.ZError as e:
         raise ConfigError(f"cannot read Zenoh config {config_file}: {e}", "config") from e
-    settings = transport_settings(mode, connect=connect, listen=listen, lease_ms=lease_ms)
+    settings = transport_settings(
+        mode,
+        connect=connect,
+        listen=listen,
+        lease_ms=lease_ms,
+        connect_timeout_ms=connect_timeout_ms,
+    )
     if config_file:  # the file's endpoints win unless given here
         settings = {k: v for k, v in settings.items() if not (k.endswith("/endpoints") and not v)}
     for key, value in settings.items():

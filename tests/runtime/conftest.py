@@ -50,6 +50,11 @@ def foreign_slsr(root: Path) -> Path:
     return models / "slsr" / "m00-c20.slsr"
 
 
+# Seconds a test's client may take to reach a router that is up: the clients' fail-fast
+# default (3 s) is too short while several workers import torch on two busy cores.
+UP_S = 30.0
+
+
 class Cluster:
     """A router, an aggregator and workers as separate processes, on one loopback port."""
 
@@ -126,7 +131,7 @@ def up(ensemble, tmp_path_factory):
         c.aggregator()
         for p in paths:
             c.worker(p)
-        with Client(c.endpoint) as client:
+        with Client(c.endpoint, connect_timeout=UP_S) as client:
             c.wait_members(client, {p.stem for p in paths})
             yield ds, paths, c, client
     finally:

@@ -65,3 +65,17 @@ def test_service_commands_refuse_in_one_line(capsys, argv, shown):
     assert main(argv) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and shown in err, err
+
+
+@pytest.mark.parametrize("bad", [0, -1.0, 601, "3"])
+def test_client_connect_timeout_is_checked_before_any_connection(bad):
+    from enslsr.client.api import Client
+
+    with pytest.raises(ConfigError) as e:
+        Client("tcp/127.0.0.1:9", connect_timeout=bad)
+    assert e.value.field == "connect_timeout" and repr(bad) in str(e.value)
+
+
+def test_client_connect_timeout_reaches_the_zenoh_settings():
+    assert transport_settings("client")["connect/timeout_ms"] == 3000
+    assert transport_settings("client", connect_timeout_ms=30_000)["connect/timeout_ms"] == 30_000

@@ -12,7 +12,7 @@ import pytest
 from enslsr.client.api import Client
 from enslsr.deploy.process import wait_until
 from enslsr.errors import Code, RemoteError, TransportError
-from tests.runtime.conftest import Cluster, foreign_slsr, pairs
+from tests.runtime.conftest import UP_S, Cluster, foreign_slsr, pairs
 
 
 def restore(c: Cluster, client, paths) -> None:
@@ -199,7 +199,7 @@ def test_full_queue_answers_overloaded(ensemble, tmp_path):
         c.aggregator("--workers", "1", "--queue", "1")
         p = sorted(folder.glob("*.slsr"))[0]
         c.worker(p)
-        with Client(c.endpoint, ensemble="tiny") as client:
+        with Client(c.endpoint, ensemble="tiny", connect_timeout=UP_S) as client:
             c.wait_members(client, {p.stem})
             c.kill(p.stem, signal.SIGSTOP)  # the one query taken up waits for its deadline
             s, g = pairs(ds, 1, seed=16)[0]
@@ -290,12 +290,12 @@ def test_router_restart_everyone_reconnects(ensemble, tmp_path):
         c.aggregator()
         p = sorted(folder.glob("*.slsr"))[0]
         c.worker(p)
-        with Client(c.endpoint, ensemble="again") as client:
+        with Client(c.endpoint, ensemble="again", connect_timeout=UP_S) as client:
             c.wait_members(client, {p.stem})
         c.stop("router", signal.SIGKILL)
         c.start("router", ["router", "--listen", c.endpoint])
         assert wait_port(c.port, 20)
-        with Client(c.endpoint, ensemble="again") as client:
+        with Client(c.endpoint, ensemble="again", connect_timeout=UP_S) as client:
             c.wait_members(client, {p.stem}, timeout=60)
             assert client.plan(*pairs(ds, 1, seed=20)[0]).answered == [p.stem]
         assert all(proc.alive() for proc in c.procs.values())

@@ -20,7 +20,7 @@ from enslsr.deploy.process import free_port, wait_port, wait_until
 from enslsr.deploy.roles import ROLES, access_control
 from enslsr.errors import Code, RemoteError, TransportError
 from enslsr.runtime.transport import MAX_MESSAGE_BYTES, request_filter, zenoh_config
-from tests.runtime.conftest import pairs
+from tests.runtime.conftest import UP_S, pairs
 
 HOSTS = Path(__file__).resolve().parents[2] / "deploy" / "hosts"
 needs_openssl = pytest.mark.skipif(shutil.which("openssl") is None, reason="needs openssl")
@@ -114,7 +114,7 @@ def test_two_hosts_with_tls_roles_and_access_control(ensemble, tmp_path):
             if name.startswith("router"):
                 assert wait_port(pa if name == "router-a" else pb, 20)
         # a client on host B reaches the aggregator on host A through both routers
-        with Client(f"tcp/127.0.0.1:{pb}", config_file=cfg["client"]) as c:
+        with Client(f"tcp/127.0.0.1:{pb}", config_file=cfg["client"], connect_timeout=UP_S) as c:
 
             def member_live():
                 try:
@@ -132,7 +132,7 @@ def test_two_hosts_with_tls_roles_and_access_control(ensemble, tmp_path):
             assert cli_main([str(a) for a in argv + ["--out", tmp_path / "p.png"]]) == 0
 
         # passwords: the right one opens a session (the positive control), a wrong one not
-        with Client(f"tcp/127.0.0.1:{pa}", config_file=cfg["client"]) as c:
+        with Client(f"tcp/127.0.0.1:{pa}", config_file=cfg["client"], connect_timeout=UP_S) as c:
             assert [i.member for i in c.status().members] == [slsr.stem]
         wrong = tmp_path / "wrong.json5"
         wrong.write_text(

@@ -20,7 +20,7 @@ from enslsr import wire
 from enslsr.client.api import Client
 from enslsr.deploy.process import free_port, wait_until
 from enslsr.errors import Code, WireError
-from tests.runtime.conftest import Cluster, pairs
+from tests.runtime.conftest import UP_S, Cluster, pairs
 
 FAR = 48 * 1024 * 1024
 
@@ -34,7 +34,7 @@ def small(ensemble, tmp_path_factory):
         c.aggregator()
         for p in paths:
             c.worker(p)
-        with Client(c.endpoint) as client:
+        with Client(c.endpoint, connect_timeout=UP_S) as client:
             c.wait_members(client, {p.stem for p in paths})
             yield ds, [p.stem for p in paths], c, client
     finally:

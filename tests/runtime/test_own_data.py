@@ -19,7 +19,7 @@ from enslsr.wire import MemberReply
 from enslsr.worker.service import member_info
 from enslsr.worker.slsr import SLSR
 from enslsr.worker.workspace import name_of
-from tests.runtime.conftest import Cluster, pairs
+from tests.runtime.conftest import UP_S, Cluster, pairs
 
 N = 2  # members of each ensemble
 TINY = ["--epochs", "1", "--width", "4", "--threads", "1", "--device", "cpu"]
@@ -81,7 +81,7 @@ def _serve(cluster: Cluster, paths: list[Path]) -> Client:
     cluster.aggregator()
     for p in paths:
         cluster.worker(p)
-    client = Client(cluster.endpoint)
+    client = Client(cluster.endpoint, connect_timeout=UP_S)
     cluster.wait_members(client, {p.stem for p in paths})
     return client
 

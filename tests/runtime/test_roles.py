@@ -26,7 +26,7 @@ from enslsr.deploy.roles import ROLES
 from enslsr.errors import Code, TransportError
 from enslsr.runtime.transport import zenoh_config
 from enslsr.wire import PlanReply, PlanRequest
-from tests.runtime.conftest import pairs
+from tests.runtime.conftest import UP_S, pairs
 
 FORGED = b"forged"
 
@@ -53,7 +53,7 @@ def session(dep: Deployment, role: str):
 
 
 def client(dep: Deployment) -> Client:
-    return Client(dep.endpoint, config_file=dep.config("client"))
+    return Client(dep.endpoint, config_file=dep.config("client"), connect_timeout=UP_S)
 
 
 def serve_fake(s, key: str, body: bytes = FORGED):

@@ -24,7 +24,7 @@ from enslsr.errors import Code, RemoteError
 from enslsr.wire import PlanRequest
 from enslsr.worker.slsr import SLSR
 from enslsr.worker.workspace import name_of
-from tests.runtime.conftest import pairs
+from tests.runtime.conftest import UP_S, pairs
 
 LOAD_QUERIES = int(os.environ.get("ENSLSR_LOAD_QUERIES", "400"))
 LOAD_LIMIT_S = float(os.environ.get("ENSLSR_LOAD_LIMIT_S", "240"))
@@ -119,7 +119,7 @@ def test_bad_input_gets_an_error_reply_and_everyone_keeps_serving(up, name):
 
 def test_unknown_ensemble_gets_an_error_reply(up):
     _, _, c, client = up
-    with Client(c.endpoint, ensemble="nope") as other:
+    with Client(c.endpoint, ensemble="nope", connect_timeout=UP_S) as other:
         with pytest.raises(RemoteError) as e:
             other.plan(np.zeros((32, 32, 3), np.uint8), np.zeros((32, 32, 3), np.uint8))
     assert e.value.code == Code.UNKNOWN_ENSEMBLE and "nope" in e.value.message

@@ -17,7 +17,7 @@ from enslsr.client.api import Client
 from enslsr.deploy.process import wait_until
 from enslsr.errors import RemoteError, TransportError
 from enslsr.wire import MemberReply
-from tests.runtime.conftest import Cluster, foreign_slsr, pairs
+from tests.runtime.conftest import UP_S, Cluster, foreign_slsr, pairs
 from tests.runtime.test_wire import info, plan
 
 REAL = 3
@@ -37,7 +37,7 @@ def mixed(ensemble, tmp_path_factory):
         for p in paths:
             c.worker(p)
         c.aggregator()
-        with Client(c.endpoint) as client:
+        with Client(c.endpoint, connect_timeout=UP_S) as client:
             c.wait_members(client, {p.stem for p in paths} | {"foreign"})
             c.paths = {p.stem: p for p in paths}
             yield ds, [p.stem for p in paths], c, client
@@ -95,7 +95,7 @@ def test_alone_the_foreign_member_decides_and_the_real_ones_take_over(ensemble, 
     try:
         c.aggregator()
         c.worker(alien, "foreign")
-        with Client(c.endpoint) as client:
+        with Client(c.endpoint, connect_timeout=UP_S) as client:
             st = c.wait_members(client, {"foreign"})
             foreign_fp = st.members[0].dataset_fingerprint
             assert st.fingerprint == foreign_fp != ds.fingerprint

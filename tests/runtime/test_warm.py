@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from enslsr.client.api import Client
-from tests.runtime.conftest import Cluster, pairs
+from tests.runtime.conftest import UP_S, Cluster, pairs
 
 QUERIES = 9
 
@@ -20,7 +20,7 @@ def test_the_first_query_costs_what_the_following_ones_cost(ensemble, tmp_path):
         c.aggregator()
         for path in sorted(folder.glob("*.slsr")):
             c.worker(path)
-            with Client(c.endpoint) as client:
+            with Client(c.endpoint, connect_timeout=UP_S) as client:
                 c.wait_members(client, {path.stem})
                 # images both: the first query renders decoded and observed pictures too
                 plan_ms = [
