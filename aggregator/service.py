@@ -547,4 +547,5 @@ def serve(cfg: AggregatorConfig, stop: StopSignal) -> int:
 
 
 def main(cfg: AggregatorConfig) -> int:
-    return serve(cfg, StopSignal().install())
+    with StopSignal() as stop:
+        return serve(cfg, stop)

@@ -51,7 +51,8 @@ def cmd_floor_peer(args) -> int:
     from enslsr.runtime.signals import StopSignal
 
     setup_logging("INFO")
-    return serve_peer(args.role, args.connect, StopSignal().install(), args.reply_bytes)
+    with StopSignal() as stop:
+        return serve_peer(args.role, args.connect, stop, args.reply_bytes)
 
 
 def cmd_soak(args) -> int:

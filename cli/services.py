@@ -51,7 +51,8 @@ def cmd_router(args) -> int:
     setup_logging(args.log_level)
     listen = args.listen or ([] if args.config else [DEFAULT_ENDPOINT])
     cfg = RouterConfig(listen=listen, connect=args.connect or [], config_file=args.config)
-    return serve(cfg, StopSignal().install())
+    with StopSignal() as stop:
+        return serve(cfg, stop)
 
 
 def _common(p, *, ensemble: bool = True) -> None:

@@ -21,6 +21,19 @@ class StopSignal:
             signal.signal(sig, self._handler)
         return self
 
+    def release(self) -> None:
+        """Ignore SIGINT/SIGTERM from now on: the service has stopped and is exiting. At
+        interpreter exit Python puts the default action back for signals with a Python
+        handler, so a late signal of a storm would otherwise kill the exiting process."""
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, signal.SIG_IGN)
+
+    def __enter__(self) -> StopSignal:
+        return self.install()
+
+    def __exit__(self, *exc: object) -> None:
+        self.release()
+
     def _handler(self, *_: object) -> None:
         self._set = True
 

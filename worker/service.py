@@ -263,4 +263,5 @@ def serve(cfg: WorkerConfig, stop: StopSignal, ready: threading.Event | None = N
 
 
 def main(cfg: WorkerConfig) -> int:
-    return serve(cfg, StopSignal().install())
+    with StopSignal() as stop:
+        return serve(cfg, stop)

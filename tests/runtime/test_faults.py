@@ -198,7 +198,9 @@ def test_full_queue_answers_overloaded(ensemble, tmp_path):
     try:
         c.aggregator("--workers", "1", "--queue", "1")
         p = sorted(folder.glob("*.slsr"))[0]
-        c.worker(p)
+        # a long lease: the stopped member stays live however slowly the queries start
+        # (with the 2 s default a busy machine saw all four answered NO_MEMBERS)
+        c.worker(p, None, "--lease-ms", "60000")
         with Client(c.endpoint, ensemble="tiny", connect_timeout=UP_S) as client:
             c.wait_members(client, {p.stem})
             c.kill(p.stem, signal.SIGSTOP)  # the one query taken up waits for its deadline

@@ -135,15 +135,11 @@ def test_replies_on_a_wildcard_key_or_without_a_token_are_dropped(mixed):
         s.declare_queryable(ghost, forger("ghost", ghost)),
     ]
     try:
-        # the positive control: the forgers do get the aggregator's fan-out and answer
-        replies = []
-        for k in range(4):
-            replies.append(client.plan(*pairs(ds, 1, seed=60 + k)[0], method="naive"))
-        assert sent["*"] >= 4 and sent["ghost"] >= 4, sent
-        for r in replies:
-            assert r.answered == real and r.missing == [] and r.failed == {}, r
-            assert {p.member for p in r.plans} <= set(real)
-
+        # the positive control: the forgers do get the aggregator's fan-out and answer.
+        # A new queryable reaches the router a moment after its declaration, and a forged
+        # reply counts only when it lands while the aggregator still gathers (one sent
+        # after the real members had all answered is never read): at most 40 queries
+        # until each forger has answered 4 and each has had a reply read.
         def logged() -> tuple[int, int]:
             lines = c.log("aggregator").splitlines()
             return (
@@ -152,12 +148,22 @@ def test_replies_on_a_wildcard_key_or_without_a_token_are_dropped(mixed):
             )
 
         # every forged reply that reached the aggregator while it gathered is counted and
-        # logged once (one sent after the real members had all answered is never read)
+        # logged once
         def consistent():
             n = client.status().counters["dropped_replies"] - before
             w, g = logged()
             return n == w + g and 1 <= w <= sent["*"] and 1 <= g <= sent["ghost"]
 
+        replies = []
+        answered = lambda: sent["*"] >= 4 and sent["ghost"] >= 4  # noqa: E731
+        for k in range(40):
+            replies.append(client.plan(*pairs(ds, 1, seed=60 + k)[0], method="naive"))
+            if answered() and wait_until(consistent, 0.5):
+                break
+        assert answered(), sent
+        for r in replies:
+            assert r.answered == real and r.missing == [] and r.failed == {}, r
+            assert {p.member for p in r.plans} <= set(real)
         assert wait_until(consistent, 10), (logged(), sent)
     finally:
         for q in queryables:
