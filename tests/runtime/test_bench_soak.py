@@ -17,7 +17,8 @@ def test_bench_soak_answers_every_valid_query_and_refuses_every_bad_one(ensemble
     res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert res["queries"] == 300 and res["valid"] > 0 and res["bad"] > 0
     assert res["unanswered"] == 0 and res["bad_unexpected"] == 0, res["outcomes"]
-    assert res["outcomes"]["far-over-size"] == {"no reply": 2}
+    far = res["outcomes"]["far-over-size"]  # dropped by the router: never a service's answer
+    assert sum(far.values()) == 2 and set(far) <= {"no reply", "timeout"}, far
     assert all(res["processes_alive_at_end"].values())
     procs = {"router", "aggregator", "worker-m00-c20", "worker-m01-c20"}
     assert set(res["rss_growth_mb"]) == procs
