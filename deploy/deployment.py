@@ -27,6 +27,7 @@ from enslsr import wire
 from enslsr.defaults import DEFAULT_ENSEMBLE, DEFAULT_PORT
 from enslsr.deploy.process import Process, free_port, port_open, spawn, wait_port, wait_until
 from enslsr.errors import ConfigError, EnslsrError, RemoteError, TransportError, WireError
+from enslsr.runtime.transport import CONNECT_TIMEOUT_MS
 
 STATE_FILE = "deploy.json"
 SECURE_DIR = "secure"
@@ -285,15 +286,24 @@ class Deployment:
     def worker_of(self, member: str) -> str | None:
         return next((n for n, ids in self.members.items() if member in ids), None)
 
-    def client(self):
+    def client(self, connect_timeout: float = 30.0):
+        """A client of this deployment. Its router was started here and listens, so the
+        client may wait longer for it than the fail-fast default (on a loaded machine a
+        3 s connect has timed out)."""
         from enslsr.client.api import Client
 
-        return Client(self.endpoint, ensemble=self.ensemble, config_file=self.config("client"))
+        return Client(
+            self.endpoint,
+            ensemble=self.ensemble,
+            config_file=self.config("client"),
+            connect_timeout=connect_timeout,
+        )
 
     def roster(self, timeout: float = 2.0) -> wire.Status | None:
-        """The aggregator's status reply, None when it cannot be reached."""
+        """The aggregator's status reply, None when it cannot be reached (within the
+        client's fail-fast connect timeout: a deployment that is down answers at once)."""
         try:
-            with self.client() as c:
+            with self.client(connect_timeout=CONNECT_TIMEOUT_MS / 1000) as c:
                 return c.status(timeout=timeout)
         except (RemoteError, TransportError):
             return None
