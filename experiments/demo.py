@@ -24,6 +24,7 @@ from enslsr.worker.workspace import (
     member_dir,
     name_of,
     train_members,
+    write_train_info,
 )
 
 DEMO_STEPS = 1200  # per member; the experiments use the preset's budget (3000 stacking)
@@ -49,19 +50,19 @@ def train_side_by_side(data_dir: Path, ds, models: Path, members: int, *, seed: 
     from multiprocessing import get_context
 
     cfg = TrainConfig(steps=steps)
-    train_members(ds, models, [], seed=seed, cfg=cfg, redo_stale=True)
+    write_train_info(models, ds, seed)
     todo = [
         m
         for m in range(members)
         if not is_trained(ds, member_dir(models, m), member=m, seed=seed, cfg=cfg)
     ]
+    if not todo:
+        return
     if len(todo) == 1:
         train_members(ds, models, todo, seed=seed, cfg=cfg, progress=False, redo_stale=True)
         print(f"[demo] member {todo[0]} trained", flush=True)
         return
     jobs = [(str(data_dir), str(models), m, seed, steps) for m in todo]
-    if not jobs:
-        return
     with ProcessPoolExecutor(max_workers=len(jobs), mp_context=get_context("spawn")) as pool:
         for done in as_completed([pool.submit(_train_one, j) for j in jobs]):
             print(f"[demo] member {done.result()} trained", flush=True)

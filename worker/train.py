@@ -131,9 +131,7 @@ def train_member(
     dev = resolve_device(device)
     out = Path(out)
     final = out / "mapping.pt"
-    mseed = member_seed(seed, member)
-    train_idx, val_idx = split_tuples(ds.n_tuples, cfg.subset, mseed)
-    cfg = resolve_epochs(cfg, len(train_idx))
+    mseed, train_idx, val_idx, cfg = _run_of(ds, member, seed, cfg)
     if final.exists():
         _check_done(final, ds, cfg, mseed)
         return final
@@ -310,16 +308,23 @@ def _check_same_run(path, record: dict, ds, cfg, mseed) -> None:
         )
 
 
+def _run_of(ds: Dataset, member: int, seed: int, cfg: TrainConfig):
+    """(member seed, train indices, validation indices, cfg with its epochs resolved): what
+    identifies one member's run."""
+    mseed = member_seed(seed, member)
+    train_idx, val_idx = split_tuples(ds.n_tuples, cfg.subset, mseed)
+    return mseed, train_idx, val_idx, resolve_epochs(cfg, len(train_idx))
+
+
 def is_trained(ds: Dataset, out: str | Path, *, member: int, seed: int, cfg: TrainConfig) -> bool:
     """Whether ``out`` holds this member's finished ``mapping.pt`` for exactly this run
     (dataset, settings, seed): :func:`train_member` would then return it untouched."""
     final = Path(out) / "mapping.pt"
     if not final.exists():
         return False
-    mseed = member_seed(seed, member)
-    train_idx, _ = split_tuples(ds.n_tuples, cfg.subset, mseed)
+    mseed, _, _, cfg = _run_of(ds, member, seed, cfg)
     try:
-        _check_done(final, ds, resolve_epochs(cfg, len(train_idx)), mseed)
+        _check_done(final, ds, cfg, mseed)
     except ArtifactError:
         return False
     return True
