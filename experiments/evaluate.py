@@ -445,3 +445,39 @@ def evaluate_ensemble(
     if method == "ensemble":
         out["similarity"] = measure
     return out
+
+
+def _hops(adj) -> np.ndarray:
+    from scipy.sparse.csgraph import shortest_path
+
+    return shortest_path(adj, method="D", directed=True, unweighted=True)
+
+
+def coverage_bound(ds, pairs: np.ndarray) -> dict:
+    """How many of the queries' optimal plans the training data can give at all: on the
+    graph of true states joined where a training tuple shows an action (``observed``), a
+    query's shortest path has the task's optimal length on ``observed`` % of the pairs. The
+    best roadmap built from these tuples, with every node one pure scene, reaches this and
+    no more. ``composed``: the same after adding, once, every edge s -> t that one legal
+    action makes and two observed transitions s -> u -> t join (what composing two
+    pick-and-places of one object can add at best). Needs the simulator's true states."""
+    from scipy.sparse import csr_matrix
+
+    obs_states, hold_states = ds.states()
+    n = ds.task.n_states
+    act = np.asarray(ds.a, dtype=bool)
+    src = obs_states[np.asarray(ds.i)[act]]
+    dst = obs_states[np.asarray(ds.j)[act]]
+    if not ds.directed:
+        src, dst = np.concatenate([src, dst]), np.concatenate([dst, src])
+    seen = csr_matrix((np.ones(len(src)), (src, dst)), shape=(n, n)).toarray() > 0
+    seen[np.arange(n), np.arange(n)] = False
+    two = (seen.astype(np.int64) @ seen.astype(np.int64)) > 0
+    adj = csr_matrix(seen.astype(np.float64))
+    composed = csr_matrix((seen | (two & (ds.task.distances == 1))).astype(np.float64))
+    opt = ds.task.distances[hold_states[pairs[:, 0]], hold_states[pairs[:, 1]]]
+    out = {"transitions": int(seen.sum()) // (1 if ds.directed else 2)}
+    for name, graph in (("observed", adj), ("composed", composed)):
+        hops = _hops(graph)[hold_states[pairs[:, 0]], hold_states[pairs[:, 1]]]
+        out[f"optimal_{name}"] = round(100.0 * float(np.mean(hops == opt)), 1)
+    return out

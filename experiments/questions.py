@@ -273,7 +273,7 @@ QUALITY_OPTIONS = (  # name, compose, merge_evidence, merge_by_action, merge_qua
 def run_quality(task, runs, members, seed, n_pairs, progress=True, scale=None) -> dict:
     """Plan quality under each roadmap/planner option on the q1 members (c_max 20):
     single members (mean) and ENS-LSR over all of them; the S-LSRs are built in memory."""
-    from enslsr.experiments.evaluate import evaluate_grid
+    from enslsr.experiments.evaluate import coverage_bound, evaluate_grid
     from enslsr.worker.roadmap import RoadmapConfig
     from enslsr.worker.slsr import build_slsr
     from enslsr.worker.workspace import mapping_path
@@ -323,6 +323,7 @@ def run_quality(task, runs, members, seed, n_pairs, progress=True, scale=None) -
         "seed": seed,
         "members": members,
         "options": rows,
+        "coverage": coverage_bound(ds, pairs),
         "eval_s": round(time.perf_counter() - t0, 1),
     }
 
@@ -349,7 +350,16 @@ def table(res: dict) -> str:
             f"| {_num(r['single_mean_optimal'])} | {r['nodes_mean']:.0f} |"
             for r in res["options"]
         ]
-        return "\n".join([head, "|---" * 9 + "|", *rows])
+        lines = [head, "|---" * 9 + "|", *rows]
+        cov = res.get("coverage")
+        if cov:  # what the training tuples allow at best (evaluate.coverage_bound)
+            lines += [
+                "",
+                f"Optimal plans the training data allows at best: {cov['optimal_observed']:.1f} % "
+                f"of the pairs on its {cov['transitions']} observed transitions, "
+                f"{cov['optimal_composed']:.1f} % with two moves of one object composed.",
+            ]
+        return "\n".join(lines)
     if exp == "q1":
         head = (
             "| m | ENS-LSR % all | naive % all | single mean | single min | single max "

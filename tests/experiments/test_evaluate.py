@@ -244,3 +244,71 @@ def test_plan_failure_reasons():
         if task._index[task.apply(task.states[s0], a)] != s1
     )
     assert plan_failure(task, make_plan([0, 1], [other]), ns, s0, s1) == "wrong action"
+
+
+class _Tuples:
+    """What coverage_bound reads of a dataset: the task, tuples (i, j, a) and true states."""
+
+    def __init__(self, task, obs_states, i, j, a, hold_states):
+        self.task, self.directed = task, task.directed
+        self.i, self.j, self.a = np.asarray(i), np.asarray(j), np.asarray(a)
+        self._states = (np.asarray(obs_states), np.asarray(hold_states))
+
+    def states(self):
+        return self._states
+
+
+def test_coverage_bound_counts_a_detour_the_data_forces_and_composing_removes():
+    from enslsr.experiments.evaluate import coverage_bound
+
+    t = STACKING
+    d = t.distances
+    s0, s1, s2 = next(
+        (a, b, c)
+        for a in range(t.n_states)
+        for b in t.successors[a]
+        for c in t.successors[b]
+        if c != a and d[a, c] == 1
+    )
+    ds = _Tuples(t, [s0, s1, s1, s2], [0, 2], [1, 3], [1, 1], [s0, s1, s2])
+    out = coverage_bound(ds, np.array([[0, 2], [0, 1]]))
+    # s0 -> s2 is one action but the data only shows it through s1
+    assert out == {"transitions": 2, "optimal_observed": 50.0, "optimal_composed": 100.0}
+
+
+@pytest.mark.parametrize("task", [STACKING, HARVESTING], ids=lambda t: t.name)
+def test_coverage_bound_matches_networkx_on_random_tuples(task):
+    from enslsr.experiments.evaluate import coverage_bound
+
+    rng = np.random.default_rng(3)
+    movable = np.array([s for s in range(task.n_states) if task.successors[s]])
+    starts = rng.choice(movable, size=400)
+    ends = np.array([rng.choice(task.successors[s]) for s in starts])
+    obs = np.concatenate([starts, ends])
+    a = rng.random(400) < 0.8
+    hold = random_holdout(task, 60, seed=4)
+    pairs = sample_pairs(task, hold, 100, seed=5)
+    out = coverage_bound(_Tuples(task, obs, np.arange(400), np.arange(400, 800), a, hold), pairs)
+    g = nx.DiGraph() if task.directed else nx.Graph()
+    g.add_nodes_from(range(task.n_states))
+    g.add_edges_from(zip(starts[a].tolist(), ends[a].tolist(), strict=True))
+
+    def share(graph):
+        hits = 0
+        for p, q in pairs:
+            s, e = int(hold[p]), int(hold[q])
+            try:
+                hits += nx.shortest_path_length(graph, s, e) == task.distances[s, e]
+            except nx.NetworkXNoPath:
+                pass
+        return round(100.0 * hits / len(pairs), 1)
+
+    assert out["optimal_observed"] == share(g)
+    h = g.copy()
+    for s in g.nodes:
+        for u in g.successors(s) if task.directed else g.neighbors(s):
+            for e in g.successors(u) if task.directed else g.neighbors(u):
+                if e != s and task.distances[s, e] == 1:
+                    h.add_edge(s, e)
+    assert out["optimal_composed"] == share(h)
+    assert out["optimal_composed"] >= out["optimal_observed"]

@@ -61,6 +61,9 @@ def test_quality_compares_every_option(ran):
     for r in rows[1:]:
         assert r["ensemble_duplicates"] in (0.0, None)
     assert (out / "quality-stacking.md").read_text().startswith("| option |")
+    cov = res["quality"]["coverage"]
+    assert 0.0 <= cov["optimal_observed"] <= cov["optimal_composed"] <= 100.0
+    assert "training data allows at best" in (out / "quality-stacking.md").read_text()
 
 
 def test_q3_has_every_measure(ran):
