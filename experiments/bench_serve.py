@@ -72,6 +72,19 @@ def _rss_mb(pid: int) -> float:
     return float("nan")
 
 
+def _pss_mb(pid: int) -> float:
+    """Proportional set size: each shared page divided among the processes mapping it, so
+    the sum over processes is the memory they use together (RSS counts a shared library
+    once per process)."""
+    try:
+        for line in Path(f"/proc/{pid}/smaps_rollup").read_text().splitlines():
+            if line.startswith("Pss:"):
+                return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return float("nan")
+
+
 def _pct(xs: list[float], q: float) -> float:
     return round(float(np.percentile(xs, q)), 3) if xs else float("nan")
 
@@ -141,6 +154,11 @@ def run_bench(
                     float(np.sum(worker_rss))
                     + _rss_mb(dep.aggregator.pid)
                     + _rss_mb(dep.router.pid),
+                    1,
+                ),
+                "pss_mb_total": round(
+                    sum(_pss_mb(p) for p in (dep.aggregator.pid, dep.router.pid))
+                    + sum(_pss_mb(p.pid) for p in dep.workers.values()),
                     1,
                 ),
                 **pauses,

@@ -38,6 +38,7 @@ def test_bench_serve_prints_its_keys(ensemble, capsys):
     assert res["member_plan_cpu_hot_ms"] > 0 and res["member_plan_cpu_after_idle_ms"] > 0
     # the floor was measured; the limit adds the slowest member's plan time to two hops
     assert res["floor_one_hop_p50_ms"] > 0
+    assert 0 < res["pss_mb_total"] <= res["rss_mb_total"]  # PSS shares what RSS repeats
     assert 0 < res["floor_two_hop_p50_ms"] <= res["limit_p50_ms"]
 
 
