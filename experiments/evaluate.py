@@ -214,6 +214,8 @@ class Quality:
     read: int = 0
     observed_nodes: int = 0
     observed_read: int = 0
+    queries: int = 0
+    queries_optimal: int = 0  # queries with at least one correct plan of optimal length
 
     def summary(self) -> dict:
         def pct(a, b):
@@ -221,6 +223,7 @@ class Quality:
 
         return {
             "optimal": pct(self.optimal, self.correct),
+            "any_optimal": pct(self.queries_optimal, self.queries),
             "extra_actions": round(self.extra / self.correct, 3) if self.correct else None,
             "duplicates": pct(self.duplicates, self.plans),
             "readable": pct(self.read, self.nodes),
@@ -265,6 +268,8 @@ class Grid:
             qual.duplicates += int(facts.duplicate[idx].sum())
             qual.correct += len(good)
             qual.optimal += int((facts.extra[good] == 0).sum())
+            qual.queries += 1
+            qual.queries_optimal += int((facts.extra[good] == 0).any())
             qual.extra += int(facts.extra[good].sum())
             shown = good[facts.read[good] >= 0]
             qual.nodes += int(facts.nodes[shown].sum())

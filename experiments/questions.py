@@ -308,7 +308,15 @@ def run_quality(task, runs, members, seed, n_pairs, progress=True, scale=None) -
         ):
             row |= {
                 f"{key}_{k}": val[k]
-                for k in ("any", "all", "exists", "optimal", "extra_actions", "duplicates")
+                for k in (
+                    "any",
+                    "all",
+                    "exists",
+                    "optimal",
+                    "any_optimal",
+                    "extra_actions",
+                    "duplicates",
+                )
             }
         for k in ("any", "all", "exists", "optimal", "extra_actions", "duplicates"):
             vals = [s[k] for s in single if s[k] is not None]
@@ -341,16 +349,17 @@ def table(res: dict) -> str:
     if exp == "quality":
         head = (
             "| option | ENS-LSR % all | % exists | optimal % | extra actions | duplicates % "
-            "| single mean % all | single optimal % | nodes |"
+            "| single mean % all | single optimal % | nodes | some member optimal % |"
         )
         rows = [
             f"| {r['option']} | {r['ensemble_all']:.1f} | {r['ensemble_exists']:.1f} "
             f"| {_num(r['ensemble_optimal'])} | {_num(r['ensemble_extra_actions'], 2)} "
             f"| {_num(r['ensemble_duplicates'])} | {_num(r['single_mean_all'])} "
-            f"| {_num(r['single_mean_optimal'])} | {r['nodes_mean']:.0f} |"
+            f"| {_num(r['single_mean_optimal'])} | {r['nodes_mean']:.0f} "
+            f"| {_num(r.get('naive_any_optimal'))} |"
             for r in res["options"]
         ]
-        lines = [head, "|---" * 9 + "|", *rows]
+        lines = [head, "|---" * 10 + "|", *rows]
         cov = res.get("coverage")
         if cov:  # what the training tuples allow at best (evaluate.coverage_bound)
             lines += [

@@ -118,9 +118,9 @@ def test_plan_quality_matches_a_direct_count(setup):
     grid = evaluate_grid(members[:1], ds, pairs, subsets=[], naive=False, measures=[])
     sets = member_plan_sets(members[0], ds.holdout, pairs)
     ns = node_states(members[0].roadmap.compositions, obs_states)
-    correct = optimal = extra = plans = dups = 0
+    correct = optimal = extra = plans = dups = queries_optimal = 0
     for (s, g), ps in zip(pairs, sets):
-        seen = set()
+        seen, any_optimal = set(), False
         for p in ps:
             plans += 1
             key = tuple(ds.task.discretize(a) for a in p.actions)
@@ -131,9 +131,12 @@ def test_plan_quality_matches_a_direct_count(setup):
                 e = len(p.actions) - ds.task.distances[hold[s], hold[g]]
                 optimal += e == 0
                 extra += e
+                any_optimal |= bool(e == 0)
+        queries_optimal += any_optimal
     got = grid.summary(("single", 0))
     assert correct > 50
     assert got["optimal"] == pytest.approx(100 * optimal / correct, abs=0.01)
     assert got["extra_actions"] == pytest.approx(extra / correct, abs=1e-3)
+    assert got["any_optimal"] == pytest.approx(100 * queries_optimal / len(pairs), abs=0.01)
     assert got["duplicates"] == pytest.approx(100 * dups / plans, abs=0.01) and dups == 0
     assert got["readable"] is None  # the oracle renders no images
