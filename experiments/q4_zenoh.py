@@ -139,8 +139,8 @@ def run(
     scale: dict | None = None,
 ) -> dict:
     """The random episodes of q4 (default data size) through a deployment of the 30 S-LSRs
-    and the client, once clean and once with faults injected; writes
-    results/q4-TASK-zenoh.{json,md}."""
+    and the client, once clean and once with faults injected; writes the summary to
+    results/q4-TASK-zenoh.{json,md} and every step's record to the run's q4 cache."""
     from enslsr.worker.workspace import load_or_build, slsr_path
 
     cfg = X.LoopConfig(max_steps=max_steps)
@@ -176,7 +176,11 @@ def run(
     outdir = Path(out)
     outdir.mkdir(parents=True, exist_ok=True)
     stem = outdir / f"q4-{task}-zenoh"
-    stem.with_suffix(".json").write_text(json.dumps({**res, "records": records}, indent=1) + "\n")
+    # the per-step records (hundreds of kB) stay in the run's cache; results/ gets the summary
+    records_path = cache / f"zenoh-records-{episodes_digest(eps)[:12]}.json"
+    records_path.write_text(json.dumps(records) + "\n")
+    res["records_file"] = str(records_path)
+    stem.with_suffix(".json").write_text(json.dumps(res, indent=1) + "\n")
     stem.with_suffix(".md").write_text(zenoh_table(res) + "\n")
     return res
 
