@@ -65,24 +65,27 @@ def ensure_ensemble(
     return models / SLSR_DIR
 
 
-def _rss_mb(pid: int) -> float:
-    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
-            return int(line.split()[1]) / 1024
-    return float("nan")
-
-
-def _pss_mb(pid: int) -> float:
-    """Proportional set size: each shared page divided among the processes mapping it, so
-    the sum over processes is the memory they use together (RSS counts a shared library
-    once per process)."""
+def _proc_mb(pid: int, name: str, field: str) -> float:
+    """The kB field ``field`` of /proc/PID/``name``, in MB; nan when it cannot be read."""
     try:
-        for line in Path(f"/proc/{pid}/smaps_rollup").read_text().splitlines():
-            if line.startswith("Pss:"):
+        for line in Path(f"/proc/{pid}/{name}").read_text().splitlines():
+            if line.startswith(field + ":"):
                 return int(line.split()[1]) / 1024
     except OSError:
         pass
     return float("nan")
+
+
+def rss_mb(pid: int) -> float:
+    """Resident set size of a process, in MB."""
+    return _proc_mb(pid, "status", "VmRSS")
+
+
+def pss_mb(pid: int) -> float:
+    """Proportional set size: each shared page divided among the processes mapping it, so
+    the sum over processes is the memory they use together (RSS counts a shared library
+    once per process)."""
+    return _proc_mb(pid, "smaps_rollup", "Pss")
 
 
 def _pct(xs: list[float], q: float) -> float:
@@ -136,31 +139,23 @@ def run_bench(
             pids |= {f"w{k}": p.pid for k, p in enumerate(dep.workers.values())}
             res = _measure(client, slsrs, qs, warmup, concurrency, plan_ensemble, progress, pids)
         res.update(transport_floor(dep, queries, res["member_plan_max_p50_ms"], res))
-        worker_rss = [_rss_mb(p.pid) for p in dep.workers.values()]
+        rss = {k: rss_mb(p) for k, p in pids.items()}
+        worker_rss = [v for k, v in rss.items() if k.startswith("w")]
         res.update(
             {
                 "members": members,
                 "queries": queries,
                 "worker_rss_mb": round(float(np.mean(worker_rss)), 1),
                 "worker_rss_mb_total": round(float(np.sum(worker_rss)), 1),
-                "aggregator_rss_mb": round(_rss_mb(dep.aggregator.pid), 1),
-                "inprocess_rss_mb": round(_rss_mb(os.getpid()), 1),
+                "aggregator_rss_mb": round(rss["aggregator"], 1),
+                "inprocess_rss_mb": round(rss_mb(os.getpid()), 1),
                 "cpus": os.cpu_count(),
                 "loadavg_1m_before": round(load_before, 2),
                 "loadavg_1m_after": round(os.getloadavg()[0], 2),
                 "images": False,
                 "cmax": list(cmaxes),
-                "rss_mb_total": round(
-                    float(np.sum(worker_rss))
-                    + _rss_mb(dep.aggregator.pid)
-                    + _rss_mb(dep.router.pid),
-                    1,
-                ),
-                "pss_mb_total": round(
-                    sum(_pss_mb(p) for p in (dep.aggregator.pid, dep.router.pid))
-                    + sum(_pss_mb(p.pid) for p in dep.workers.values()),
-                    1,
-                ),
+                "rss_mb_total": round(sum(rss.values()), 1),
+                "pss_mb_total": round(sum(pss_mb(p) for p in pids.values()), 1),
                 **pauses,
             }
         )

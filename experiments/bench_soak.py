@@ -37,19 +37,10 @@ import msgpack
 import numpy as np
 
 from enslsr.errors import Code, ConfigError, TransportError
+from enslsr.experiments.bench_serve import rss_mb
 
 FAR_BYTES = 48 * 1024 * 1024
 MILESTONE = 1000  # rss_growth_mb is measured from here
-
-
-def _rss_mb(pid: int) -> float:
-    try:
-        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-            if line.startswith("VmRSS:"):
-                return round(int(line.split()[1]) / 1024, 1)
-    except OSError:
-        pass
-    return float("nan")
 
 
 def _raw(req_map: dict, **over) -> bytes:
@@ -125,7 +116,7 @@ def run_soak(
         pids |= {f"worker-{n}": p.pid for n, p in dep.workers.items()}
 
         def rss() -> dict:
-            return {k: _rss_mb(v) for k, v in pids.items()}
+            return {k: round(rss_mb(v), 1) for k, v in pids.items()}
 
         snapshots = {"start": rss()}
         peak = dict(snapshots["start"])

@@ -267,9 +267,10 @@ class Grid:
             qual.plans += len(idx)
             qual.duplicates += int(facts.duplicate[idx].sum())
             qual.correct += len(good)
-            qual.optimal += int((facts.extra[good] == 0).sum())
+            best = facts.extra[good] == 0
+            qual.optimal += int(best.sum())
             qual.queries += 1
-            qual.queries_optimal += int((facts.extra[good] == 0).any())
+            qual.queries_optimal += int(best.any())
             qual.extra += int(facts.extra[good].sum())
             shown = good[facts.read[good] >= 0]
             qual.nodes += int(facts.nodes[shown].sum())
@@ -480,9 +481,10 @@ def coverage_bound(ds, pairs: np.ndarray) -> dict:
     two = (seen.astype(np.int64) @ seen.astype(np.int64)) > 0
     adj = csr_matrix(seen.astype(np.float64))
     composed = csr_matrix((seen | (two & (ds.task.distances == 1))).astype(np.float64))
-    opt = ds.task.distances[hold_states[pairs[:, 0]], hold_states[pairs[:, 1]]]
+    start, goal = hold_states[pairs[:, 0]], hold_states[pairs[:, 1]]
+    opt = ds.task.distances[start, goal]
     out = {"transitions": int(seen.sum()) // (1 if ds.directed else 2)}
     for name, graph in (("observed", adj), ("composed", composed)):
-        hops = _hops(graph)[hold_states[pairs[:, 0]], hold_states[pairs[:, 1]]]
+        hops = _hops(graph)[start, goal]
         out[f"optimal_{name}"] = round(100.0 * float(np.mean(hops == opt)), 1)
     return out

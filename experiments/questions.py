@@ -270,6 +270,9 @@ QUALITY_OPTIONS = (  # name, compose, merge_evidence, merge_by_action, merge_qua
 )
 
 
+QUALITY_KEYS = ("any", "all", "exists", "optimal", "extra_actions", "duplicates")
+
+
 def run_quality(task, runs, members, seed, n_pairs, progress=True, scale=None) -> dict:
     """Plan quality under each roadmap/planner option on the q1 members (c_max 20):
     single members (mean) and ENS-LSR over all of them; the S-LSRs are built in memory."""
@@ -306,19 +309,8 @@ def run_quality(task, runs, members, seed, n_pairs, progress=True, scale=None) -
             ("ensemble", grid.summary(("ensemble", "s", everyone))),
             ("naive", grid.summary(("naive", everyone))),
         ):
-            row |= {
-                f"{key}_{k}": val[k]
-                for k in (
-                    "any",
-                    "all",
-                    "exists",
-                    "optimal",
-                    "any_optimal",
-                    "extra_actions",
-                    "duplicates",
-                )
-            }
-        for k in ("any", "all", "exists", "optimal", "extra_actions", "duplicates"):
+            row |= {f"{key}_{k}": val[k] for k in (*QUALITY_KEYS, "any_optimal")}
+        for k in QUALITY_KEYS:
             vals = [s[k] for s in single if s[k] is not None]
             row[f"single_mean_{k}"] = round(float(np.mean(vals)), 2) if vals else None
         row["nodes_mean"] = round(float(np.mean([len(s.roadmap.centroids) for s in slsrs])), 1)
