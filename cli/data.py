@@ -14,7 +14,7 @@ DEVICE_HELP = "auto (cuda when torch sees one), cpu or cuda"
 
 
 def add_device(p) -> None:
-    from enslsr.worker.model import DEVICES
+    from enslsr.defaults import DEVICES
 
     p.add_argument("--device", choices=DEVICES, default="auto", help=DEVICE_HELP)
 

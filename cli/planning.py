@@ -204,9 +204,9 @@ def cmd_experiment(args) -> int:
 
 def register(sub) -> None:
     from enslsr.aggregator.selection import MEASURES
+    from enslsr.defaults import DEVICES
     from enslsr.experiments.execute import DEFAULT_MAX_STEPS
     from enslsr.experiments.q4 import EPISODES, REPETITIONS, SCARCE_TUPLES
-    from enslsr.worker.model import DEVICES
 
     pl = sub.add_parser("plan", help="plan from a start to a goal image")
     pl.add_argument("--start", required=True)

@@ -55,3 +55,9 @@ def preset_of(task: str, render: dict) -> str | None:
         if task in tasks and full(tasks[task]) == full(render):
             return name
     return None
+
+
+# Where encoders and decoders run (worker.model.resolve_device); here, not in worker.model,
+# so that the command line and the torch-free services (router, aggregator, client) name
+# the choices without importing torch.
+DEVICES = ("auto", "cpu", "cuda")

@@ -22,10 +22,10 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from enslsr.defaults import DEVICES
 from enslsr.errors import ConfigError
 
 ARCHS = ("conv", "resnet")
-DEVICES = ("auto", "cpu", "cuda")
 RESNET_FROM = 128  # image sizes from which model_for_size picks the residual VAE
 RESNET_DROPOUT = 0.3  # the LSR-v2 mapping modules' dropout
 

@@ -46,7 +46,7 @@ class WorkerConfig:
     device: str = "cpu"  # where the encoder and decoder run: cpu, cuda or auto
 
     def __post_init__(self) -> None:
-        from enslsr.worker.model import DEVICES
+        from enslsr.defaults import DEVICES
 
         if self.device not in DEVICES:
             raise ConfigError(f"device must be one of {DEVICES}, got {self.device!r}", "device")

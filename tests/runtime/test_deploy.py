@@ -25,6 +25,12 @@ def run(capsys, *argv) -> tuple[int, dict]:
     return rc, (json.loads(lines[-1]) if lines else {"stderr": err})
 
 
+def maps_torch(pid: int) -> bool:
+    """Whether process ``pid`` has torch's shared library mapped."""
+    with open(f"/proc/{pid}/maps") as f:
+        return any("libtorch" in line for line in f)
+
+
 def test_deploy_lifecycle_and_remote_plan(ensemble, tmp_path, capsys):
     ds, folder = ensemble
     paths = sorted(folder.glob("*.slsr"))
@@ -40,6 +46,10 @@ def test_deploy_lifecycle_and_remote_plan(ensemble, tmp_path, capsys):
 
         rc, st = run(capsys, "deploy", "status", *common)
         assert rc == 0 and all(st["workers"].values())
+        # the services that plan nothing never load torch (about 200 MB each); workers do
+        dep = Deployment.load(state)
+        assert not maps_torch(dep.router.pid) and not maps_torch(dep.aggregator.pid)
+        assert all(maps_torch(p.pid) for p in dep.workers.values())
 
         start, goal = tmp_path / "a.png", tmp_path / "b.png"
         Image.fromarray(ds.holdout[0]).save(start)
