@@ -100,13 +100,17 @@ def plan_choice(
     max_plans: int = 100,
     images: bool | str = False,
 ) -> Choice:
-    """:func:`plan_ensemble` with the agreement of the selected set (:func:`choose`)."""
+    """:func:`plan_ensemble` with the agreement of the selected set (:func:`choose`). S-LSRs
+    that share a mapping module encode the two images once (a worker hosting several does
+    the same, :class:`~enslsr.worker.slsr.LatentCodes`)."""
+    from enslsr.worker.slsr import LatentCodes
     from enslsr.worker.workspace import name_of
 
     by_name = {name_of(s): s for s in slsrs}
     if len(by_name) != len(slsrs):
         raise ConfigError(f"two S-LSRs share a name: {[name_of(s) for s in slsrs]}")
-    sets = [s.plan(start, goal, images=False, max_plans=max_plans) for s in slsrs]
+    codes = LatentCodes(size=1)
+    sets = [s.plan(start, goal, images=False, max_plans=max_plans, codes=codes) for s in slsrs]
     choice = choose(list(by_name), sets, method=method, measure=measure)
     if not images:
         return choice

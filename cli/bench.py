@@ -39,6 +39,7 @@ def cmd_serve(args) -> int:
         slsr=args.slsr,
         concurrency=tuple(args.concurrency),
         cmax=tuple(args.cmax),
+        members_per_worker=args.members_per_worker,
         progress=progress(args) and not args.json,
     )
     emit(args, res)
@@ -140,6 +141,13 @@ def register(sub) -> None:
         default=[20],
         help="serve the S-LSRs of these c_max (the bench's own ensemble: each mapping module "
         "at every one, e.g. --members 30 --cmax 1 5 10)",
+    )
+    sv.add_argument(
+        "--members-per-worker",
+        type=int,
+        default=1,
+        help="S-LSRs per worker process, in file order (a mapping module's c_max variants are "
+        "neighbours; those in one worker share its weights and each query's encode)",
     )
     add_output(sv)
     sv.set_defaults(fn=cmd_serve)

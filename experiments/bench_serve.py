@@ -101,18 +101,27 @@ def run_bench(
     warmup: int = 20,
     seed: int = 0,
     cmax: int | tuple[int, ...] = 20,
+    members_per_worker: int = 1,
     progress: bool = True,
 ) -> dict:
     """Latency and throughput of the distributed ensemble, with the in-process baseline;
-    ``cmax``: the c_max (or several) of the S-LSRs served."""
+    ``cmax``: the c_max (or several) of the S-LSRs served; ``members_per_worker``: S-LSRs
+    per worker process (consecutive files: one mapping module's c_max variants). Both sides
+    encode a query once per mapping module (in-process: :func:`plan_choice`; a worker: the
+    members it hosts)."""
     import torch
 
     from enslsr.aggregator.ensemble import plan_ensemble
     from enslsr.deploy.deployment import Deployment
     from enslsr.runtime.threads import single_thread_blas
-    from enslsr.worker.slsr import SLSR
+    from enslsr.worker.slsr import SLSR, share_mappings
     from enslsr.worker.workspace import dataset_for, slsr_files
 
+    k = members_per_worker
+    if isinstance(k, bool) or not isinstance(k, int) or k < 1:
+        raise ConfigError(
+            f"members_per_worker must be an integer >= 1, got {k!r}", "members_per_worker"
+        )
     torch.set_num_threads(1)  # as each worker; tiny models gain nothing from more
     single_thread_blas()  # as the aggregator, so the baseline's BLAS does not spin either
     load_before = os.getloadavg()[0]  # other jobs on the machine, before ours start
@@ -127,12 +136,14 @@ def run_bench(
             f"{folder} holds {len(chosen)} S-LSRs at c_max {at}, not {members}", "members"
         )
     paths, slsrs = [p for p, _ in chosen], [s for _, s in chosen]
+    share_mappings(slsrs)  # one copy of each mapping module's weights, as in a worker
     ds = dataset_for(folder)
     rng = np.random.default_rng(seed)
     idx = rng.integers(0, len(ds.holdout), size=(warmup + queries, 2))
     qs = [(ds.holdout[a], ds.holdout[b]) for a, b in idx]
 
-    dep = Deployment.up(paths, Path(tempfile.mkdtemp(prefix="bench-serve-")), port=0)
+    state = Path(tempfile.mkdtemp(prefix="bench-serve-"))
+    dep = Deployment.up(paths, state, port=0, members_per_worker=members_per_worker)
     try:
         with dep.client() as client:
             pids = {"router": dep.router.pid, "aggregator": dep.aggregator.pid}
@@ -144,6 +155,8 @@ def run_bench(
         res.update(
             {
                 "members": members,
+                "members_per_worker": members_per_worker,
+                "workers": len(worker_rss),
                 "queries": queries,
                 "worker_rss_mb": round(float(np.mean(worker_rss)), 1),
                 "worker_rss_mb_total": round(float(np.sum(worker_rss)), 1),

@@ -98,8 +98,12 @@ def member_info(slsr, member: str, ensemble: str) -> MemberInfo:
     )
 
 
-def answer(slsr, info: MemberInfo, payload: bytes, waited_ms: float = 0.0) -> tuple[bool, bytes]:
-    """Plan one request: ``(True, member reply)`` or ``(False, error reply)``, never raises."""
+def answer(
+    slsr, info: MemberInfo, payload: bytes, waited_ms: float = 0.0, codes=None
+) -> tuple[bool, bytes]:
+    """Plan one request: ``(True, member reply)`` or ``(False, error reply)``, never raises.
+    ``codes`` (:class:`~enslsr.worker.slsr.LatentCodes`): the latent codes this process's
+    members share, so members of one mapping module encode a query once."""
     qid = ""
     try:
         req = PlanRequest.decode(payload)
@@ -109,7 +113,7 @@ def answer(slsr, info: MemberInfo, payload: bytes, waited_ms: float = 0.0) -> tu
         start = wire.check_image(req.start, "start", info.image_size)
         goal = wire.check_image(req.goal, "goal", info.image_size)
         t0 = time.perf_counter()
-        plans = slsr.plan(start, goal, images=req.images, max_plans=req.max_plans)
+        plans = slsr.plan(start, goal, images=req.images, max_plans=req.max_plans, codes=codes)
         ms = (time.perf_counter() - t0) * 1e3
         return True, MemberReply(info, plans, ms, qid, waited_ms).encode()
     except (WireError, RemoteError) as e:
@@ -146,10 +150,10 @@ def warm_up(slsr) -> None:
 class Member:
     """One served S-LSR: token, queryables, the receiver and planner threads."""
 
-    def __init__(self, session, slsr, info: MemberInfo, cfg: WorkerConfig) -> None:
+    def __init__(self, session, slsr, info: MemberInfo, cfg: WorkerConfig, codes=None) -> None:
         import zenoh
 
-        self.slsr, self.info, self.session = slsr, info, session
+        self.slsr, self.info, self.session, self.codes = slsr, info, session, codes
         self.threads_torch = cfg.threads
         self.warm = threading.Event()  # set by the planning thread once it has warmed up
         self.key = wire.member_plan_key(info.ensemble, info.member)
@@ -200,7 +204,7 @@ class Member:
         with query:
             payload = query.payload.to_bytes() if query.payload is not None else b""
             waited = (time.perf_counter() - t_in) * 1e3
-            ok, body = answer(self.slsr, self.info, payload, waited)
+            ok, body = answer(self.slsr, self.info, payload, waited, self.codes)
             if ok:
                 query.reply(self.key, body, express=True)
             else:
@@ -227,7 +231,7 @@ def serve(cfg: WorkerConfig, stop: StopSignal, ready: threading.Event | None = N
     import torch
 
     from enslsr.runtime.threads import blas_threads, single_thread_blas
-    from enslsr.worker.slsr import SLSR
+    from enslsr.worker.slsr import SLSR, LatentCodes, share_mappings
     from enslsr.worker.workspace import name_of
 
     torch.set_num_threads(cfg.threads)
@@ -235,6 +239,10 @@ def serve(cfg: WorkerConfig, stop: StopSignal, ready: threading.Event | None = N
     log.info("BLAS threads: %s", blas_threads())
     limit_heap_growth()  # replies with images must not fragment the thread heaps
     slsrs = [SLSR.load(p, device=cfg.device) for p in cfg.slsr]
+    shared = share_mappings(slsrs)  # c_max variants of one mapping module: one copy of it
+    codes = LatentCodes()  # ... and one encode of each query's images
+    if shared:
+        log.info("%d S-LSRs share %d mapping modules", len(slsrs), len(slsrs) - shared)
     names = [cfg.member or name_of(s) for s in slsrs]
     if len(set(names)) != len(names):
         raise ConfigError(f"two S-LSRs share a member name: {names}", "slsr")
@@ -247,7 +255,8 @@ def serve(cfg: WorkerConfig, stop: StopSignal, ready: threading.Event | None = N
             if any(r.ok is not None for r in session.liveliness().get(key, timeout=1.0)):
                 raise ConfigError(f"member {name} already serves ensemble {cfg.ensemble}", "member")
         members = [
-            Member(session, s, member_info(s, n, cfg.ensemble), cfg) for s, n in zip(slsrs, names)
+            Member(session, s, member_info(s, n, cfg.ensemble), cfg, codes)
+            for s, n in zip(slsrs, names)
         ]
         log.info("serving %s in ensemble %s (pid %d)", names, cfg.ensemble, os.getpid())
         print(f"worker ready: {' '.join(names)} ensemble={cfg.ensemble}", flush=True)

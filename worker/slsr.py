@@ -8,6 +8,10 @@ the latent plan into images. Artifacts are checksummed and loaded weights-only.
 
 from __future__ import annotations
 
+import hashlib
+import threading
+from collections import OrderedDict
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -67,6 +71,21 @@ class SLSR:
     def fingerprint(self) -> str:
         return self.manifest["dataset_fingerprint"]
 
+    @property
+    def mapping_key(self) -> str:
+        """Identifies the mapping module's weights: S-LSRs built from one mapping module (the
+        paper's c_max variants) have the same key and encode every image identically. The
+        recorded mapping id and a digest of the weights, computed once."""
+        key = getattr(self, "_mapping_key", None)
+        if key is None:
+            h = hashlib.sha1()
+            for name, t in sorted(self.model.state_dict().items()):
+                h.update(name.encode())
+                h.update(t.detach().cpu().contiguous().numpy().tobytes())
+            key = f"{self.manifest.get('mapping_id', '')}:{h.hexdigest()[:16]}"
+            self._mapping_key = key
+        return key
+
     def check_images(self, images: np.ndarray, what: str = "image") -> np.ndarray:
         """Validate a batch (N, S, S, 3) uint8 or a single (S, S, 3) image; return a batch."""
         arr = orig = np.asarray(images)
@@ -107,12 +126,13 @@ class SLSR:
         *,
         images: bool | str = "both",
         max_plans: int = 100,
+        codes: LatentCodes | None = None,
     ) -> list[Plan]:
         """All shortest visual action plans from ``start`` to ``goal`` ([] when there is
-        none), with the images ``images`` asks for (see :meth:`render`)."""
-        z = self.encode(
-            np.stack([self.check_images(start, "start")[0], self.check_images(goal, "goal")[0]])
-        )
+        none), with the images ``images`` asks for (see :meth:`render`). With ``codes``
+        the two images are encoded once for every S-LSR sharing this one's mapping module."""
+        pair = np.stack([self.check_images(start, "start")[0], self.check_images(goal, "goal")[0]])
+        z = codes.encode(self, pair) if codes is not None else self.encode(pair)
         return self.render(self.plan_latent(z[0], z[1], max_plans=max_plans), images)
 
     def render(self, plans: list[Plan], images: bool | str = "both") -> list[Plan]:
@@ -189,6 +209,52 @@ class SLSR:
             ):
                 raise ArtifactError(f"{path}: node images do not fit the roadmap")
         return cls(model, roadmap, manifest, node_images)
+
+
+class LatentCodes:
+    """The latent codes of recent queries, shared by the S-LSRs of one process: S-LSRs with
+    the same mapping module (:attr:`SLSR.mapping_key`) encode a query's images once. Safe
+    across threads: members planning the same query at once wait for the first one's
+    encode instead of repeating it. Keyed by the images' bytes; ``size`` queries kept."""
+
+    def __init__(self, size: int = 16) -> None:
+        self.size = size
+        self.hits = 0
+        self._codes: OrderedDict[tuple[str, bytes], np.ndarray] = OrderedDict()
+        self._locks: dict[str, threading.Lock] = {}
+        self._guard = threading.Lock()
+
+    def encode(self, slsr: SLSR, images: np.ndarray) -> np.ndarray:
+        """``slsr.encode(images)``, computed once per mapping module and image content."""
+        arr = np.ascontiguousarray(images)
+        mk = slsr.mapping_key
+        key = (mk, hashlib.sha1(arr.tobytes() + repr(arr.shape).encode()).digest())
+        with self._guard:
+            lock = self._locks.setdefault(mk, threading.Lock())
+        with lock:  # one encode per mapping module at a time; the others find its result
+            with self._guard:
+                z = self._codes.get(key)
+            if z is not None:
+                self.hits += 1
+                return z.copy()
+            z = slsr.encode(arr)
+            with self._guard:
+                self._codes[key] = z
+                while len(self._codes) > self.size:
+                    self._codes.popitem(last=False)
+            return z.copy()
+
+
+def share_mappings(slsrs: Sequence[SLSR]) -> int:
+    """Let S-LSRs built from one mapping module hold one copy of its weights (same
+    :attr:`SLSR.mapping_key`); returns how many copies were dropped."""
+    first: dict[str, VAE] = {}
+    dropped = 0
+    for s in slsrs:
+        model = first.setdefault(s.mapping_key, s.model)
+        if model is not s.model:
+            s.model, dropped = model, dropped + 1
+    return dropped
 
 
 def nearest_members(roadmap: Roadmap, latents: np.ndarray) -> np.ndarray:

@@ -47,3 +47,15 @@ def test_bench_serve_takes_the_members_at_one_cmax(ensemble, capsys):
     argv = ["bench", "serve", "--members", "2", "--queries", "2", "--concurrency", "1"]
     assert cli_main([*argv, "--slsr", str(folder), "--cmax", "7", "--json"]) == 2
     assert "0 S-LSRs at c_max 7, not 2" in capsys.readouterr().err
+
+
+def test_bench_serve_packs_a_mapping_modules_members_in_one_worker(ensemble, capsys):
+    _, folder = ensemble  # extra/: every mapping module at c_max 5 and 10, file neighbours
+    argv = ["bench", "serve", "--members", "4", "--queries", "4", "--concurrency", "1"]
+    argv += ["--slsr", str(folder.parent / "extra"), "--cmax", "5", "10"]
+    assert cli_main([*argv, "--members-per-worker", "2", "--json"]) == 0
+    res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert res["members"] == 4 and res["members_per_worker"] == 2 and res["workers"] == 2
+    assert res["identical_selections"] == "4/4"
+    assert cli_main([*argv, "--members-per-worker", "0", "--json"]) == 2
+    assert "--members-per-worker must be an integer >= 1, got 0" in capsys.readouterr().err

@@ -225,3 +225,50 @@ def test_an_unknown_image_kind_is_refused(member, ds):
 
     with pytest.raises(ConfigError, match="'thumbnails'"):
         member.plan(ds.holdout[0], ds.holdout[1], images="thumbnails")
+
+
+def test_slsrs_of_one_mapping_module_share_its_weights_and_each_querys_encode(
+    ds, mapping, saved, tmp_path
+):
+    import threading
+
+    from enslsr.worker.slsr import LatentCodes, share_mappings
+
+    other_mapping = train_member(
+        ds, tmp_path / "member-01", member=1, seed=1, cfg=CFG, progress=False
+    )
+    a, b = SLSR.load(saved), build_slsr(mapping, ds, config=RoadmapConfig(cmax=2))
+    c = build_slsr(other_mapping, ds, config=RoadmapConfig(cmax=5))
+    assert a.mapping_key == b.mapping_key != c.mapping_key
+    assert a.model is not b.model
+    assert share_mappings([a, b, c]) == 1 and a.model is b.model and c.model is not a.model
+
+    calls: list[str] = []
+    for s in (a, c):  # count the encodes each mapping module really runs
+        enc = s.encode
+        s.encode = lambda x, enc=enc, s=s: (calls.append(s.mapping_key), enc(x))[1]
+    b.encode = a.encode
+    start, goal = ds.holdout[0], ds.holdout[1]
+    want = {id(s): s.plan(start, goal, images=False) for s in (a, b, c)}
+    calls.clear()
+    codes = LatentCodes()
+    out: dict = {}
+    threads = [
+        threading.Thread(
+            target=lambda s=s: out.__setitem__(
+                id(s), s.plan(start, goal, images=False, codes=codes)
+            )
+        )
+        for s in (a, b, c) * 3
+    ]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert sorted(calls) == sorted([a.mapping_key, c.mapping_key])  # once per module
+    assert codes.hits == 7
+    for s in (a, b, c):
+        got = [p.actions.tobytes() for p in out[id(s)]]
+        assert got == [p.actions.tobytes() for p in want[id(s)]]
+    a.plan(goal, start, images=False, codes=codes)  # another query: encoded anew
+    assert len(calls) == 3
