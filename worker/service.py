@@ -2,10 +2,12 @@
 
 Each member holds a liveliness token (so the aggregator learns it joined or left), a
 queryable for candidate plans and one for its :class:`~enslsr.wire.MemberInfo`. Zenoh's
-channel is drained by a receiver thread into a bounded queue (a full queue answers
-OVERLOADED at once); a planner thread per member plans, replies and drops the query. No
-Zenoh callback ever blocks. SIGINT and SIGTERM withdraw the tokens first, so the
-aggregator stops waiting for this process, then close the session.
+channel is drained by a receiver thread into the process's planning queue (a member with
+``queue_size`` queries waiting answers OVERLOADED at once); one planning thread per process
+plans the queries in turn, replies and drops them, and members of one mapping module share
+its weights and each query's encode. No Zenoh callback ever blocks. SIGINT and SIGTERM
+withdraw the tokens first, so the aggregator stops waiting for this process, then close the
+session.
 
 :func:`answer` is the pure part (bytes in, reply bytes out) and is tested without Zenoh.
 """
@@ -148,16 +150,16 @@ def warm_up(slsr) -> None:
 
 
 class Member:
-    """One served S-LSR: token, queryables, the receiver and planner threads."""
+    """One served S-LSR: its token, queryables and receiver thread. Its queries wait in the
+    process's :class:`Planner` queue; at most ``queue_size`` of them, then OVERLOADED."""
 
-    def __init__(self, session, slsr, info: MemberInfo, cfg: WorkerConfig, codes=None) -> None:
+    def __init__(self, session, slsr, info: MemberInfo, cfg: WorkerConfig, planner) -> None:
         import zenoh
 
-        self.slsr, self.info, self.session, self.codes = slsr, info, session, codes
-        self.threads_torch = cfg.threads
-        self.warm = threading.Event()  # set by the planning thread once it has warmed up
+        self.slsr, self.info, self.session, self.planner = slsr, info, session, planner
         self.key = wire.member_plan_key(info.ensemble, info.member)
-        self.work: queue.Queue = queue.Queue(cfg.queue_size)
+        self.room = threading.BoundedSemaphore(cfg.queue_size)  # one per waiting query
+        self.maxsize = cfg.queue_size
         self.overloaded = Tally(f"{info.member}: queue full, answered OVERLOADED", log)
         self.plan_q = session.declare_queryable(self.key, zenoh.handlers.FifoChannel(256))
         self.info_q = session.declare_queryable(
@@ -165,12 +167,10 @@ class Member:
         )
         self.threads = [
             threading.Thread(target=self._receive, name=f"{info.member}-recv", daemon=True),
-            threading.Thread(target=self._plan, name=f"{info.member}-plan", daemon=True),
             threading.Thread(target=self._info, name=f"{info.member}-info", daemon=True),
         ]
         for t in self.threads:
             t.start()
-        self.warm.wait()  # joins (token) only once the first query costs what the others do
         self.token = session.liveliness().declare_token(
             wire.member_token_key(info.ensemble, info.member)
         )
@@ -178,37 +178,27 @@ class Member:
 
     def _receive(self) -> None:
         for query in self.plan_q.handler:  # ends when the queryable is undeclared
-            try:
-                self.work.put_nowait((query, time.perf_counter()))
-            except queue.Full:
-                self.overloaded.hit()
-                with query:
-                    msg = f"member {self.info.member} has {self.work.maxsize} queries waiting"
-                    query.reply_err(wire.error_reply(Code.OVERLOADED, msg, "", self.info.member))
-        self.work.put(None)
+            if self.room.acquire(blocking=False):
+                self.planner.work.put((self, query, time.perf_counter()))
+                continue
+            self.overloaded.hit()
+            with query:
+                msg = f"member {self.info.member} has {self.maxsize} queries waiting"
+                query.reply_err(wire.error_reply(Code.OVERLOADED, msg, "", self.info.member))
 
-    def _plan(self) -> None:
-        import torch
-
-        torch.set_num_threads(self.threads_torch)  # OpenMP settings are per thread
-        try:
-            warm_up(self.slsr)
-        finally:
-            self.warm.set()
-        while (item := self.work.get()) is not None:
-            self._serve(*item)
-            item = None  # an idle planner holds no query (nor its payload)
-
-    def _serve(self, query, t_in: float) -> None:
+    def serve(self, query, t_in: float) -> None:
         """Plan and answer one query; the payload and the reply are freed on return."""
-        with query:
-            payload = query.payload.to_bytes() if query.payload is not None else b""
-            waited = (time.perf_counter() - t_in) * 1e3
-            ok, body = answer(self.slsr, self.info, payload, waited, self.codes)
-            if ok:
-                query.reply(self.key, body, express=True)
-            else:
-                query.reply_err(body)
+        try:
+            with query:
+                payload = query.payload.to_bytes() if query.payload is not None else b""
+                waited = (time.perf_counter() - t_in) * 1e3
+                ok, body = answer(self.slsr, self.info, payload, waited, self.planner.codes)
+                if ok:
+                    query.reply(self.key, body, express=True)
+                else:
+                    query.reply_err(body)
+        finally:
+            self.room.release()
         self.served += 1
 
     def _info(self) -> None:
@@ -226,12 +216,50 @@ class Member:
             t.join(timeout=5)
 
 
+class Planner:
+    """The process's planning thread: it warms every S-LSR up, then plans its members'
+    queries one at a time, first come first served, as the in-process ensemble plans its
+    members one after another. One thread, not one per member: members of one process
+    competing for the interpreter lock cost about twice the CPU of planning in turn
+    (measured with 15 members per process). The members share their latent codes."""
+
+    def __init__(self, slsrs, threads_torch: int) -> None:
+        from enslsr.worker.slsr import LatentCodes
+
+        self.slsrs, self.threads_torch = slsrs, threads_torch
+        self.codes = LatentCodes()  # a mapping module's members encode a query once
+        self.work: queue.Queue = queue.Queue()  # bounded per member (Member.room)
+        self.warm = threading.Event()  # set once every S-LSR has warmed up
+        self.thread = threading.Thread(target=self._run, name="planner", daemon=True)
+        self.thread.start()
+
+    def _run(self) -> None:
+        import torch
+
+        torch.set_num_threads(self.threads_torch)  # OpenMP settings are per thread
+        try:
+            for s in self.slsrs:
+                warm_up(s)
+        finally:
+            self.warm.set()
+        while (item := self.work.get()) is not None:
+            member, query, t_in = item
+            item = None  # an idle planner holds no query (nor its payload)
+            member.serve(query, t_in)
+            query = None
+
+    def stop(self) -> None:
+        """Plan what is queued, then end the thread."""
+        self.work.put(None)
+        self.thread.join(timeout=30)
+
+
 def serve(cfg: WorkerConfig, stop: StopSignal, ready: threading.Event | None = None) -> int:
     """Load the S-LSRs, join the ensemble, serve until ``stop`` is set."""
     import torch
 
     from enslsr.runtime.threads import blas_threads, single_thread_blas
-    from enslsr.worker.slsr import SLSR, LatentCodes, share_mappings
+    from enslsr.worker.slsr import SLSR, share_mappings
     from enslsr.worker.workspace import name_of
 
     torch.set_num_threads(cfg.threads)
@@ -239,13 +267,12 @@ def serve(cfg: WorkerConfig, stop: StopSignal, ready: threading.Event | None = N
     log.info("BLAS threads: %s", blas_threads())
     limit_heap_growth()  # replies with images must not fragment the thread heaps
     slsrs = [SLSR.load(p, device=cfg.device) for p in cfg.slsr]
-    shared = share_mappings(slsrs)  # c_max variants of one mapping module: one copy of it
-    codes = LatentCodes()  # ... and one encode of each query's images
-    if shared:
-        log.info("%d S-LSRs share %d mapping modules", len(slsrs), len(slsrs) - shared)
     names = [cfg.member or name_of(s) for s in slsrs]
     if len(set(names)) != len(names):
         raise ConfigError(f"two S-LSRs share a member name: {names}", "slsr")
+    shared = share_mappings(slsrs)  # c_max variants of one mapping module: one copy of it
+    if shared:
+        log.info("%d S-LSRs share %d mapping modules", len(slsrs), len(slsrs) - shared)
     zcfg = zenoh_config(
         "client", connect=cfg.connect, config_file=cfg.config_file, lease_ms=cfg.lease_ms
     )
@@ -254,8 +281,10 @@ def serve(cfg: WorkerConfig, stop: StopSignal, ready: threading.Event | None = N
             key = wire.member_token_key(cfg.ensemble, name)
             if any(r.ok is not None for r in session.liveliness().get(key, timeout=1.0)):
                 raise ConfigError(f"member {name} already serves ensemble {cfg.ensemble}", "member")
+        planner = Planner(slsrs, cfg.threads)
+        planner.warm.wait()  # members join (tokens) once a first query costs what others do
         members = [
-            Member(session, s, member_info(s, n, cfg.ensemble), cfg, codes)
+            Member(session, s, member_info(s, n, cfg.ensemble), cfg, planner)
             for s, n in zip(slsrs, names)
         ]
         log.info("serving %s in ensemble %s (pid %d)", names, cfg.ensemble, os.getpid())
@@ -265,6 +294,7 @@ def serve(cfg: WorkerConfig, stop: StopSignal, ready: threading.Event | None = N
         stop.wait()
         for m in members:
             m.withdraw()
+        planner.stop()
         served = sum(m.served for m in members)
         overloaded = sum(m.overloaded.total for m in members)
         log.info("stopped after %d queries (%d answered OVERLOADED)", served, overloaded)
