@@ -37,7 +37,8 @@ bench: $(STAMP)
 	$(BIN)/enslsr bench select --json
 	$(BIN)/enslsr bench serve --members 2 --json
 	$(BIN)/enslsr bench serve --members 10 --json
-	$(BIN)/enslsr bench serve --members 30 --cmax 1 5 10 --json
+	$(BIN)/enslsr bench serve --members 10 --members-per-worker 5 --json
+	$(BIN)/enslsr bench serve --members 30 --cmax 1 5 10 --members-per-worker 6 --json
 
 clean:
 	rm -rf $(VENV) $(DEMO_DIR) build *.egg-info

@@ -36,16 +36,21 @@ MAX_QUERY_PAYLOAD = MAX_REQUEST_BYTES + 64 * 1024  # a router drops larger plan 
 
 
 MMAP_THRESHOLD = 256 * 1024  # bytes; see limit_heap_growth
+# A worker's: its encoder's activations (a batch of two images) are blocks of a few hundred
+# KiB allocated and freed layer by layer; mapped and unmapped one by one they cost a third
+# of a plan's CPU (bench serve's members: 6.1 against 4.3 ms a plan, measured). Blocks of
+# 4 MiB and more (large replies with images) are still mapped on their own.
+WORKER_MMAP_THRESHOLD = 4 * 1024 * 1024
 TRIM_EVERY_S = 10.0  # see limit_heap_growth
 _M_MMAP_THRESHOLD = -3  # glibc's mallopt parameter
 _trimming: list[threading.Thread] = []
 
 
-def limit_heap_growth(trim_every_s: float = TRIM_EVERY_S) -> bool:
+def limit_heap_growth(trim_every_s: float = TRIM_EVERY_S, threshold: int = MMAP_THRESHOLD) -> bool:
     """Keep a long-running process's heap from holding on to what large messages left
     behind (glibc only; True when set).
 
-    The C allocator maps every block of :data:`MMAP_THRESHOLD` bytes or more on its own and
+    The C allocator maps every block of ``threshold`` bytes or more on its own and
     unmaps it when freed: by default glibc raises that threshold, up to 32 MiB, each time
     such a block is freed, after which requests and replies with images (hundreds of KiB to
     4 MiB, in Python and in Zenoh alike) come from the per-thread heaps and fragment them.
@@ -58,7 +63,7 @@ def limit_heap_growth(trim_every_s: float = TRIM_EVERY_S) -> bool:
         return False
     try:
         libc = ctypes.CDLL(None)
-        ok = bool(libc.mallopt(_M_MMAP_THRESHOLD, MMAP_THRESHOLD))
+        ok = bool(libc.mallopt(_M_MMAP_THRESHOLD, int(threshold)))
     except (OSError, AttributeError):
         return False
     if trim_every_s > 0 and not _trimming:

@@ -27,7 +27,12 @@ from enslsr.defaults import DEFAULT_ENDPOINT, DEFAULT_ENSEMBLE, LEASE_MS
 from enslsr.errors import Code, ConfigError, InputError, RemoteError, WireError
 from enslsr.runtime.logs import Tally
 from enslsr.runtime.signals import StopSignal
-from enslsr.runtime.transport import limit_heap_growth, open_session, zenoh_config
+from enslsr.runtime.transport import (
+    WORKER_MMAP_THRESHOLD,
+    limit_heap_growth,
+    open_session,
+    zenoh_config,
+)
 from enslsr.wire import MemberInfo, MemberReply, PlanRequest
 
 log = logging.getLogger("enslsr.worker")
@@ -265,7 +270,8 @@ def serve(cfg: WorkerConfig, stop: StopSignal, ready: threading.Event | None = N
     torch.set_num_threads(cfg.threads)
     single_thread_blas()  # idle BLAS threads would spin on the cores the other members need
     log.info("BLAS threads: %s", blas_threads())
-    limit_heap_growth()  # replies with images must not fragment the thread heaps
+    # replies with images must not fragment the heaps; the encoder's blocks stay in them
+    limit_heap_growth(threshold=WORKER_MMAP_THRESHOLD)
     slsrs = [SLSR.load(p, device=cfg.device) for p in cfg.slsr]
     names = [cfg.member or name_of(s) for s in slsrs]
     if len(set(names)) != len(names):
