@@ -223,19 +223,19 @@ class Aggregator:
         self._member_overloaded = Tally("members answered OVERLOADED", log)
         self.work: queue.Queue = queue.Queue(cfg.queue_size)
         self.info_todo: queue.Queue = queue.Queue()
-        fifo = zenoh.handlers.FifoChannel
-        self.live_sub = session.liveliness().declare_subscriber(
-            wire.member_token_pattern(self.ens), fifo(1024), history=True
-        )
-        self.threads = [
-            threading.Thread(target=self._roster_loop, daemon=True),
-            threading.Thread(target=self._info_loop, daemon=True),
-        ]
+        # Callbacks, not channels drained by threads of our own: an idle thread iterating a
+        # channel wakes to poll and competes for the interpreter with the threads that
+        # select; these callbacks only update the roster, queue a query or answer at once.
+        cb = zenoh.handlers.Callback
+        self.threads = [threading.Thread(target=self._info_loop, daemon=True)]
         for t in self.threads:
             t.start()
+        self.live_sub = session.liveliness().declare_subscriber(
+            wire.member_token_pattern(self.ens), cb(self._on_token), history=True
+        )
         self._learn_members(INFO_WAIT_S)
-        self.plan_q = session.declare_queryable(wire.PLAN_KEY_ANY, fifo(1024))
-        self.status_q = session.declare_queryable(wire.status_key(self.ens), fifo(64))
+        self.plan_q = session.declare_queryable(wire.PLAN_KEY_ANY, cb(self._on_query))
+        self.status_q = session.declare_queryable(wire.status_key(self.ens), cb(self._on_status))
         self.result_pub = session.declare_publisher(
             wire.result_key(self.ens), congestion_control=zenoh.CongestionControl.BLOCK
         )
@@ -244,10 +244,7 @@ class Aggregator:
         # Zenoh's thread, read in ours)
         self._result_matched = bool(self.result_pub.matching_status.matching)
         self._result_listener = self.result_pub.declare_matching_listener(self._on_matching)
-        more = [
-            threading.Thread(target=self._receive_loop, daemon=True),
-            threading.Thread(target=self._status_loop, daemon=True),
-        ] + [threading.Thread(target=self._work_loop, daemon=True) for _ in range(cfg.workers)]
+        more = [threading.Thread(target=self._work_loop, daemon=True) for _ in range(cfg.workers)]
         for t in more:
             t.start()
         self.threads += more
@@ -277,17 +274,15 @@ class Aggregator:
             time.sleep(0.01)
         log.info("%d members live at start, fingerprint %s", len(now), self.roster.fingerprint)
 
-    def _roster_loop(self) -> None:
-        for sample in self.live_sub.handler:
-            member = wire.member_of_token(str(sample.key_expr))
-            if sample.kind == self.z.SampleKind.PUT:
-                log.info("member %s joined", member)
-                self.roster.join(member)
-                self.info_todo.put(member)
-            else:
-                log.info("member %s left", member)
-                self.roster.leave(member)
-        self.info_todo.put(None)
+    def _on_token(self, sample) -> None:
+        member = wire.member_of_token(str(sample.key_expr))
+        if sample.kind == self.z.SampleKind.PUT:
+            log.info("member %s joined", member)
+            self.roster.join(member)
+            self.info_todo.put(member)
+        else:
+            log.info("member %s left", member)
+            self.roster.leave(member)
 
     def _info_loop(self) -> None:
         """Ask each member that joins for its info without waiting for the answer (a hung
@@ -325,25 +320,22 @@ class Aggregator:
             log.warning("no info from member %s: %s", member, e)
 
     # -- client queries ----------------------------------------------------------------------
-    def _receive_loop(self) -> None:
-        for query in self.plan_q.handler:
-            ens = wire.ensemble_of(str(query.key_expr))
-            if ens != self.ens:  # cheap and routine where ensembles share routers: debug only
-                log.debug("query for ensemble %r refused", ens)
-                with query:
-                    msg = f"no ensemble {ens!r} here; this aggregator serves {self.ens!r}"
-                    query.reply_err(wire.error_reply(Code.UNKNOWN_ENSEMBLE, msg))
-                continue
-            try:
-                self.work.put_nowait((query, time.perf_counter()))
-            except queue.Full:
-                self._count("overloaded")
-                msg = f"{self.work.maxsize} queries already waiting; retry later"
-                self._overloaded.hit(msg)
-                with query:
-                    query.reply_err(wire.error_reply(Code.OVERLOADED, msg))
-        for _ in range(self.cfg.workers):
-            self.work.put(None)
+    def _on_query(self, query) -> None:
+        ens = wire.ensemble_of(str(query.key_expr))
+        if ens != self.ens:  # cheap and routine where ensembles share routers: debug only
+            log.debug("query for ensemble %r refused", ens)
+            with query:
+                msg = f"no ensemble {ens!r} here; this aggregator serves {self.ens!r}"
+                query.reply_err(wire.error_reply(Code.UNKNOWN_ENSEMBLE, msg))
+            return
+        try:
+            self.work.put_nowait((query, time.perf_counter()))
+        except queue.Full:
+            self._count("overloaded")
+            msg = f"{self.work.maxsize} queries already waiting; retry later"
+            self._overloaded.hit(msg)
+            with query:
+                query.reply_err(wire.error_reply(Code.OVERLOADED, msg))
 
     def status(self) -> wire.Status:
         """The status reply: roster, fingerprint (``""`` while undecided), excluded members
@@ -354,10 +346,9 @@ class Aggregator:
         fp = self.roster.fingerprint or ""
         return wire.Status(self.ens, self.roster.infos(), counters, excluded, fp)
 
-    def _status_loop(self) -> None:
-        for query in self.status_q.handler:
-            with query:
-                query.reply(str(query.key_expr), self.status().encode())
+    def _on_status(self, query) -> None:
+        with query:
+            query.reply(str(query.key_expr), self.status().encode())
 
     def _work_loop(self) -> None:
         while (item := self.work.get()) is not None:
@@ -523,6 +514,9 @@ class Aggregator:
         self.token.undeclare()
         for q in (self.plan_q, self.status_q, self.live_sub, self._result_listener):
             q.undeclare()
+        self.info_todo.put(None)  # the threads end once what is queued is done
+        for _ in range(self.cfg.workers):
+            self.work.put(None)
         for t in self.threads:
             t.join(timeout=5)
 

@@ -41,12 +41,21 @@ MMAP_THRESHOLD = 256 * 1024  # bytes; see limit_heap_growth
 # of a plan's CPU (bench serve's members: 6.1 against 4.3 ms a plan, measured). Blocks of
 # 4 MiB and more (large replies with images) are still mapped on their own.
 WORKER_MMAP_THRESHOLD = 4 * 1024 * 1024
+# ... and the free top of a worker's heap is not handed back after every plan (glibc's
+# default, 128 KiB, returns and refaults those pages once per plan in the planning thread's
+# heap: 3.42 against 3.13 ms a plan); the periodic trim (TRIM_EVERY_S) still returns it.
+WORKER_TRIM_THRESHOLD = 64 * 1024 * 1024
 TRIM_EVERY_S = 10.0  # see limit_heap_growth
-_M_MMAP_THRESHOLD = -3  # glibc's mallopt parameter
+_M_MMAP_THRESHOLD = -3  # glibc's mallopt parameters
+_M_TRIM_THRESHOLD = -1
 _trimming: list[threading.Thread] = []
 
 
-def limit_heap_growth(trim_every_s: float = TRIM_EVERY_S, threshold: int = MMAP_THRESHOLD) -> bool:
+def limit_heap_growth(
+    trim_every_s: float = TRIM_EVERY_S,
+    threshold: int = MMAP_THRESHOLD,
+    trim_threshold: int | None = None,
+) -> bool:
     """Keep a long-running process's heap from holding on to what large messages left
     behind (glibc only; True when set).
 
@@ -64,6 +73,8 @@ def limit_heap_growth(trim_every_s: float = TRIM_EVERY_S, threshold: int = MMAP_
     try:
         libc = ctypes.CDLL(None)
         ok = bool(libc.mallopt(_M_MMAP_THRESHOLD, int(threshold)))
+        if trim_threshold is not None:
+            ok = ok and bool(libc.mallopt(_M_TRIM_THRESHOLD, int(trim_threshold)))
     except (OSError, AttributeError):
         return False
     if trim_every_s > 0 and not _trimming:

@@ -2,8 +2,8 @@
 
 Each member holds a liveliness token (so the aggregator learns it joined or left), a
 queryable for candidate plans and one for its :class:`~enslsr.wire.MemberInfo`. Zenoh's
-channel is drained by a receiver thread into the process's planning queue (a member with
-``queue_size`` queries waiting answers OVERLOADED at once); one planning thread per process
+callback puts each query in the process's planning queue (a member with ``queue_size``
+queries waiting answers OVERLOADED at once); one planning thread per process
 plans the queries in turn, replies and drops them, and members of one mapping module share
 its weights and each query's encode. No Zenoh callback ever blocks. SIGINT and SIGTERM
 withdraw the tokens first, so the aggregator stops waiting for this process, then close the
@@ -29,6 +29,7 @@ from enslsr.runtime.logs import Tally
 from enslsr.runtime.signals import StopSignal
 from enslsr.runtime.transport import (
     WORKER_MMAP_THRESHOLD,
+    WORKER_TRIM_THRESHOLD,
     limit_heap_growth,
     open_session,
     zenoh_config,
@@ -155,8 +156,13 @@ def warm_up(slsr) -> None:
 
 
 class Member:
-    """One served S-LSR: its token, queryables and receiver thread. Its queries wait in the
-    process's :class:`Planner` queue; at most ``queue_size`` of them, then OVERLOADED."""
+    """One served S-LSR: its token and queryables. Its queries wait in the process's
+    :class:`Planner` queue; at most ``queue_size`` of them, then OVERLOADED.
+
+    The queryables use callbacks, not channels drained by threads of our own: an idle
+    thread iterating a channel wakes to poll (about 0.24 ms of CPU a second each, measured)
+    and competes with the planner for the interpreter; a callback runs only when a query
+    comes, and ours only queue it or answer at once (never block, never plan)."""
 
     def __init__(self, session, slsr, info: MemberInfo, cfg: WorkerConfig, planner) -> None:
         import zenoh
@@ -166,30 +172,29 @@ class Member:
         self.room = threading.BoundedSemaphore(cfg.queue_size)  # one per waiting query
         self.maxsize = cfg.queue_size
         self.overloaded = Tally(f"{info.member}: queue full, answered OVERLOADED", log)
-        self.plan_q = session.declare_queryable(self.key, zenoh.handlers.FifoChannel(256))
+        self.info_body = info.encode()
+        self.plan_q = session.declare_queryable(self.key, zenoh.handlers.Callback(self._on_plan))
         self.info_q = session.declare_queryable(
-            wire.member_info_key(info.ensemble, info.member), zenoh.handlers.FifoChannel(16)
+            wire.member_info_key(info.ensemble, info.member),
+            zenoh.handlers.Callback(self._on_info),
         )
-        self.threads = [
-            threading.Thread(target=self._receive, name=f"{info.member}-recv", daemon=True),
-            threading.Thread(target=self._info, name=f"{info.member}-info", daemon=True),
-        ]
-        for t in self.threads:
-            t.start()
         self.token = session.liveliness().declare_token(
             wire.member_token_key(info.ensemble, info.member)
         )
         self.served = 0
 
-    def _receive(self) -> None:
-        for query in self.plan_q.handler:  # ends when the queryable is undeclared
-            if self.room.acquire(blocking=False):
-                self.planner.work.put((self, query, time.perf_counter()))
-                continue
-            self.overloaded.hit()
-            with query:
-                msg = f"member {self.info.member} has {self.maxsize} queries waiting"
-                query.reply_err(wire.error_reply(Code.OVERLOADED, msg, "", self.info.member))
+    def _on_plan(self, query) -> None:
+        if self.room.acquire(blocking=False):
+            self.planner.work.put((self, query, time.perf_counter()))
+            return
+        self.overloaded.hit()
+        with query:
+            msg = f"member {self.info.member} has {self.maxsize} queries waiting"
+            query.reply_err(wire.error_reply(Code.OVERLOADED, msg, "", self.info.member))
+
+    def _on_info(self, query) -> None:
+        with query:
+            query.reply(str(query.key_expr), self.info_body)
 
     def serve(self, query, t_in: float) -> None:
         """Plan and answer one query; the payload and the reply are freed on return."""
@@ -206,19 +211,11 @@ class Member:
             self.room.release()
         self.served += 1
 
-    def _info(self) -> None:
-        body = self.info.encode()
-        for query in self.info_q.handler:
-            with query:
-                query.reply(str(query.key_expr), body)
-
     def withdraw(self) -> None:
         """Leave the ensemble: token first (the aggregator stops waiting), then queryables."""
         self.token.undeclare()
         self.plan_q.undeclare()
         self.info_q.undeclare()
-        for t in self.threads:
-            t.join(timeout=5)
 
 
 class Planner:
@@ -271,7 +268,7 @@ def serve(cfg: WorkerConfig, stop: StopSignal, ready: threading.Event | None = N
     single_thread_blas()  # idle BLAS threads would spin on the cores the other members need
     log.info("BLAS threads: %s", blas_threads())
     # replies with images must not fragment the heaps; the encoder's blocks stay in them
-    limit_heap_growth(threshold=WORKER_MMAP_THRESHOLD)
+    limit_heap_growth(threshold=WORKER_MMAP_THRESHOLD, trim_threshold=WORKER_TRIM_THRESHOLD)
     slsrs = [SLSR.load(p, device=cfg.device) for p in cfg.slsr]
     names = [cfg.member or name_of(s) for s in slsrs]
     if len(set(names)) != len(names):
