@@ -173,6 +173,7 @@ class Member:
         self.maxsize = cfg.queue_size
         self.overloaded = Tally(f"{info.member}: queue full, answered OVERLOADED", log)
         self.info_body = info.encode()
+        self.served = 0  # before the queryables: a query may come at once
         self.plan_q = session.declare_queryable(self.key, zenoh.handlers.Callback(self._on_plan))
         self.info_q = session.declare_queryable(
             wire.member_info_key(info.ensemble, info.member),
@@ -181,7 +182,6 @@ class Member:
         self.token = session.liveliness().declare_token(
             wire.member_token_key(info.ensemble, info.member)
         )
-        self.served = 0
 
     def _on_plan(self, query) -> None:
         if self.room.acquire(blocking=False):
