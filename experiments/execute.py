@@ -98,15 +98,13 @@ class InProcessPlanner:
         self.names = [name_of(s) for s in self.slsrs]
         if len(set(self.names)) != len(self.names):
             raise ConfigError(f"two S-LSRs share a name: {self.names}", "slsr")
-        self.mappings = [
-            str(s.manifest.get("mapping_id", n)) for s, n in zip(self.slsrs, self.names)
-        ]
         self.name = self.names[0] if method == "single" else f"{method}-{len(self.slsrs)}"
         self._cache: OrderedDict[bytes, Answer] = OrderedDict()
         self._cache_size = cache
 
     def __call__(self, observation: np.ndarray, goal: np.ndarray) -> Answer:
         from enslsr.aggregator.ensemble import choose
+        from enslsr.worker.slsr import LatentCodes
 
         key = hashlib.sha1(np.ascontiguousarray(observation).tobytes())
         key.update(np.ascontiguousarray(goal).tobytes())
@@ -115,13 +113,11 @@ class InProcessPlanner:
             self._cache.move_to_end(k)
             return self._cache[k]
         method = "ensemble" if self.method == "single" else self.method
-        pair = np.stack([np.asarray(observation), np.asarray(goal)])
-        z: dict[str, np.ndarray] = {}  # S-LSRs sharing a mapping module encode once
-        sets = []
-        for s, mapping in zip(self.slsrs, self.mappings, strict=True):
-            if mapping not in z:
-                z[mapping] = s.encode(pair)
-            sets.append(s.plan_latent(z[mapping][0], z[mapping][1], max_plans=self.max_plans))
+        codes = LatentCodes(size=1)  # S-LSRs sharing a mapping module encode once
+        sets = [
+            s.plan(observation, goal, images=False, max_plans=self.max_plans, codes=codes)
+            for s in self.slsrs
+        ]
         choice = choose(self.names, sets, method=method)
         out = Answer(choice.plans, choice.agreement, tuple(self.names))
         self._cache[k] = out

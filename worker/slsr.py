@@ -12,6 +12,7 @@ import hashlib
 import threading
 from collections import OrderedDict
 from collections.abc import Sequence
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -71,20 +72,16 @@ class SLSR:
     def fingerprint(self) -> str:
         return self.manifest["dataset_fingerprint"]
 
-    @property
+    @cached_property
     def mapping_key(self) -> str:
         """Identifies the mapping module's weights: S-LSRs built from one mapping module (the
         paper's c_max variants) have the same key and encode every image identically. The
         recorded mapping id and a digest of the weights, computed once."""
-        key = getattr(self, "_mapping_key", None)
-        if key is None:
-            h = hashlib.sha1()
-            for name, t in sorted(self.model.state_dict().items()):
-                h.update(name.encode())
-                h.update(t.detach().cpu().contiguous().numpy().tobytes())
-            key = f"{self.manifest.get('mapping_id', '')}:{h.hexdigest()[:16]}"
-            self._mapping_key = key
-        return key
+        h = hashlib.sha1()
+        for name, t in sorted(self.model.state_dict().items()):
+            h.update(name.encode())
+            h.update(t.detach().cpu().contiguous().numpy().tobytes())
+        return f"{self.manifest.get('mapping_id', '')}:{h.hexdigest()[:16]}"
 
     def check_images(self, images: np.ndarray, what: str = "image") -> np.ndarray:
         """Validate a batch (N, S, S, 3) uint8 or a single (S, S, 3) image; return a batch."""
