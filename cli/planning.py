@@ -170,9 +170,29 @@ def cmd_q4(args) -> int:
         )
         emit(args, res, q4_zenoh.zenoh_table(res))
         return 0
-    res = q4.run(args.task, repetitions=args.repetitions, scarce=args.scarce_tuples, **common)
+    shard = parse_shard(args.shard) if args.shard else None
+    res = q4.run(
+        args.task, repetitions=args.repetitions, scarce=args.scarce_tuples, shard=shard, **common
+    )
+    if shard is not None:
+        left = sum(len(res[k]["left_to_other_shards"]) for k in ("default", "scarce") if k in res)
+        emit(args, res, f"q4 shard {res['shard']} done; {left} sets of episodes left to others")
+        return 0
     emit(args, res, q4.table(res))
     return 0
+
+
+def parse_shard(text: str) -> tuple[int, int]:
+    """``I/N`` (0 <= I < N) as a pair; anything else a ConfigError naming the value."""
+    from enslsr.errors import ConfigError
+
+    try:
+        i, n = (int(v) for v in text.split("/"))
+    except ValueError:
+        raise ConfigError(f"--shard must be I/N (e.g. 0/2), got {text!r}", "shard") from None
+    if not (n >= 1 and 0 <= i < n):
+        raise ConfigError(f"--shard must be I/N with 0 <= I < N, got {text!r}", "shard")
+    return i, n
 
 
 def cmd_experiment(args) -> int:
@@ -317,6 +337,13 @@ def register(sub) -> None:
         "--zenoh",
         action="store_true",
         help="the random episodes over a deployment, clean and with faults injected",
+    )
+    q.add_argument(
+        "--shard",
+        default=None,
+        metavar="I/N",
+        help="one of N processes sharing q4's episodes (0/2 and 1/2 on two cores); each "
+        "fills the cache and writes no results; a run without --shard then writes them",
     )
     q.add_argument("--members-per-worker", type=int, default=5, help="S-LSRs per worker")
     q.add_argument("--deadline", type=float, default=5.0, help="seconds per query (--zenoh)")

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import time
 from dataclasses import asdict
 from pathlib import Path
@@ -84,8 +85,9 @@ def members(task, runs, n_members, seed, progress, scale, tuples=None):
     return ds, models, slsrs, paths
 
 
-def _cached(path: Path, key: dict, run) -> list[dict]:
-    """The records of one set of episodes: from ``path`` when it was made with ``key``."""
+def _cached(path: Path, key: dict, run) -> list[dict] | None:
+    """The records of one set of episodes: from ``path`` when it was made with ``key``, else
+    ``run()`` (None from ``run``: another shard's set, not computed here)."""
     if path.is_file():
         try:
             saved = json.loads(path.read_text())
@@ -94,8 +96,10 @@ def _cached(path: Path, key: dict, run) -> list[dict]:
         if saved.get("key") == key:
             return saved["records"]
     records = run()
+    if records is None:
+        return None
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")  # shards write side by side
     tmp.write_text(json.dumps({"key": key, "records": records}) + "\n")
     tmp.replace(path)
     return records
@@ -118,8 +122,12 @@ def per_goal(records: list[dict], repetitions: int) -> list[int]:
     ]
 
 
-def run_size(task, ds, slsrs, cache: Path, *, seed, episodes, repetitions, cfg, progress):
-    """Every method on the random and the fixed episodes at one data size."""
+def run_size(
+    task, ds, slsrs, cache: Path, *, seed, episodes, repetitions, cfg, progress, shard=None
+):
+    """Every method on the random and the fixed episodes at one data size. ``shard`` (i, n):
+    compute only the i-th of every n sets of episodes not cached yet, and return None (the
+    summary is made by a run without ``shard`` once every shard is done)."""
     from enslsr.worker.workspace import name_of
 
     env = X.make_env(task, ds.manifest["size"], render=ds.task.render_params)
@@ -136,8 +144,12 @@ def run_size(task, ds, slsrs, cache: Path, *, seed, episodes, repetitions, cfg, 
         "size": ds.manifest["size"],
     }
 
+    jobs = iter(range(1 << 30))  # every set of episodes in a fixed order, for ``shard``
+    incomplete = []
+
     def run(planner, label, which, loop):
         eps, first = sets[which]
+        mine = shard is None or next(jobs) % shard[1] == shard[0]
         key = {
             **base,
             "planner": planner.name,
@@ -145,21 +157,28 @@ def run_size(task, ds, slsrs, cache: Path, *, seed, episodes, repetitions, cfg, 
             "episodes": episodes_digest(eps),
         }
         key |= {"members": planner.names, "max_plans": planner.max_plans}
-        return _cached(
+        records = _cached(
             cache / f"{label}-{which}.json",
             key,
-            lambda: X.run_episodes(
-                env,
-                planner,
-                eps,
-                seed=seed,
-                cfg=loop,
-                progress=progress,
-                label=label,
-                first=first,
-                judge=judge,
+            lambda: (
+                X.run_episodes(
+                    env,
+                    planner,
+                    eps,
+                    seed=seed,
+                    cfg=loop,
+                    progress=progress,
+                    label=label,
+                    first=first,
+                    judge=judge,
+                )
+                if mine
+                else None
             ),
         )
+        if records is None:
+            incomplete.append(f"{label}-{which}")
+        return records
 
     out: dict = {"tuples": int(ds.n_tuples), "members": [name_of(s) for s in slsrs]}
     recs: dict = {}
@@ -170,6 +189,12 @@ def run_size(task, ds, slsrs, cache: Path, *, seed, episodes, repetitions, cfg, 
     for s in slsrs:
         p = X.InProcessPlanner([s], "single")
         single[p.name] = {w: run(p, f"single-{p.name}", w, cfg) for w in sets}
+    if shard is not None:
+        for a in THRESHOLDS:
+            if a != cfg.min_agreement:
+                loop = X.LoopConfig(**{**asdict(cfg), "min_agreement": a})
+                run(ens, f"ensemble-a{a:g}", "random", loop)
+        return {"tuples": int(ds.n_tuples), "left_to_other_shards": incomplete}, ens, env, sets
     rand = {m: X.summarize(recs[m]["random"]) for m in recs}
     single_rand = {n: X.summarize(r["random"]) for n, r in single.items()}
     best = _best(single_rand)
@@ -296,12 +321,20 @@ def run(
     scarce: int | None = SCARCE_TUPLES,
     progress: bool = True,
     scale: dict | None = None,
+    shard: tuple[int, int] | None = None,
 ) -> dict:
     """q4 on one task (resuming cached steps); writes results/q4-TASK.{json,md,png} and the
     episode strip results/q4-TASK-strip.png. ``scarce`` None (or 0) skips the run on
-    ``scarce`` training tuples."""
+    ``scarce`` training tuples. ``shard`` (i, n): one of n processes sharing the work (each
+    computes every n-th set of episodes into the shared cache, writes no results); a run
+    without ``shard`` then finds every set cached and writes the results. Start the shards
+    once the members are trained and built, or each trains and builds them too."""
     if task not in FIXED:
         raise ConfigError(f"unknown task {task!r}; choose one of {sorted(FIXED)}", "task")
+    if shard is not None:
+        i, n = shard
+        if not (isinstance(i, int) and isinstance(n, int) and n >= 1 and 0 <= i < n):
+            raise ConfigError(f"shard must be I/N with 0 <= I < N, got {i}/{n}", "shard")
     checks = (("members", members_n, 2), ("repetitions", repetitions, 1), ("episodes", episodes, 1))
     if scarce == 0:  # the command line's way of saying: no scarce-data run
         scarce = None
@@ -313,6 +346,7 @@ def run(
     cfg = X.LoopConfig(max_steps=max_steps)
     t0 = time.perf_counter()
     kw = dict(seed=seed, episodes=episodes, repetitions=repetitions, cfg=cfg, progress=progress)
+    kw["shard"] = shard
     res: dict = {
         "task": task,
         "experiment": "q4",
@@ -329,6 +363,16 @@ def run(
     }
     ds, models, slsrs, _ = members(task, runs, members_n, seed, progress, scale)
     default, ens, env, sets = run_size(task, ds, slsrs, Path(models).parent / "q4", **kw)
+    if shard is not None:
+        res = {"task": task, "experiment": "q4", "shard": f"{shard[0]}/{shard[1]}"}
+        res["default"] = default
+        if scarce is not None:
+            ds_s, models_s, slsrs_s, _ = members(
+                task, runs, members_n, seed, progress, scale, scarce
+            )
+            res["scarce"], *_ = run_size(task, ds_s, slsrs_s, Path(models_s).parent / "q4", **kw)
+        res["eval_s"] = round(time.perf_counter() - t0, 1)
+        return res
     res |= {k: default[k] for k in ("ensemble_success", "single_best_success")}
     res |= {k: default[k] for k in ("single_mean_success", "naive_success")}
     res["default"] = default

@@ -10,6 +10,7 @@ from __future__ import annotations
 import hashlib
 import io
 import os
+import threading
 from pathlib import Path
 
 import torch
@@ -29,7 +30,9 @@ def write(path: str | Path, kind: str, payload: dict) -> Path:
     body = buf.getvalue()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
+    # a temporary name of this writer's own: two processes building the same artifact (q4
+    # shards) each rename a whole file into place
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
     with open(tmp, "wb") as f:
         f.write(MAGIC + hashlib.sha256(body).hexdigest().encode() + b"\n" + body)
         f.flush()

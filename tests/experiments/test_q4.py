@@ -57,6 +57,54 @@ def test_rerun_reuses_every_cached_episode_set(ran):
     assert mtimes == {p: p.stat().st_mtime_ns for p in cached}
 
 
+def test_shards_split_the_episode_sets_and_a_last_run_assembles_them(ran):
+    runs, out, res = ran
+    caches = [runs / "stacking" / "q4", runs / "tuples-60" / "stacking" / "q4"]
+    files = {p for c in caches for p in c.glob("*.json")}
+    results = {p: p.stat().st_mtime_ns for p in out.iterdir()}
+    for p in files:
+        p.unlink()
+    made, left = [], []
+    for i in range(2):
+        before = {p for c in caches for p in c.glob("*.json")}
+        r = q4.run("stacking", runs=runs, out=out, scale=TINY, shard=(i, 2), **KW)
+        made.append({p for c in caches for p in c.glob("*.json")} - before)
+        left.append(r["default"]["left_to_other_shards"] + r["scarce"]["left_to_other_shards"])
+        assert r["shard"] == f"{i}/2" and "ensemble_success" not in r
+    assert made[0] and made[1] and not made[0] & made[1] and made[0] | made[1] == files
+    assert len(left[0]) == len(made[1]) and left[1] == []  # shard 1 found shard 0's sets
+    assert results == {p: p.stat().st_mtime_ns for p in out.iterdir()}  # shards write none
+    assert not any(p.suffix == ".tmp" for c in caches for p in c.iterdir())
+    mtimes = {p: p.stat().st_mtime_ns for p in files}
+    again = q4.run("stacking", runs=runs, out=out, scale=TINY, **KW)
+    assert _outcomes(again) == _outcomes(res)  # the same episodes, step for step
+    assert mtimes == {p: p.stat().st_mtime_ns for p in files}  # nothing computed again
+
+
+def _outcomes(obj, path=""):
+    """Every figure of a q4 result but the wall-clock ones (latencies, eval_s), flattened."""
+    if isinstance(obj, dict):
+        items = obj.items()
+    elif isinstance(obj, list):
+        items = enumerate(obj)
+    else:
+        return {path: obj}
+    out = {}
+    for k, v in items:
+        if k not in ("latency_ms", "eval_s"):
+            out |= _outcomes(v, f"{path}/{k}")
+    return out
+
+
+@pytest.mark.parametrize("shard", ["2/2", "1", "a/b", "-1/2"])
+def test_a_bad_shard_is_named(shard, capsys, tmp_path):
+    argv = ["experiment", "q4", "--task", "stacking", "--runs", str(tmp_path), "--quiet"]
+    assert main([*argv, "--out", str(tmp_path), f"--shard={shard}"]) == 2
+    err = capsys.readouterr().err
+    assert "--shard" in err and repr(shard) in err, err
+    assert not any(tmp_path.iterdir())
+
+
 @pytest.mark.parametrize("task", sorted(q4.FIXED))
 def test_fixed_goals_are_distinct_legal_and_of_growing_length(task):
     start, goals = q4.FIXED[task]
