@@ -20,7 +20,10 @@ import json
 import os
 import shutil
 import signal
-from collections.abc import Sequence
+import sys
+import tempfile
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 
 from enslsr import wire
@@ -365,3 +368,24 @@ class Deployment:
         if proc is None:
             raise ConfigError(f"no process {name}; recorded: {sorted(self.processes())}", "name")
         return proc.send(sig)
+
+
+@contextmanager
+def scratch(slsrs: Sequence[str | Path], prefix: str, **kw) -> Iterator[Deployment]:
+    """A throwaway deployment (the benchmarks'): its state folder is a fresh temporary one,
+    brought down and removed on the way out; kept (its path printed on stderr, for the
+    logs) when the body raised. ``kw``: as :meth:`Deployment.up`."""
+    state = Path(tempfile.mkdtemp(prefix=prefix))
+    try:
+        dep = Deployment.up(slsrs, state, **kw)
+    except BaseException:
+        print(f"deployment logs kept in {state / 'logs'}", file=sys.stderr, flush=True)
+        raise
+    try:
+        yield dep
+    except BaseException:
+        dep.down()
+        print(f"deployment logs kept in {state / 'logs'}", file=sys.stderr, flush=True)
+        raise
+    dep.down()
+    shutil.rmtree(state, ignore_errors=True)

@@ -18,7 +18,6 @@ system, make most of the tail, and the in-process figures show them too.
 from __future__ import annotations
 
 import os
-import tempfile
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -112,7 +111,7 @@ def run_bench(
     import torch
 
     from enslsr.aggregator.ensemble import plan_ensemble
-    from enslsr.deploy.deployment import Deployment
+    from enslsr.deploy.deployment import scratch
     from enslsr.runtime.threads import single_thread_blas
     from enslsr.worker.slsr import SLSR, share_mappings
     from enslsr.worker.workspace import dataset_for, slsr_files
@@ -142,9 +141,7 @@ def run_bench(
     idx = rng.integers(0, len(ds.holdout), size=(warmup + queries, 2))
     qs = [(ds.holdout[a], ds.holdout[b]) for a, b in idx]
 
-    state = Path(tempfile.mkdtemp(prefix="bench-serve-"))
-    dep = Deployment.up(paths, state, port=0, members_per_worker=members_per_worker)
-    try:
+    with scratch(paths, "bench-serve-", port=0, members_per_worker=members_per_worker) as dep:
         with dep.client() as client:
             pids = {"router": dep.router.pid, "aggregator": dep.aggregator.pid}
             pids |= {f"w{k}": p.pid for k, p in enumerate(dep.workers.values())}
@@ -173,8 +170,6 @@ def run_bench(
             }
         )
         return res
-    finally:
-        dep.down()
 
 
 def transport_floor(dep, queries: int, plan_p50_ms: float, res: dict) -> dict:

@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 import threading
 import time
 from collections import Counter
@@ -90,7 +89,7 @@ def run_soak(
     import zenoh
 
     from enslsr import wire
-    from enslsr.deploy.deployment import Deployment
+    from enslsr.deploy.deployment import scratch
     from enslsr.experiments.bench_serve import ensure_ensemble
     from enslsr.worker.slsr import read_manifest
     from enslsr.worker.workspace import dataset_for, slsr_files
@@ -110,8 +109,7 @@ def run_soak(
     kinds = sorted(bad)
     load_before = os.getloadavg()[0]
 
-    dep = Deployment.up(paths, Path(tempfile.mkdtemp(prefix="bench-soak-")), port=0, secure=secure)
-    try:
+    with scratch(paths, "bench-soak-", port=0, secure=secure) as dep:
         pids = {"router": dep.router.pid, "aggregator": dep.aggregator.pid}
         pids |= {f"worker-{n}": p.pid for n, p in dep.workers.items()}
 
@@ -222,8 +220,6 @@ def run_soak(
         with dep.client() as c:
             counters = c.status().counters
         alive = {k: p.alive() for k, p in dep.processes().items()}
-    finally:
-        dep.down()
 
     expected = {k: {v[1]} for k, v in bad.items()} | {"far-over-size": {"no reply", "timeout"}}
     n_valid = sum(outcomes["valid"].values())

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import tempfile
 
 from enslsr.cli import main as cli_main
 
@@ -28,10 +29,12 @@ KEYS = {
 }
 
 
-def test_bench_serve_prints_its_keys(ensemble, capsys):
+def test_bench_serve_prints_its_keys(ensemble, capsys, tmp_path, monkeypatch):
     _, folder = ensemble
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))  # where its deployment lives
     argv = ["bench", "serve", "--members", "2", "--queries", "6", "--concurrency", "1", "2"]
     assert cli_main([*argv, "--slsr", str(folder), "--json"]) == 0
+    assert not list(tmp_path.iterdir())  # its deployment's state folder is gone
     res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert KEYS <= set(res), sorted(KEYS - set(res))
     assert res["identical_selections"] == "6/6" and res["members"] == 2
@@ -59,3 +62,20 @@ def test_bench_serve_packs_a_mapping_modules_members_in_one_worker(ensemble, cap
     assert res["identical_selections"] == "4/4"
     assert cli_main([*argv, "--members-per-worker", "0", "--json"]) == 2
     assert "--members-per-worker must be an integer >= 1, got 0" in capsys.readouterr().err
+
+
+def test_a_scratch_deployment_keeps_its_logs_when_the_body_fails(ensemble, tmp_path, monkeypatch):
+    from enslsr.deploy.deployment import scratch
+
+    _, folder = ensemble
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    try:
+        with scratch(sorted(folder.glob("*.slsr"))[:1], "scratch-", port=0) as dep:
+            procs = list(dep.processes().values())
+            assert all(p.alive() for p in procs)
+            raise KeyError("boom")
+    except KeyError:
+        pass
+    [state] = tmp_path.iterdir()
+    assert any((state / "logs").iterdir())  # kept for a person to read
+    assert not any(p.alive() for p in procs)  # and every process stopped
