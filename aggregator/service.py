@@ -195,6 +195,17 @@ def combine(
     )
 
 
+def process_plan_max(replies) -> float:
+    """The most planning time one worker process spent on a query: a process hosting
+    several members plans them one after another, so its members' plan times add up
+    (members told apart by the host and pid of their info)."""
+    spent: dict[tuple[str, int], float] = {}
+    for r in replies:
+        where = (r.info.host, r.info.pid) if r.info.pid else (r.info.member, 0)
+        spent[where] = spent.get(where, 0.0) + r.plan_ms
+    return max(spent.values(), default=0.0)
+
+
 _DONE = object()
 COUNTERS = (
     "queries",  # plan queries taken up
@@ -417,6 +428,7 @@ class Aggregator:
             "select": round((t_end - t_sel) * 1e3, 3),
             "total": round((t_end - t_in) * 1e3, 3),
             "member_plan_max": round(max((r.plan_ms for r in replies.values()), default=0), 3),
+            "process_plan_max": round(process_plan_max(replies.values()), 3),
             "member_wait_max": round(max((r.wait_ms for r in replies.values()), default=0), 3),
         }
         return out

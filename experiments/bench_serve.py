@@ -146,7 +146,7 @@ def run_bench(
             pids = {"router": dep.router.pid, "aggregator": dep.aggregator.pid}
             pids |= {f"w{k}": p.pid for k, p in enumerate(dep.workers.values())}
             res = _measure(client, slsrs, qs, warmup, concurrency, plan_ensemble, progress, pids)
-        res.update(transport_floor(dep, queries, res["member_plan_max_p50_ms"], res))
+        res.update(transport_floor(dep, queries, res["process_plan_max_p50_ms"], res))
         rss = {k: rss_mb(p) for k, p in pids.items()}
         worker_rss = [v for k, v in rss.items() if k.startswith("w")]
         res.update(
@@ -175,7 +175,8 @@ def run_bench(
 def transport_floor(dep, queries: int, plan_p50_ms: float, res: dict) -> dict:
     """The transport's floor through the deployment's router, in the same run: bare gets of
     one hop (client -> router -> echo) and two (client -> relay -> echo), replies the size
-    of a typical plan reply; and the limit ``slowest member's plan p50 + two-hop floor``
+    of a typical plan reply; and the limit ``slowest worker process's plan p50 + two-hop
+    floor`` (a process plans its members in turn: their plan times add up)
     against which the distributed p50 is put."""
     from enslsr.deploy.process import spawn, wait_until
     from enslsr.runtime import floor
@@ -216,7 +217,7 @@ def transport_floor(dep, queries: int, plan_p50_ms: float, res: dict) -> dict:
     return {
         "floor_one_hop_p50_ms": _pct(one, 50),
         "floor_two_hop_p50_ms": two_p50,
-        "limit_p50_ms": limit,  # slowest member's plan time + the two-hop floor
+        "limit_p50_ms": limit,  # slowest process's plan time + the two-hop floor
         "distributed_over_limit": round(res["distributed_p50_ms"] / limit, 3),
         "distributed_minus_limit_ms": round(res["distributed_p50_ms"] - limit, 3),
     }
@@ -266,7 +267,15 @@ def _measure(client, slsrs, qs, warmup, concurrency, plan_ensemble, progress, pi
                 want = plan_ensemble(slsrs, *q, max_plans=100)
                 local.append((time.perf_counter() - t) * 1e3)
         t = r.timings_ms
-        parts.append((t["total"], t["fanout"], t["member_plan_max"], t["member_wait_max"]))
+        parts.append(
+            (
+                t["total"],
+                t["fanout"],
+                t["member_plan_max"],
+                t["member_wait_max"],
+                t.get("process_plan_max", t["member_plan_max"]),
+            )
+        )
         got = [(p.member, p.index, p.plan.actions.tobytes()) for p in r.plans]
         same += got == [(c.member, c.index, c.plan.actions.tobytes()) for c in want]
     if progress:
@@ -282,6 +291,7 @@ def _measure(client, slsrs, qs, warmup, concurrency, plan_ensemble, progress, pi
         "identical_selections": f"{same}/{len(dist)}",
     }
     names_ = ("aggregator_total", "aggregator_fanout", "member_plan_max", "member_queue_max")
+    names_ += ("process_plan_max",)  # a packed worker's members' plan times, added
     for name, col in zip(names_, np.array(parts).T):
         out[f"{name}_p50_ms"] = round(float(np.median(col)), 3)
     tput = {}

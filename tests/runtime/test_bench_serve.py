@@ -43,6 +43,7 @@ def test_bench_serve_prints_its_keys(ensemble, capsys, tmp_path, monkeypatch):
     assert res["floor_one_hop_p50_ms"] > 0
     assert 0 < res["pss_mb_total"] <= res["rss_mb_total"]  # PSS shares what RSS repeats
     assert 0 < res["floor_two_hop_p50_ms"] <= res["limit_p50_ms"]
+    assert res["process_plan_max_p50_ms"] == res["member_plan_max_p50_ms"]  # a worker each
 
 
 def test_bench_serve_takes_the_members_at_one_cmax(ensemble, capsys):
@@ -60,6 +61,8 @@ def test_bench_serve_packs_a_mapping_modules_members_in_one_worker(ensemble, cap
     res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert res["members"] == 4 and res["members_per_worker"] == 2 and res["workers"] == 2
     assert res["identical_selections"] == "4/4"
+    # the limit takes a worker's two members planned in turn, not the slowest one alone
+    assert res["process_plan_max_p50_ms"] > res["member_plan_max_p50_ms"]
     assert cli_main([*argv, "--members-per-worker", "0", "--json"]) == 2
     assert "--members-per-worker must be an integer >= 1, got 0" in capsys.readouterr().err
 

@@ -52,3 +52,19 @@ def test_a_pinned_fingerprint_never_moves():
     assert r.fingerprint == "real" and r.split() == ([], ["x", "y"])
     r.leave("x"), r.leave("y")
     assert r.fingerprint == "real"
+
+
+def test_process_plan_max_adds_up_the_members_one_process_plans_in_turn():
+    from dataclasses import replace
+    from types import SimpleNamespace
+
+    from enslsr.aggregator.service import process_plan_max
+
+    def reply(member, pid, ms, host="h1"):
+        return SimpleNamespace(info=replace(info(member, "fp"), pid=pid, host=host), plan_ms=ms)
+
+    packed = [reply("a", 7, 3.0), reply("b", 7, 4.0), reply("c", 8, 5.0)]
+    assert process_plan_max(packed) == 7.0  # a and b share process 7: 3 + 4 > 5
+    assert process_plan_max([reply("a", 7, 3.0), reply("b", 7, 4.0, host="h2")]) == 4.0
+    assert process_plan_max([reply("a", 0, 3.0), reply("b", 0, 4.0)]) == 4.0  # pid unknown
+    assert process_plan_max([]) == 0.0
