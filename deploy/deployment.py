@@ -53,6 +53,8 @@ def dataset_fingerprint(slsrs: Sequence[Path]) -> str:
 class Deployment:
     """Router, aggregator and workers of one ensemble, recorded under ``state``."""
 
+    keep_state = False  # a :func:`scratch` deployment whose folder (and logs) should stay
+
     def __init__(
         self,
         state: str | Path,
@@ -374,7 +376,7 @@ class Deployment:
 def scratch(slsrs: Sequence[str | Path], prefix: str, **kw) -> Iterator[Deployment]:
     """A throwaway deployment (the benchmarks'): its state folder is a fresh temporary one,
     brought down and removed on the way out; kept (its path printed on stderr, for the
-    logs) when the body raised. ``kw``: as :meth:`Deployment.up`."""
+    logs) when the body raised or set ``dep.keep_state``. ``kw``: as :meth:`Deployment.up`."""
     state = Path(tempfile.mkdtemp(prefix=prefix))
     try:
         dep = Deployment.up(slsrs, state, **kw)
@@ -388,4 +390,7 @@ def scratch(slsrs: Sequence[str | Path], prefix: str, **kw) -> Iterator[Deployme
         print(f"deployment logs kept in {state / 'logs'}", file=sys.stderr, flush=True)
         raise
     dep.down()
-    shutil.rmtree(state, ignore_errors=True)
+    if dep.keep_state:
+        print(f"deployment logs kept in {state / 'logs'}", file=sys.stderr, flush=True)
+    else:
+        shutil.rmtree(state, ignore_errors=True)

@@ -220,17 +220,11 @@ def run_soak(
         with dep.client() as c:
             counters = c.status().counters
         alive = {k: p.alive() for k, p in dep.processes().items()}
+        expected, n_valid, unanswered, bad_unexpected = _tally(outcomes, bad)
+        # the logs stay (their folder in the JSON) only when something went wrong
+        dep.keep_state = bool(unanswered or bad_unexpected or not all(alive.values()))
+        logs = str(dep.logs) if dep.keep_state else None
 
-    expected = {k: {v[1]} for k, v in bad.items()} | {"far-over-size": {"no reply", "timeout"}}
-    n_valid = sum(outcomes["valid"].values())
-    unanswered = n_valid - outcomes["valid"]["plan_reply"]
-    bad_unexpected = sum(
-        n
-        for kind, c in outcomes.items()
-        if kind != "valid"
-        for o, n in c.items()
-        if o not in expected[kind]
-    )
     base = snapshots.get("after_1000", snapshots["start"])
     return {
         "queries": counts["done"],
@@ -246,7 +240,7 @@ def run_soak(
         "rss_peak_mb": peak,
         "aggregator_counters": counters,
         "processes_alive_at_end": alive,
-        "logs": str(dep.logs),
+        "logs": logs,
         "members": len(paths),
         "images": True,
         "client_shared_memory": "zenoh default (enabled)",
@@ -258,3 +252,19 @@ def run_soak(
         "loadavg_1m_before": round(load_before, 2),
         "loadavg_1m_after": round(os.getloadavg()[0], 2),
     }
+
+
+def _tally(outcomes: dict, bad: dict) -> tuple[dict, int, int, int]:
+    """(expected outcomes per kind, valid queries, valid ones unanswered, bad ones answered
+    otherwise than expected)."""
+    expected = {k: {v[1]} for k, v in bad.items()} | {"far-over-size": {"no reply", "timeout"}}
+    n_valid = sum(outcomes["valid"].values())
+    unanswered = n_valid - outcomes["valid"]["plan_reply"]
+    bad_unexpected = sum(
+        n
+        for kind, c in outcomes.items()
+        if kind != "valid"
+        for o, n in c.items()
+        if o not in expected[kind]
+    )
+    return expected, n_valid, unanswered, bad_unexpected

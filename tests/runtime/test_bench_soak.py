@@ -20,6 +20,7 @@ def test_bench_soak_answers_every_valid_query_and_refuses_every_bad_one(ensemble
     far = res["outcomes"]["far-over-size"]  # dropped by the router: never a service's answer
     assert sum(far.values()) == 2 and set(far) <= {"no reply", "timeout"}, far
     assert all(res["processes_alive_at_end"].values())
+    assert res["logs"] is None  # a clean run removes its deployment folder
     procs = {"router", "aggregator", "worker-m00-c20", "worker-m01-c20"}
     assert set(res["rss_growth_mb"]) == procs
     assert set(res["rss_mb"]) == {"start", "after_1000", "middle", "end"}
