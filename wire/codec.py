@@ -7,7 +7,6 @@ validates what a remote peer could get wrong and raises :class:`WireError` with 
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import msgpack
@@ -33,25 +32,35 @@ def pack_array(a: np.ndarray) -> dict:
     return {"dtype": name, "shape": list(a.shape), "data": data}
 
 
+_BY_NAME = {n: np.dtype(n).newbyteorder("<") for n in DTYPES}  # name -> little-endian dtype
+_MAX_SIDE = 2**31
+
+
 def unpack_array(m: Any, what: str = "array") -> np.ndarray:
-    """The array of a ``{dtype, shape, data}`` map, checked for a consistent byte length."""
+    """The array of a ``{dtype, shape, data}`` map, checked for a consistent byte length.
+
+    Called for every array of every member reply (a dozen or more per reply), so the checks
+    are written as plain loops and dict lookups; they refuse exactly what they always did."""
     if not isinstance(m, dict):
         raise WireError(Code.BAD_MESSAGE, f"{what} must be a map {{dtype, shape, data}}")
     dtype, shape, data = m.get("dtype"), m.get("shape"), m.get("data")
-    if dtype not in DTYPES:
+    dt = _BY_NAME.get(dtype) if isinstance(dtype, str) else None
+    if dt is None:
         raise WireError(Code.BAD_MESSAGE, f"{what}: dtype {dtype!r} not one of {DTYPES}")
-    if not isinstance(shape, list) or not all(
-        isinstance(s, int) and not isinstance(s, bool) and 0 <= s < 2**31 for s in shape
-    ):
+    if not isinstance(shape, list):
         raise WireError(Code.BAD_MESSAGE, f"{what}: shape {shape!r} is not a list of sizes")
+    n = dt.itemsize
+    for side in shape:
+        if type(side) is not int or not 0 <= side < _MAX_SIDE:  # (type: a bool is no size)
+            raise WireError(Code.BAD_MESSAGE, f"{what}: shape {shape!r} is not a list of sizes")
+        n *= side
     if len(shape) > MAX_NDIM:
         raise WireError(
             Code.BAD_MESSAGE, f"{what}: {len(shape)} dimensions; the limit is {MAX_NDIM}"
         )
     if not isinstance(data, bytes):
         raise WireError(Code.BAD_MESSAGE, f"{what}: data must be binary")
-    dt = np.dtype(dtype).newbyteorder("<")
-    if len(data) != math.prod(shape) * dt.itemsize:
+    if len(data) != n:
         raise WireError(
             Code.BAD_MESSAGE, f"{what}: {len(data)} bytes do not fit shape {shape} of {dtype}"
         )
