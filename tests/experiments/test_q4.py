@@ -59,7 +59,7 @@ def test_rerun_reuses_every_cached_episode_set(ran):
 
 def test_shards_split_the_episode_sets_and_a_last_run_assembles_them(ran):
     runs, out, res = ran
-    caches = [runs / "stacking" / "q4", runs / "tuples-60" / "stacking" / "q4"]
+    caches = [runs / "tuples-60" / "stacking" / "q4"]  # the scarce size's sets: enough work
     files = {p for c in caches for p in c.glob("*.json")}
     results = {p: p.stat().st_mtime_ns for p in out.iterdir()}
     for p in files:
@@ -69,7 +69,8 @@ def test_shards_split_the_episode_sets_and_a_last_run_assembles_them(ran):
         before = {p for c in caches for p in c.glob("*.json")}
         r = q4.run("stacking", runs=runs, out=out, scale=TINY, shard=(i, 2), **KW)
         made.append({p for c in caches for p in c.glob("*.json")} - before)
-        left.append(r["default"]["left_to_other_shards"] + r["scarce"]["left_to_other_shards"])
+        left.append(r["scarce"]["left_to_other_shards"])
+        assert r["default"]["left_to_other_shards"] == []  # every default-size set cached
         assert r["shard"] == f"{i}/2" and "ensemble_success" not in r
     assert made[0] and made[1] and not made[0] & made[1] and made[0] | made[1] == files
     assert len(left[0]) == len(made[1]) and left[1] == []  # shard 1 found shard 0's sets
