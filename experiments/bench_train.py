@@ -19,8 +19,8 @@ import torch
 
 from enslsr.errors import ConfigError
 from enslsr.tasks import dataset as D
-from enslsr.worker.model import VAE, model_for_size, resolve_device, to_tensor
-from enslsr.worker.train import TrainConfig, loss_terms
+from enslsr.worker.model import VAE, model_for_size, resolve_device
+from enslsr.worker.train import TrainConfig, batch_pair, loss_terms, shrunk_images
 
 SIZES = (64, 128, 256)
 
@@ -49,12 +49,15 @@ def time_size(
     images = torch.as_tensor(ds.observations).to(dev)
     i, j = torch.as_tensor(ds.i).to(dev), torch.as_tensor(ds.j).to(dev)
     a = torch.as_tensor(ds.a).to(dev)
+    small = shrunk_images(model, images)  # pooled once, as train_member does
     elapsed = 0.0
     for step in range(warmup + steps):
         _sync(dev)
         t0 = time.perf_counter()
-        x1, x2 = to_tensor(images[i]), to_tensor(images[j])
-        recon, kl, contrast, _, _ = loss_terms(model, x1, x2, a, 1.0, cfg.contrast_on)
+        x1, x2 = batch_pair(images, small, i, j)
+        recon, kl, contrast, _, _ = loss_terms(
+            model, x1, x2, a, 1.0, cfg.contrast_on, shrunk=small is not None
+        )
         loss = cfg.recon_scale * recon + cfg.beta_max * kl + cfg.gamma * contrast
         opt.zero_grad(set_to_none=True)
         loss.backward()

@@ -209,13 +209,15 @@ class VAE(nn.Module):
         """Images at the dataset's size -> the network's input size (average pooling)."""
         return F.avg_pool2d(x, self.pool) if self.pool > 1 else x
 
-    def encode(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """(mu, logvar) of images at the dataset's size."""
+    def encode(self, x: torch.Tensor, shrunk: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
+        """(mu, logvar) of images at the dataset's size (``shrunk``: already pooled to the
+        network's input size by :meth:`shrink`, as training pools its dataset once)."""
         if self.cfg.arch == "resnet":
             # to_tensor's permuted (channels-last) images corrupt the CPU heap in the
             # residual stages' backward pass (torch 2.13): the network reads them contiguous
             x = x.contiguous()
-        mu, logvar = self.to_stats(self.encoder(self.shrink(x))).chunk(2, dim=1)
+        h = x if shrunk else self.shrink(x)
+        mu, logvar = self.to_stats(self.encoder(h)).chunk(2, dim=1)
         return mu, logvar.clamp(-10.0, 10.0)
 
     def decode(self, z: torch.Tensor) -> torch.Tensor:
@@ -223,8 +225,8 @@ class VAE(nn.Module):
         h = self.from_latent(z).view(-1, self.top, self.side, self.side)
         return self.decoder(h)
 
-    def forward(self, x: torch.Tensor):
-        mu, logvar = self.encode(x)
+    def forward(self, x: torch.Tensor, shrunk: bool = False):
+        mu, logvar = self.encode(x, shrunk)
         z = mu + torch.randn_like(mu) * torch.exp(0.5 * logvar) if self.training else mu
         return self.decode(z), mu, logvar, z
 

@@ -84,18 +84,45 @@ def split_tuples(n_tuples: int, subset: float, seed: int) -> tuple[np.ndarray, n
     return np.sort(perm[:k]), np.sort(perm[k:])
 
 
-def loss_terms(model: VAE, x1, x2, a, dm: float, contrast_on: str = "mu"):
-    """Per-batch mean of the reconstruction, KL and contrastive terms, and pair distances."""
+def loss_terms(model: VAE, x1, x2, a, dm: float, contrast_on: str = "mu", shrunk: bool = False):
+    """Per-batch mean of the reconstruction, KL and contrastive terms, and pair distances.
+    ``shrunk``: the images are already pooled to the network's input size
+    (:func:`shrunk_images`)."""
     x = torch.cat([x1, x2])
-    xh, mu, logvar, z = model(x)
+    xh, mu, logvar, z = model(x, shrunk=shrunk)
     n = x.shape[0]
-    recon = 0.5 * F.mse_loss(xh, model.shrink(x), reduction="sum") / n
+    recon = 0.5 * F.mse_loss(xh, x if shrunk else model.shrink(x), reduction="sum") / n
     kl = -0.5 * torch.sum(1 + logvar - mu.pow(2) - logvar.exp()) / n
     z1, z2 = (mu if contrast_on == "mu" else z).chunk(2)
     dist = (z1 - z2).abs().sum(dim=1)
     act = a.bool()
     contrast = torch.where(act, F.relu(dm - dist), dist).mean()
     return recon, kl, contrast, dist.detach(), act
+
+
+def shrunk_images(model: VAE, images: torch.Tensor, chunk: int = 512) -> torch.Tensor | None:
+    """The dataset's uint8 (N, H, W, 3) images pooled once to the network's input size, as
+    float (N, h, w, 3) (a batch of them, permuted, is what :func:`to_tensor` and
+    :meth:`VAE.shrink` make of the same images, value for value and in the same memory
+    layout); None where the network sees the full size (nothing to pool). Pooling every
+    batch anew (twice: the input and the reconstruction target) was about a tenth of a
+    training step."""
+    if model.pool == 1:
+        return None
+    with torch.no_grad():
+        parts = [
+            model.shrink(to_tensor(images[k : k + chunk])).permute(0, 2, 3, 1)
+            for k in range(0, len(images), chunk)
+        ]
+    return torch.cat(parts).contiguous()
+
+
+def batch_pair(images: torch.Tensor, small: torch.Tensor | None, i, j):
+    """The network's inputs (N, 3, h, w) for tuples' first (``i``) and second (``j``)
+    images: from the pooled copy ``small`` (:func:`shrunk_images`) where there is one."""
+    if small is not None:
+        return small[i].permute(0, 3, 1, 2), small[j].permute(0, 3, 1, 2)
+    return to_tensor(images[i]), to_tensor(images[j])
 
 
 def resolve_epochs(cfg: TrainConfig, n_train: int) -> TrainConfig:
@@ -148,6 +175,7 @@ def train_member(
     if ckpt.exists():
         state = _resume(ckpt, ds, cfg, mseed, model, opt)
     images = torch.as_tensor(ds.observations).to(dev)  # uint8, one copy on the device
+    small = shrunk_images(model, images)  # pooled once (None: the network sees full size)
     i_all, j_all = torch.as_tensor(ds.i).to(dev), torch.as_tensor(ds.j).to(dev)
     a_all = torch.as_tensor(ds.a).to(dev)
     bar = None
@@ -174,10 +202,9 @@ def train_member(
         model.train()
         for b in range(0, len(order), cfg.batch_size):
             idx = order[b : b + cfg.batch_size]
-            x1 = to_tensor(images[i_all[idx]])
-            x2 = to_tensor(images[j_all[idx]])
+            x1, x2 = batch_pair(images, small, i_all[idx], j_all[idx])
             recon, kl, contrast, dist, act = loss_terms(
-                model, x1, x2, a_all[idx], state["dm"], cfg.contrast_on
+                model, x1, x2, a_all[idx], state["dm"], cfg.contrast_on, shrunk=small is not None
             )
             loss = w_recon * recon + beta * kl + cfg.gamma * contrast
             opt.zero_grad(set_to_none=True)

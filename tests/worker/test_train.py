@@ -295,3 +295,30 @@ def test_is_trained_says_exactly_when_train_member_would_reuse(ds, other_ds, tmp
     assert not is_trained(ds, tmp_path, member=0, seed=1, cfg=CFG)
     assert not is_trained(other_ds, tmp_path, member=0, seed=0, cfg=CFG)
     assert not is_trained(ds, tmp_path, member=0, seed=0, cfg=TrainConfig(epochs=3, model=MODEL))
+
+
+def test_images_pooled_once_train_exactly_as_images_pooled_every_batch():
+    """Training pools its dataset once (shrunk_images); a step on those images is the step
+    on the images pooled batch by batch, bit for bit (values, gradients, the layout)."""
+    from enslsr.worker.train import shrunk_images
+
+    ds = D.generate("stacking", 40, 4, seed=3, size=64, progress=False)
+    images = torch.as_tensor(ds.observations)
+    idx = torch.tensor([5, 0, 17, 3, 39, 11])
+    i, j, a = torch.as_tensor(ds.i)[idx], torch.as_tensor(ds.j)[idx], torch.as_tensor(ds.a)[idx]
+    grads = []
+    for once in (False, True):
+        torch.manual_seed(0)
+        model = VAE(ModelConfig(width=8))
+        small = shrunk_images(model, images, chunk=16)  # chunks: pooled piece by piece
+        if once:
+            x1, x2 = small[i].permute(0, 3, 1, 2), small[j].permute(0, 3, 1, 2)
+        else:
+            x1, x2 = to_tensor(images[i]), to_tensor(images[j])
+        torch.manual_seed(1)  # the same reparameterisation noise
+        terms = loss_terms(model, x1, x2, a, 0.5, "z", shrunk=once)
+        sum(terms[:3]).backward()
+        grads.append([p.grad.clone() for p in model.parameters()] + list(terms[:4]))
+    assert all(torch.equal(u, v) for u, v in zip(*grads))
+    assert small.shape == (len(images), 32, 32, 3) and small.dtype == torch.float32
+    assert shrunk_images(VAE(ModelConfig(image_size=32, width=4)), images[:, :32, :32]) is None
