@@ -80,9 +80,10 @@ def run(
     steps: int = DEMO_STEPS,
     render: dict | None = None,
     distributed: bool = True,
+    holdout: int = D.DEFAULT_HOLDOUT,
 ) -> dict:
     """``render``: the dataset's render settings (see :func:`tasks.dataset.generate`; None
-    or a missing key: the task's own)."""
+    or a missing key: the task's own). ``holdout``: holdout images of a new dataset."""
     torch.set_num_threads(2)
     t0 = time.perf_counter()
     render = {k: v for k, v in (render or {}).items() if v is not None}
@@ -98,7 +99,7 @@ def run(
                 )
     else:
         print(f"[demo] rendering {tuples} {task} tuples -> {data_dir}", flush=True)
-        ds = D.generate(task, tuples, seed=seed, progress=True, **render)
+        ds = D.generate(task, tuples, holdout, seed=seed, progress=True, **render)
         D.save(ds, data_dir)
         D.preview(ds, out / "preview.png", seed=seed)
     models = out / "models"

@@ -5,7 +5,7 @@ from __future__ import annotations
 from enslsr.experiments import demo
 from enslsr.worker import artifact
 
-KW = {"tuples": 20, "members": 1, "pairs": 5, "distributed": False}
+KW = {"tuples": 20, "members": 1, "pairs": 5, "distributed": False, "holdout": 60}
 
 
 def test_the_demo_reuses_its_cache_and_redoes_a_stale_member(tmp_path):
