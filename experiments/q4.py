@@ -144,12 +144,14 @@ def run_size(
         "size": ds.manifest["size"],
     }
 
-    jobs = iter(range(1 << 30))  # every set of episodes in a fixed order, for ``shard``
+    # every set of episodes numbered in a fixed order, for ``shard``; the random and the
+    # fixed sets (200 against 25 episodes) counted apart, so each shard gets half of each
+    jobs = {which: iter(range(1 << 30)) for which in sets}
     incomplete = []
 
     def run(planner, label, which, loop):
         eps, first = sets[which]
-        mine = shard is None or next(jobs) % shard[1] == shard[0]
+        mine = shard is None or next(jobs[which]) % shard[1] == shard[0]
         key = {
             **base,
             "planner": planner.name,
