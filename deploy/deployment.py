@@ -378,19 +378,15 @@ def scratch(slsrs: Sequence[str | Path], prefix: str, **kw) -> Iterator[Deployme
     brought down and removed on the way out; kept (its path printed on stderr, for the
     logs) when the body raised or set ``dep.keep_state``. ``kw``: as :meth:`Deployment.up`."""
     state = Path(tempfile.mkdtemp(prefix=prefix))
+    dep, failed = None, True
     try:
         dep = Deployment.up(slsrs, state, **kw)
-    except BaseException:
-        print(f"deployment logs kept in {state / 'logs'}", file=sys.stderr, flush=True)
-        raise
-    try:
         yield dep
-    except BaseException:
-        dep.down()
-        print(f"deployment logs kept in {state / 'logs'}", file=sys.stderr, flush=True)
-        raise
-    dep.down()
-    if dep.keep_state:
-        print(f"deployment logs kept in {state / 'logs'}", file=sys.stderr, flush=True)
-    else:
-        shutil.rmtree(state, ignore_errors=True)
+        failed = False
+    finally:
+        if dep is not None:
+            dep.down()
+        if failed or dep.keep_state:
+            print(f"deployment logs kept in {state / 'logs'}", file=sys.stderr, flush=True)
+        else:
+            shutil.rmtree(state, ignore_errors=True)

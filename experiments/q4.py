@@ -19,7 +19,7 @@ import hashlib
 import json
 import os
 import time
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
@@ -191,11 +191,13 @@ def run_size(
     for s in slsrs:
         p = X.InProcessPlanner([s], "single")
         single[p.name] = {w: run(p, f"single-{p.name}", w, cfg) for w in sets}
+    abstaining = {
+        a: recs["ensemble"]["random"]
+        if a == cfg.min_agreement
+        else run(ens, f"ensemble-a{a:g}", "random", replace(cfg, min_agreement=a))
+        for a in THRESHOLDS
+    }
     if shard is not None:
-        for a in THRESHOLDS:
-            if a != cfg.min_agreement:
-                loop = X.LoopConfig(**{**asdict(cfg), "min_agreement": a})
-                run(ens, f"ensemble-a{a:g}", "random", loop)
         return {"tuples": int(ds.n_tuples), "left_to_other_shards": incomplete}, ens, env, sets
     rand = {m: X.summarize(recs[m]["random"]) for m in recs}
     single_rand = {n: X.summarize(r["random"]) for n, r in single.items()}
@@ -218,13 +220,7 @@ def run_size(
         },
     }
     out["abstention"] = []
-    for a in THRESHOLDS:
-        loop = X.LoopConfig(**{**asdict(cfg), "min_agreement": a})
-        records = (
-            recs["ensemble"]["random"]
-            if a == cfg.min_agreement
-            else (run(ens, f"ensemble-a{a:g}", "random", loop))
-        )
+    for a, records in abstaining.items():
         s = X.summarize(records)
         out["abstention"].append(
             {
@@ -365,22 +361,17 @@ def run(
     }
     ds, models, slsrs, _ = members(task, runs, members_n, seed, progress, scale)
     default, ens, env, sets = run_size(task, ds, slsrs, Path(models).parent / "q4", **kw)
-    if shard is not None:
-        res = {"task": task, "experiment": "q4", "shard": f"{shard[0]}/{shard[1]}"}
-        res["default"] = default
-        if scarce is not None:
-            ds_s, models_s, slsrs_s, _ = members(
-                task, runs, members_n, seed, progress, scale, scarce
-            )
-            res["scarce"], *_ = run_size(task, ds_s, slsrs_s, Path(models_s).parent / "q4", **kw)
+    sizes = {"default": default}
+    if scarce is not None:
+        ds_s, models_s, slsrs_s, _ = members(task, runs, members_n, seed, progress, scale, scarce)
+        sizes["scarce"], *_ = run_size(task, ds_s, slsrs_s, Path(models_s).parent / "q4", **kw)
+    if shard is not None:  # the cache is filled; the results are the assembling run's
+        res = {"task": task, "experiment": "q4", "shard": f"{shard[0]}/{shard[1]}", **sizes}
         res["eval_s"] = round(time.perf_counter() - t0, 1)
         return res
     res |= {k: default[k] for k in ("ensemble_success", "single_best_success")}
     res |= {k: default[k] for k in ("single_mean_success", "naive_success")}
-    res["default"] = default
-    if scarce is not None:
-        ds_s, models_s, slsrs_s, _ = members(task, runs, members_n, seed, progress, scale, scarce)
-        res["scarce"], *_ = run_size(task, ds_s, slsrs_s, Path(models_s).parent / "q4", **kw)
+    res |= sizes
     res["eval_s"] = round(time.perf_counter() - t0, 1)
     outdir = Path(out)
     outdir.mkdir(parents=True, exist_ok=True)
