@@ -86,6 +86,13 @@ def run(
     or a missing key: the task's own). ``holdout``: holdout images of a new dataset."""
     torch.set_num_threads(2)
     t0 = time.perf_counter()
+    phases: dict[str, float] = {}  # seconds per step of this run (a cached step: about 0)
+
+    def lap(name: str, since: float) -> float:
+        now = time.perf_counter()
+        phases[name] = round(now - since, 1)
+        return now
+
     render = {k: v for k, v in (render or {}).items() if v is not None}
     data_dir = out / f"data-{task}"
     if (data_dir / "manifest.json").is_file():
@@ -102,9 +109,11 @@ def run(
         ds = D.generate(task, tuples, holdout, seed=seed, progress=True, **render)
         D.save(ds, data_dir)
         D.preview(ds, out / "preview.png", seed=seed)
+    t = lap("data", t0)
     models = out / "models"
     print(f"[demo] {members} mapping modules (cached after the first run)", flush=True)
     train_side_by_side(data_dir, ds, models, members, seed=seed, steps=steps)
+    t = lap("train", t)
     slsrs = []
     for m in range(members):
         slsr = load_or_build(models, m, ds, cmax=cmax)
@@ -114,6 +123,7 @@ def run(
             flush=True,
         )
         slsrs.append(slsr)
+    t = lap("roadmaps", t)
     _, hold_states = ds.states()
     query = sample_pairs(ds.task, hold_states, pairs, seed=seed)
     summary = {
@@ -126,6 +136,7 @@ def run(
         "naive": evaluate_ensemble(slsrs, ds, query, method="naive"),
         "ensemble": evaluate_ensemble(slsrs, ds, query),
     }
+    t = lap("evaluate", t)
     if distributed:
         from enslsr.experiments.demo_distributed import run as run_distributed
 
@@ -141,6 +152,8 @@ def run(
         summary["plan_png"] = str(
             render_plans(ds.task, start, goal, plan_rows(chosen), out / "plan.png")
         )
+    lap("zenoh" if distributed else "plan", t)
+    summary["phases_s"] = phases
     summary["wall_s"] = round(time.perf_counter() - t0, 1)
     (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
     return summary
@@ -166,5 +179,6 @@ def report(summary: dict) -> str:
         )
     elif "plan_png" in summary:
         lines.append(f"picture {summary['plan_png']}")
-    lines.append(f"{summary['wall_s']} s")
+    steps = ", ".join(f"{k} {v}" for k, v in summary.get("phases_s", {}).items())
+    lines.append(f"{summary['wall_s']} s" + (f" ({steps})" if steps else ""))
     return "\n".join(lines)

@@ -13,6 +13,8 @@ def test_the_demo_reuses_its_cache_and_redoes_a_stale_member(tmp_path):
     text = demo.report(summary)
     assert "single m00-c20" in text and "naive ensemble" in text and "ENS-LSR" in text
     assert (tmp_path / "summary.json").is_file()
+    assert list(summary["phases_s"]) == ["data", "train", "roadmaps", "evaluate", "plan"]
+    assert "train " in text.splitlines()[-1]  # the last line: seconds in all and per step
     mapping = tmp_path / "models" / "member-00" / "mapping.pt"
     slsr = tmp_path / "models" / "slsr" / "m00-c20.slsr"
     first = (mapping.stat().st_mtime_ns, slsr.stat().st_mtime_ns)

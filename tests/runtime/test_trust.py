@@ -24,13 +24,18 @@ REAL = 3
 
 
 @pytest.fixture(scope="module")
-def mixed(ensemble, tmp_path_factory):
+def alien(tmp_path_factory) -> Path:
+    """One foreign S-LSR for the module's tests (they only read it)."""
+    return foreign_slsr(tmp_path_factory.mktemp("foreign"))
+
+
+@pytest.fixture(scope="module")
+def mixed(ensemble, alien, tmp_path_factory):
     """(dataset, real member ids, cluster, client): three real members and "foreign",
     built on other data, all started before the aggregator (which has no pinned
     fingerprint)."""
     ds, folder = ensemble
     paths = sorted(folder.glob("*.slsr"))[:REAL]
-    alien = foreign_slsr(tmp_path_factory.mktemp("foreign"))
     c = Cluster(tmp_path_factory.mktemp("logs"))
     try:
         c.worker(alien, "foreign")  # the foreign member first: first-come would pick it
@@ -85,12 +90,11 @@ def test_after_the_foreign_member_leaves_the_real_ones_still_answer(mixed, tmp_p
     assert client.status().fingerprint == ds.fingerprint
 
 
-def test_alone_the_foreign_member_decides_and_the_real_ones_take_over(ensemble, tmp_path):
+def test_alone_the_foreign_member_decides_and_the_real_ones_take_over(ensemble, alien, tmp_path):
     """The fingerprint follows who is live: a foreign member alone decides it, the real
     members joining outvote it, and it is never stuck on a member that left."""
     ds, folder = ensemble
     paths = sorted(folder.glob("*.slsr"))[:2]
-    alien = foreign_slsr(tmp_path / "foreign")
     c = Cluster(tmp_path / "logs")
     try:
         c.aggregator()

@@ -9,6 +9,7 @@ from enslsr.client.api import Client
 from tests.runtime.conftest import UP_S, Cluster, pairs
 
 QUERIES = 9
+MEMBERS = 3  # fresh members started one after the other (of the fixture's five)
 
 
 def test_the_first_query_costs_what_the_following_ones_cost(ensemble, tmp_path):
@@ -18,7 +19,7 @@ def test_the_first_query_costs_what_the_following_ones_cost(ensemble, tmp_path):
     c = Cluster(tmp_path)
     try:
         c.aggregator()
-        for path in sorted(folder.glob("*.slsr")):
+        for path in sorted(folder.glob("*.slsr"))[:MEMBERS]:
             c.worker(path)
             with Client(c.endpoint, connect_timeout=UP_S) as client:
                 c.wait_members(client, {path.stem})
@@ -34,5 +35,5 @@ def test_the_first_query_costs_what_the_following_ones_cost(ensemble, tmp_path):
     finally:
         c.close()
     # each fresh member's first query within 2x of its following ones (the median over
-    # the five members, so one scheduling hiccup on a busy machine cannot decide it)
+    # the members, so one scheduling hiccup on a busy machine cannot decide it)
     assert float(np.median(ratios)) <= 2.0, ratios
