@@ -74,28 +74,30 @@ RENDER_OPTIONS = (
 )
 
 
-def add_render(p: argparse.ArgumentParser) -> None:
+def add_render(p: argparse.ArgumentParser, default: str | None = None) -> None:
     """The preset and render settings of a new dataset (each setting left out: the
-    preset's, else the task's own)."""
+    preset's, else the task's own). ``default``: a command's own default (None: the
+    project's preset)."""
     from enslsr.defaults import DEFAULT_PRESET, PRESETS
 
     p.add_argument(
         "--preset",
         choices=sorted(PRESETS),
-        default=DEFAULT_PRESET,
+        default=None if default else DEFAULT_PRESET,
         help=f"task settings: paper = the paper's regime, easy = the tasks' own rendering "
-        f"(default {DEFAULT_PRESET})",
+        f"(default {default or DEFAULT_PRESET})",
     )
     for name, text in RENDER_OPTIONS:
         p.add_argument("--" + name.replace("_", "-"), type=float, default=None, help=text)
 
 
-def render_kwargs(args, task: str) -> dict:
+def render_kwargs(args, task: str, own: dict | None = None) -> dict:
     """The render settings of a new ``task`` dataset: the ones given on the command line,
-    the rest from ``--preset`` (None: the task's own)."""
+    the rest from ``--preset``, or from ``own`` (a command's own settings) when no preset
+    was chosen (None: the task's own)."""
     from enslsr.defaults import preset
 
-    chosen = preset(args.preset, task)
+    chosen = own if args.preset is None and own is not None else preset(args.preset, task)
     return {
         name: getattr(args, name) if getattr(args, name) is not None else chosen.get(name)
         for name, _ in RENDER_OPTIONS

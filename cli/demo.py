@@ -8,7 +8,7 @@ from enslsr.cli.common import add_output, add_render, emit, render_kwargs
 
 
 def cmd_demo(args) -> int:
-    from enslsr.experiments.demo import DEMO_STEPS, report, run
+    from enslsr.experiments.demo import DEMO_RENDER, DEMO_STEPS, report, run
 
     summary = run(
         Path(args.out),
@@ -17,7 +17,7 @@ def cmd_demo(args) -> int:
         members=args.members,
         seed=args.seed,
         steps=args.steps or DEMO_STEPS,
-        render=render_kwargs(args, args.task),
+        render=render_kwargs(args, args.task, own=DEMO_RENDER[args.task]),
         distributed=not args.in_process,
     )
     emit(args, summary, report(summary))
@@ -32,7 +32,7 @@ def register(sub) -> None:
     d.add_argument("--members", type=int, default=3)
     d.add_argument("--steps", type=int, default=None, help="training steps per member")
     d.add_argument("--seed", type=int, default=0)
-    add_render(d)
+    add_render(d, default="the demo's own: stacking lighting x1.4, harvesting as paper")
     d.add_argument("--in-process", action="store_true", help="skip the Zenoh deployment")
     add_output(d, progress=False)
     d.set_defaults(fn=cmd_demo)

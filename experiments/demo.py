@@ -27,7 +27,14 @@ from enslsr.worker.workspace import (
     write_train_info,
 )
 
-DEMO_STEPS = 1200  # per member; the experiments use the preset's budget (3000 stacking)
+# The demo's own settings, sized for its first run to fit 10 minutes on 2 cores: 900
+# optimizer steps per member (the paper preset trains 3000 on stacking) and, on stacking,
+# a random lighting range of x1.4 instead of the paper preset's x1.6, where members this
+# short still tell the boxes apart often enough to show a member that is right beside ones
+# that are wrong (measured: 98.3, 1.3 and 0.0 % all; at x1.5: 21.7, 0.7 and 0.3).
+# Harvesting keeps the paper preset's grape contrast (not measured at 900 steps).
+DEMO_STEPS = 900
+DEMO_RENDER = {"stacking": {"lighting": 1.4}, "harvesting": {"contrast": 0.78}}
 
 
 def _train_one(job: tuple) -> int:

@@ -68,3 +68,31 @@ def test_enslsr_data_renders_the_paper_preset_unless_told(tmp_path, capsys):
     assert _data(tmp_path, capsys, "--preset", "easy")["render"]["lighting"] == 1.0
     # an explicit setting wins over the preset
     assert _data(tmp_path, capsys, "--lighting", "1.2")["render"]["lighting"] == 1.2
+
+
+@pytest.mark.parametrize(
+    ("argv", "render"),
+    [
+        ([], {"lighting": 1.4}),  # the demo's own quick setting
+        (["--preset", "paper"], {"lighting": 1.6}),
+        (["--preset", "easy"], {}),
+        (["--lighting", "1.2"], {"lighting": 1.2}),
+        (["--task", "harvesting"], {"contrast": 0.78}),
+    ],
+)
+def test_the_demo_renders_its_own_setting_unless_a_preset_or_a_value_is_given(
+    monkeypatch, capsys, argv, render
+):
+    from enslsr.experiments import demo
+
+    seen = {}
+
+    def fake_run(out, **kw):  # what the command line hands the demo, not a demo run
+        seen.update(kw)
+        raise SystemExit(0)
+
+    monkeypatch.setattr(demo, "run", fake_run)
+    with pytest.raises(SystemExit):
+        main(["demo", "--out", "x", *argv])
+    assert {k: v for k, v in seen["render"].items() if v is not None} == render
+    assert seen["steps"] == demo.DEMO_STEPS == 900
