@@ -8,6 +8,7 @@ S-LSR artifacts), so a second run takes seconds. Sized to finish in under 10 min
 
 from __future__ import annotations
 
+import hashlib
 import json
 import time
 from pathlib import Path
@@ -23,6 +24,7 @@ from enslsr.worker.workspace import (
     load_or_build,
     member_dir,
     name_of,
+    slsr_path,
     train_members,
     write_train_info,
 )
@@ -73,6 +75,32 @@ def train_side_by_side(data_dir: Path, ds, models: Path, members: int, *, seed: 
     with ProcessPoolExecutor(max_workers=len(jobs), mp_context=get_context("spawn")) as pool:
         for done in as_completed([pool.submit(_train_one, j) for j in jobs]):
             print(f"[demo] member {done.result()} trained", flush=True)
+
+
+def evaluation(out: Path, ds, slsrs: list, files: list[Path], *, pairs: int, seed: int) -> dict:
+    """The single members, the naive ensemble and ENS-LSR on ``pairs`` holdout pairs;
+    reused from ``out/evaluation.json`` when it was made from S-LSR files of the same
+    bytes, on the same pairs (so a second demo run takes seconds)."""
+    key = {
+        "slsrs": [hashlib.sha1(Path(f).read_bytes()).hexdigest() for f in files],
+        "dataset": ds.fingerprint,
+        "pairs": pairs,
+        "seed": seed,
+    }
+    cache = out / "evaluation.json"
+    if cache.is_file():
+        kept = json.loads(cache.read_text())
+        if kept.get("key") == key:
+            return kept["results"]
+    _, hold_states = ds.states()
+    query = sample_pairs(ds.task, hold_states, pairs, seed=seed)
+    results = {
+        "single": [evaluate_single(s, ds, query) for s in slsrs],
+        "naive": evaluate_ensemble(slsrs, ds, query, method="naive"),
+        "ensemble": evaluate_ensemble(slsrs, ds, query),
+    }
+    cache.write_text(json.dumps({"key": key, "results": results}) + "\n")
+    return results
 
 
 def run(
@@ -131,17 +159,20 @@ def run(
         )
         slsrs.append(slsr)
     t = lap("roadmaps", t)
-    _, hold_states = ds.states()
-    query = sample_pairs(ds.task, hold_states, pairs, seed=seed)
     summary = {
         "task": task,
         "render": ds.task.render_params,
         "steps": steps,
         "pairs": pairs,
         "cmax": cmax,
-        "single": [evaluate_single(s, ds, query) for s in slsrs],
-        "naive": evaluate_ensemble(slsrs, ds, query, method="naive"),
-        "ensemble": evaluate_ensemble(slsrs, ds, query),
+        **evaluation(
+            out,
+            ds,
+            slsrs,
+            [slsr_path(models, m, cmax) for m in range(members)],
+            pairs=pairs,
+            seed=seed,
+        ),
     }
     t = lap("evaluate", t)
     if distributed:

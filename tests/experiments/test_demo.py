@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 from enslsr.experiments import demo
 from enslsr.worker import artifact
 
@@ -17,15 +19,21 @@ def test_the_demo_reuses_its_cache_and_redoes_a_stale_member(tmp_path):
     assert "train " in text.splitlines()[-1]  # the last line: seconds in all and per step
     mapping = tmp_path / "models" / "member-00" / "mapping.pt"
     slsr = tmp_path / "models" / "slsr" / "m00-c20.slsr"
-    first = (mapping.stat().st_mtime_ns, slsr.stat().st_mtime_ns)
-    demo.run(tmp_path, steps=2, **KW)  # same settings: nothing is trained or built again
-    assert (mapping.stat().st_mtime_ns, slsr.stat().st_mtime_ns) == first
+    evaluation = tmp_path / "evaluation.json"
+    first = (mapping.stat().st_mtime_ns, slsr.stat().st_mtime_ns, evaluation.stat().st_mtime_ns)
+    again = demo.run(tmp_path, steps=2, **KW)  # same settings: nothing is redone
+    assert (mapping.stat().st_mtime_ns, slsr.stat().st_mtime_ns) == first[:2]
+    assert evaluation.stat().st_mtime_ns == first[2]  # nor evaluated again
+    assert [again[k] for k in ("single", "naive", "ensemble")] == [
+        json.loads(json.dumps(summary[k])) for k in ("single", "naive", "ensemble")
+    ]
     # Other settings (as after an update of the demo's defaults): the member is trained
     # again and its S-LSR rebuilt, where train_member alone refuses the stale folder.
     assert (tmp_path / "plan.png").is_file()
     demo.run(tmp_path, steps=3, **KW)
     assert artifact.read(mapping, "mapping")["manifest"]["config"]["steps"] == 3
     assert slsr.stat().st_mtime_ns != first[1]
+    assert evaluation.stat().st_mtime_ns != first[2]  # a new member: evaluated anew
 
 
 def test_the_demo_renders_with_its_settings_and_refuses_a_cache_of_others(tmp_path):
