@@ -2,8 +2,9 @@
 query over Zenoh -> the plan PNG -> ``deploy down``, plus the in-process evaluation summary.
 
 Every step is cached in the output folder (dataset, members with per-epoch checkpoints,
-S-LSR artifacts), so a second run takes seconds. Sized to finish in under 10 minutes on
-2 cores the first time: 3 members trained for ``DEMO_STEPS`` optimizer steps each.
+S-LSR artifacts, the evaluation), so a second run takes seconds. Sized to finish in under
+10 minutes on 2 cores the first time: 3 members trained for ``DEMO_STEPS`` optimizer
+steps each, on the demo's own render settings (``DEMO_RENDER``).
 """
 
 from __future__ import annotations
