@@ -35,7 +35,9 @@ from enslsr.worker.workspace import (
 # a random lighting range of x1.4 instead of the paper preset's x1.6, where members this
 # short still tell the boxes apart often enough to show a member that is right beside ones
 # that are wrong (measured: 98.3, 1.3 and 0.0 % all; at x1.5: 21.7, 0.7 and 0.3).
-# Harvesting keeps the paper preset's grape contrast (not measured at 900 steps).
+# Harvesting keeps the paper preset's grape contrast; 900 steps are too few there (measured:
+# 0.3, 0.3 and 1.3 % all, the naive ensemble and ENS-LSR both 0.0), so `--task harvesting`
+# wants `--steps 2400`, the experiments' budget, and more than the 10 minutes.
 DEMO_STEPS = 900
 DEMO_RENDER = {"stacking": {"lighting": 1.4}, "harvesting": {"contrast": 0.78}}
 
