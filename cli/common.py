@@ -74,18 +74,19 @@ RENDER_OPTIONS = (
 )
 
 
-def add_render(p: argparse.ArgumentParser, default: str | None = None) -> None:
+def add_render(p: argparse.ArgumentParser, own: str | None = None) -> None:
     """The preset and render settings of a new dataset (each setting left out: the
-    preset's, else the task's own). ``default``: a command's own default (None: the
-    project's preset)."""
+    preset's, else the task's own). ``own``: the words for a command's own settings, used
+    when no preset is chosen (``--preset`` then defaults to None; see
+    :func:`render_kwargs`); None: the project's default preset."""
     from enslsr.defaults import DEFAULT_PRESET, PRESETS
 
     p.add_argument(
         "--preset",
         choices=sorted(PRESETS),
-        default=None if default else DEFAULT_PRESET,
+        default=None if own else DEFAULT_PRESET,
         help=f"task settings: paper = the paper's regime, easy = the tasks' own rendering "
-        f"(default {default or DEFAULT_PRESET})",
+        f"(default {own or DEFAULT_PRESET})",
     )
     for name, text in RENDER_OPTIONS:
         p.add_argument("--" + name.replace("_", "-"), type=float, default=None, help=text)

@@ -32,7 +32,7 @@ def register(sub) -> None:
     d.add_argument("--members", type=int, default=3)
     d.add_argument("--steps", type=int, default=None, help="training steps per member")
     d.add_argument("--seed", type=int, default=0)
-    add_render(d, default="the demo's own: stacking lighting x1.4, harvesting as paper")
+    add_render(d, own="the demo's own: stacking lighting x1.4, harvesting as paper")
     d.add_argument("--in-process", action="store_true", help="skip the Zenoh deployment")
     add_output(d, progress=False)
     d.set_defaults(fn=cmd_demo)

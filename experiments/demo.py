@@ -83,7 +83,8 @@ def train_side_by_side(data_dir: Path, ds, models: Path, members: int, *, seed: 
 def evaluation(out: Path, ds, slsrs: list, files: list[Path], *, pairs: int, seed: int) -> dict:
     """The single members, the naive ensemble and ENS-LSR on ``pairs`` holdout pairs;
     reused from ``out/evaluation.json`` when it was made from S-LSR files of the same
-    bytes, on the same pairs (so a second demo run takes seconds)."""
+    bytes, on the same pairs (so a second demo run takes seconds; delete the file to
+    evaluate again, e.g. after an update of the evaluation code)."""
     key = {
         "slsrs": [hashlib.sha1(Path(f).read_bytes()).hexdigest() for f in files],
         "dataset": ds.fingerprint,
@@ -91,10 +92,12 @@ def evaluation(out: Path, ds, slsrs: list, files: list[Path], *, pairs: int, see
         "seed": seed,
     }
     cache = out / "evaluation.json"
-    if cache.is_file():
+    try:
         kept = json.loads(cache.read_text())
-        if kept.get("key") == key:
-            return kept["results"]
+    except (OSError, ValueError):  # none yet, or cut short: evaluate (again)
+        kept = {}
+    if isinstance(kept, dict) and kept.get("key") == key:
+        return kept["results"]
     _, hold_states = ds.states()
     query = sample_pairs(ds.task, hold_states, pairs, seed=seed)
     results = {

@@ -27,6 +27,9 @@ def test_the_demo_reuses_its_cache_and_redoes_a_stale_member(tmp_path):
     assert [again[k] for k in ("single", "naive", "ensemble")] == [
         json.loads(json.dumps(summary[k])) for k in ("single", "naive", "ensemble")
     ]
+    evaluation.write_text('{"key": ')  # a write cut short: evaluated again, no crash
+    assert demo.run(tmp_path, steps=2, **KW)["ensemble"] == again["ensemble"]
+    assert json.loads(evaluation.read_text())["results"]["ensemble"] == again["ensemble"]
     # Other settings (as after an update of the demo's defaults): the member is trained
     # again and its S-LSR rebuilt, where train_member alone refuses the stale folder.
     assert (tmp_path / "plan.png").is_file()
