@@ -16,6 +16,7 @@ from pathlib import Path
 
 import torch
 
+from enslsr.defaults import preset
 from enslsr.errors import ConfigError
 from enslsr.experiments.evaluate import evaluate_ensemble, evaluate_single, sample_pairs
 from enslsr.tasks import dataset as D
@@ -25,7 +26,6 @@ from enslsr.worker.workspace import (
     load_or_build,
     member_dir,
     name_of,
-    slsr_path,
     train_members,
     write_train_info,
 )
@@ -39,7 +39,10 @@ from enslsr.worker.workspace import (
 # 0.3, 0.3 and 1.3 % all, the naive ensemble and ENS-LSR both 0.0), so `--task harvesting`
 # wants `--steps 2400`, the experiments' budget, and more than the 10 minutes.
 DEMO_STEPS = 900
-DEMO_RENDER = {"stacking": {"lighting": 1.4}, "harvesting": {"contrast": 0.78}}
+DEMO_RENDER = {
+    "stacking": {"lighting": 1.4},
+    "harvesting": {k: v for k, v in preset("paper", "harvesting").items() if k != "steps"},
+}
 
 
 def _train_one(job: tuple) -> int:
@@ -80,13 +83,17 @@ def train_side_by_side(data_dir: Path, ds, models: Path, members: int, *, seed: 
             print(f"[demo] member {done.result()} trained", flush=True)
 
 
-def evaluation(out: Path, ds, slsrs: list, files: list[Path], *, pairs: int, seed: int) -> dict:
+def evaluation(out: Path, ds, slsrs: list, *, pairs: int, seed: int) -> dict:
     """The single members, the naive ensemble and ENS-LSR on ``pairs`` holdout pairs;
-    reused from ``out/evaluation.json`` when it was made from S-LSR files of the same
-    bytes, on the same pairs (so a second demo run takes seconds; delete the file to
-    evaluate again, e.g. after an update of the evaluation code)."""
+    reused from ``out/evaluation.json`` when it was made from S-LSRs of the same manifests
+    (their training run, its losses and time, the roadmap settings), on the same pairs
+    (so a second demo run takes seconds; delete the file to evaluate again, e.g. after an
+    update of the evaluation code)."""
     key = {
-        "slsrs": [hashlib.sha1(Path(f).read_bytes()).hexdigest() for f in files],
+        "slsrs": [
+            hashlib.sha1(json.dumps(s.manifest, sort_keys=True, default=str).encode()).hexdigest()
+            for s in slsrs
+        ],
         "dataset": ds.fingerprint,
         "pairs": pairs,
         "seed": seed,
@@ -171,14 +178,7 @@ def run(
         "steps": steps,
         "pairs": pairs,
         "cmax": cmax,
-        **evaluation(
-            out,
-            ds,
-            slsrs,
-            [slsr_path(models, m, cmax) for m in range(members)],
-            pairs=pairs,
-            seed=seed,
-        ),
+        **evaluation(out, ds, slsrs, pairs=pairs, seed=seed),
     }
     t = lap("evaluate", t)
     if distributed:

@@ -300,7 +300,7 @@ def test_is_trained_says_exactly_when_train_member_would_reuse(ds, other_ds, tmp
 def test_images_pooled_once_train_exactly_as_images_pooled_every_batch():
     """Training pools its dataset once (shrunk_images); a step on those images is the step
     on the images pooled batch by batch, bit for bit (values, gradients, the layout)."""
-    from enslsr.worker.train import shrunk_images
+    from enslsr.worker.train import batch_pair, shrunk_images
 
     ds = D.generate("stacking", 40, 4, seed=3, size=64, progress=False)
     images = torch.as_tensor(ds.observations)
@@ -311,10 +311,7 @@ def test_images_pooled_once_train_exactly_as_images_pooled_every_batch():
         torch.manual_seed(0)
         model = VAE(ModelConfig(width=8))
         small = shrunk_images(model, images, chunk=16)  # chunks: pooled piece by piece
-        if once:
-            x1, x2 = small[i].permute(0, 3, 1, 2), small[j].permute(0, 3, 1, 2)
-        else:
-            x1, x2 = to_tensor(images[i]), to_tensor(images[j])
+        x1, x2 = batch_pair(images, small if once else None, i, j)
         torch.manual_seed(1)  # the same reparameterisation noise
         terms = loss_terms(model, x1, x2, a, 0.5, "z", shrunk=once)
         sum(terms[:3]).backward()
