@@ -428,6 +428,9 @@ class Aggregator:
             "select": round((t_end - t_sel) * 1e3, 3),
             "total": round((t_end - t_in) * 1e3, 3),
             "member_plan_max": round(max((r.plan_ms for r in replies.values()), default=0), 3),
+            "member_plan_cpu_max": round(
+                max((r.plan_cpu_ms for r in replies.values()), default=0), 3
+            ),
             "process_plan_max": round(process_plan_max(replies.values()), 3),
             "member_wait_max": round(max((r.wait_ms for r in replies.values()), default=0), 3),
         }

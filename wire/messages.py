@@ -221,6 +221,7 @@ class MemberReply:
     plan_ms: float = 0.0  # inside the planner
     query_id: str = ""
     wait_ms: float = 0.0  # from arrival at the member to the planner taking it up
+    plan_cpu_ms: float = 0.0  # the planning thread's CPU time for it (other load aside)
 
     KIND = "member_reply"
 
@@ -233,6 +234,7 @@ class MemberReply:
                 "plans": [plan_to_map(p) for p in self.plans],
                 "plan_ms": float(self.plan_ms),
                 "wait_ms": float(self.wait_ms),
+                "plan_cpu_ms": float(self.plan_cpu_ms),
             },
         )
 
@@ -248,6 +250,7 @@ class MemberReply:
             float(get(m, "plan_ms", (int, float), 0.0)),
             get_str(m, "query_id", MAX_QUERY_ID),
             float(get(m, "wait_ms", (int, float), 0.0)),
+            float(get(m, "plan_cpu_ms", (int, float), 0.0)),
         )
 
 

@@ -185,6 +185,24 @@ class Roadmap:
             self._hop_table = np.where(np.isfinite(d), d, UNREACHABLE).astype(np.uint16)
         return self._hop_table[int(goal)].astype(np.int64)
 
+    def longest_route(self) -> tuple[int, int, int]:
+        """``(start, goal, hops)``: a pair of nodes with a path between them that is the
+        longest shortest path of the roadmap (``(0, 0, 0)`` when no edge joins any two);
+        from the hop table, or above ``HOP_TABLE_MAX_NODES`` nodes the farthest node from
+        node 0's side of one search."""
+        n = len(self.centroids)
+        if n == 0:
+            return 0, 0, 0
+        if n > HOP_TABLE_MAX_NODES:
+            d = self.hops_to(0)
+            d = np.where(d == UNREACHABLE, -1, d)
+            u = int(np.argmax(d))
+            return u, 0, int(max(d[u], 0))
+        self.hops_to(0)  # builds the table
+        d = np.where(self._hop_table == UNREACHABLE, -1, self._hop_table.astype(np.int64))
+        g, u = np.unravel_index(int(np.argmax(d)), d.shape)  # row g: hops to g
+        return int(u), int(g), int(max(d[g, u], 0))
+
     def n_components(self) -> int:
         """Number of weakly connected components of the roadmap graph."""
         g = self.graph()

@@ -120,10 +120,10 @@ def answer(
             raise RemoteError(Code.DEADLINE, f"queued {waited_ms:.0f} ms, over the deadline")
         start = wire.check_image(req.start, "start", info.image_size)
         goal = wire.check_image(req.goal, "goal", info.image_size)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         plans = slsr.plan(start, goal, images=req.images, max_plans=req.max_plans, codes=codes)
-        ms = (time.perf_counter() - t0) * 1e3
-        return True, MemberReply(info, plans, ms, qid, waited_ms).encode()
+        ms, cpu_ms = (time.perf_counter() - t0) * 1e3, (time.thread_time() - c0) * 1e3
+        return True, MemberReply(info, plans, ms, qid, waited_ms, cpu_ms).encode()
     except (WireError, RemoteError) as e:
         log.warning("%s query %r: %s %s", info.member, qid, e.code, e.message)
         return False, wire.error_reply(e.code, e.message, qid, info.member)
@@ -135,20 +135,27 @@ def answer(
         return False, wire.error_reply(Code.INTERNAL, f"{type(e).__name__}: {e}", qid, info.member)
 
 
+WARM_MAX_NODES = 64  # plans up to this many nodes have their decoder shapes warmed up
+
+
 def warm_up(slsr) -> None:
     """What a first query would pay once, paid before the member joins: torch's start-up in
-    the planning thread (its thread pool is per thread), one encode and decode, the
-    planner's hop table, and the images of a plan between two distinct nodes."""
+    the planning thread (its thread pool is per thread), one encode, the planner's hop
+    table, a decode of every batch size a plan of this roadmap can have (torch prepares
+    its convolution kernels per input shape, about 15 ms each the first time, measured),
+    and the images of a plan along the roadmap's longest route."""
     import numpy as np
 
     size = slsr.cfg.image_size
     start = goal = np.zeros((size, size, 3), np.uint8)
-    nodes = len(slsr.roadmap.centroids)
-    if slsr.node_images is not None and nodes >= 2:
-        start, goal = slsr.node_images[0], slsr.node_images[nodes - 1]
+    cents = slsr.roadmap.centroids
     try:
-        if nodes:
-            slsr.roadmap.hops_to(0)  # the whole table on first use (small roadmaps)
+        u, v, hops = slsr.roadmap.longest_route()
+        if slsr.node_images is not None and len(cents):
+            start, goal = slsr.node_images[u], slsr.node_images[v]
+        if len(cents):
+            for k in range(1, min(hops + 1, WARM_MAX_NODES) + 1):  # a plan of k nodes
+                slsr.decode(cents[np.arange(k) % len(cents)])
         for _ in range(2):  # as a query asks: every image kind, the default plan count
             slsr.plan(start, goal, images="both", max_plans=wire.DEFAULT_MAX_PLANS)
     except Exception as e:  # an empty roadmap fails here and in every query alike

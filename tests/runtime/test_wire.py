@@ -66,8 +66,9 @@ def test_reply_round_trip():
     assert sp.member == "m00-c20" and sp.score == 1.5
     assert np.array_equal(sp.plan.actions, p.actions)
     assert [c.tolist() for c in sp.plan.compositions] == [[1, 2], [3]]
-    mr = MemberReply.decode(MemberReply(info(), [p], 2.0, "q").encode())
+    mr = MemberReply.decode(MemberReply(info(), [p], 2.0, "q", 0.5, 1.25).encode())
     assert mr.info == info() and mr.plans[0].nodes == p.nodes
+    assert (mr.plan_ms, mr.wait_ms, mr.plan_cpu_ms) == (2.0, 0.5, 1.25)
     assert back.agreement is None  # optional: absent from an aggregator that does not say
     r.agreement = 0.75
     assert PlanReply.decode(r.encode()).agreement == 0.75
@@ -218,6 +219,7 @@ def test_any_bytes_decode_to_a_message_or_a_coded_wire_error(data):
 
 FIELDS = st.sampled_from(
     "start goal deadline_ms max_plans images min_members method query_id info plans plan_ms "
+    "plan_cpu_ms wait_ms "
     "member index score nodes latents actions compositions ensemble answered missing "
     "excluded failed timings_ms members counters dtype shape data dataset_fingerprint "
     "fingerprint agreement".split()

@@ -151,3 +151,28 @@ def test_hops_to_matches_networkx_with_and_without_the_table(monkeypatch, table)
             got = rm.hops_to(goal)
             assert {v: int(h) for v, h in enumerate(got) if h != R.UNREACHABLE} == want
         assert (rm._hop_table is not None) == table
+
+
+def test_longest_route_is_a_longest_shortest_path():
+    """What a member's warm-up plans along (the decoder shapes of its longest plans)."""
+    for seed in range(25):
+        directed = bool(seed % 2)
+        g = nx.gnp_random_graph(12, 0.2, seed=seed, directed=directed)
+        rm = toy(sorted(g.edges()), 12, directed=directed)
+        u, v, hops = rm.longest_route()
+        lengths = dict(nx.all_pairs_shortest_path_length(rm.graph()))
+        assert hops == max(d for row in lengths.values() for d in row.values())
+        assert lengths[u][v] == hops  # a path from u to v of that many edges
+    assert toy([], 3).longest_route()[2] == 0
+
+
+def test_longest_route_without_the_table_is_a_route(monkeypatch):
+    import enslsr.worker.roadmap as R
+
+    monkeypatch.setattr(R, "HOP_TABLE_MAX_NODES", 0)  # one search, as on a huge roadmap
+    for seed in range(10):
+        g = nx.gnp_random_graph(12, 0.3, seed=seed)
+        rm = toy(sorted(g.edges()), 12)
+        u, v, hops = rm.longest_route()
+        assert nx.shortest_path_length(rm.graph(), u, v) == hops
+        assert rm._hop_table is None
