@@ -50,24 +50,59 @@ class Choice:
     agreement: float | None
 
 
+AVOID_TOLERANCE = 0.5  # a first action within this of an avoided one (max norm) is it
+
+
+def starts_with(plan: Plan, avoid: np.ndarray, tolerance: float = AVOID_TOLERANCE) -> bool:
+    """Whether ``plan``'s first action is one of ``avoid`` (K, A): every value within
+    ``tolerance`` (on grid tasks, whose actions are cells, 0.5 is the same cells)."""
+    a = np.asarray(plan.actions, dtype=np.float64)
+    if a.ndim != 2 or not len(a) or not len(avoid):
+        return False
+    if a.shape[1] != avoid.shape[1]:
+        raise ConfigError(
+            f"avoided actions have {avoid.shape[1]} values, the plans' actions {a.shape[1]}",
+            "avoid_first",
+        )
+    return bool((np.abs(avoid - a[0]).max(axis=1) <= tolerance).any())
+
+
 def choose(
     members: Sequence[str],
     plan_sets: Sequence[Sequence[Plan]],
     *,
     method: str = DEFAULT_METHOD,
     measure: str = "s",
+    avoid_first: Sequence[Sequence[float]] = (),
+    tolerance: float = AVOID_TOLERANCE,
 ) -> Choice:
     """:func:`select_plans` with the agreement of the selected set; every member listed
-    answered (an empty plan list is an answer: no path)."""
+    answered (an empty plan list is an answer: no path).
+
+    ``avoid_first``: actions no plan may begin with (:func:`starts_with`); the candidates
+    that do are dropped before Algorithm 1 (or the union) runs over the rest, as if their
+    members had not proposed them. A closed loop passes the pick-and-place it has just
+    executed: done again at once it can do nothing (its pick cell is empty now, or the
+    scene did not change because it was illegal). Selected plans keep their index in
+    their member's own list."""
     if len(members) != len(plan_sets):
         raise ConfigError(f"{len(members)} member names for {len(plan_sets)} plan lists")
     if method not in METHODS:
         raise ConfigError(f"unknown method {method!r}; choose one of {METHODS}", "method")
+    kept = [list(range(len(s))) for s in plan_sets]
+    if len(avoid_first):
+        avoid = np.asarray(avoid_first, dtype=np.float64)
+        if avoid.ndim != 2 or not np.isfinite(avoid).all():
+            raise ConfigError(f"avoid_first must be finite actions (K, A), got {avoid_first!r}")
+        kept = [
+            [j for j, p in enumerate(s) if not starts_with(p, avoid, tolerance)] for s in plan_sets
+        ]
+        plan_sets = [[s[j] for j in k] for s, k in zip(plan_sets, kept, strict=True)]
     sel = select(plan_sets, measure)
     pairs = naive(plan_sets) if method == "naive" else sorted(sel.selected)
     scores = [float(sel.scores[i][j]) for i, j in pairs]
     plans = [
-        SelectedPlan(members[i], j, None if method == "naive" else c, plan_sets[i][j])
+        SelectedPlan(members[i], kept[i][j], None if method == "naive" else c, plan_sets[i][j])
         for (i, j), c in zip(pairs, scores, strict=True)
     ]
     return Choice(plans, agreement(scores, len(members), measure))

@@ -181,7 +181,15 @@ def combine(
             f"{len(order)} of {len(expected)} members answered within {req.deadline_ms} ms "
             f"(min_members {req.min_members}); missing: {', '.join(missing) or 'none'}",
         )
-    chosen = choose(order, [replies[m].plans for m in order], method=req.method)
+    try:
+        chosen = choose(
+            order,
+            [replies[m].plans for m in order],
+            method=req.method,
+            avoid_first=req.avoid_first,
+        )
+    except ConfigError as e:  # avoid_first of another width than the members' actions
+        raise RemoteError(Code.BAD_MESSAGE, str(e)) from e
     return PlanReply(
         ensemble=ensemble,
         method=req.method,

@@ -49,7 +49,9 @@ def cmd_execute(args) -> int:
     from enslsr.tasks import get_task
 
     torch.set_num_threads(args.threads)
-    cfg = X.LoopConfig(max_steps=args.max_steps, min_agreement=args.min_agreement)
+    cfg = X.LoopConfig(
+        max_steps=args.max_steps, min_agreement=args.min_agreement, no_repeat=args.no_repeat
+    )
     episodes = X.random_episodes(get_task(args.task), args.episodes, args.seed)
     if args.slsr:
         from enslsr.worker.slsr import SLSR
@@ -137,6 +139,13 @@ def register(sub) -> None:
         type=float,
         default=0.0,
         help="refuse plans the members agree on less (0..1); look again, then stop",
+    )
+    x.add_argument(
+        "--no-repeat",
+        action="store_true",
+        help="select among the plans that do not begin with the pick-and-place just executed "
+        "(done again at once it cannot work: its pick cell is empty, or it was illegal and "
+        "changed nothing)",
     )
     x.add_argument(
         "--max-plans", type=int, default=DEFAULT_MAX_PLANS, help="candidate plans per member"

@@ -84,6 +84,7 @@ class Client:
         method: str = DEFAULT_METHOD,
         quorum: int = 0,
         grace: float = 0.0,
+        avoid_first=(),
     ) -> PlanReply:
         """Plans from ``start`` to ``goal`` (uint8 (S, S, 3) images), answered within about
         ``deadline`` seconds; raises RemoteError or TransportError with a code otherwise.
@@ -92,7 +93,12 @@ class Client:
         (False). Gather policy: ``quorum`` 0 waits for every live member; ``quorum`` q > 0
         has the aggregator select once q members answered and ``grace`` more seconds
         passed, so one slow member does not set every query's latency (the late ones are
-        listed missing)."""
+        listed missing). ``avoid_first``: actions (K, A) no selected plan may begin with; the
+        aggregator selects among the other candidates (a closed loop passes the
+        pick-and-place it has just executed)."""
+        avoid = np.asarray(avoid_first, dtype=np.float64)
+        if avoid.size and (avoid.ndim != 2 or not np.isfinite(avoid).all()):
+            raise ConfigError(f"avoid_first must be finite actions (K, A), got {avoid_first!r}")
         if isinstance(quorum, bool) or not isinstance(quorum, int) or quorum < 0:
             raise ConfigError(f"quorum must be an integer >= 0, got {quorum!r}", "quorum")
         if not 0.0 <= float(grace) <= float(deadline):
@@ -110,6 +116,7 @@ class Client:
             uuid.uuid4().hex[:16],
             quorum=quorum,
             grace_ms=int(round(float(grace) * 1e3)),
+            avoid_first=tuple(tuple(a) for a in avoid.tolist()) if avoid.size else (),
         )
         return PlanReply.decode(self.request(req.encode(), deadline))
 

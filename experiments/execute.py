@@ -33,7 +33,7 @@ import hashlib
 import time
 from collections import Counter, OrderedDict
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from typing import Protocol
 
 import numpy as np
@@ -64,7 +64,7 @@ class Answer:
 class Planner(Protocol):
     name: str
 
-    def __call__(self, observation: np.ndarray, goal: np.ndarray) -> Answer: ...
+    def __call__(self, observation: np.ndarray, goal: np.ndarray, avoid_first=()) -> Answer: ...
 
 
 class InProcessPlanner:
@@ -102,12 +102,13 @@ class InProcessPlanner:
         self._cache: OrderedDict[bytes, Answer] = OrderedDict()
         self._cache_size = cache
 
-    def __call__(self, observation: np.ndarray, goal: np.ndarray) -> Answer:
+    def __call__(self, observation: np.ndarray, goal: np.ndarray, avoid_first=()) -> Answer:
         from enslsr.aggregator.ensemble import choose
         from enslsr.worker.slsr import LatentCodes
 
         key = hashlib.sha1(np.ascontiguousarray(observation).tobytes())
         key.update(np.ascontiguousarray(goal).tobytes())
+        key.update(repr([list(map(float, a)) for a in avoid_first]).encode())
         k = key.digest()
         if k in self._cache:
             self._cache.move_to_end(k)
@@ -118,7 +119,7 @@ class InProcessPlanner:
             s.plan(observation, goal, images=False, max_plans=self.max_plans, codes=codes)
             for s in self.slsrs
         ]
-        choice = choose(self.names, sets, method=method)
+        choice = choose(self.names, sets, method=method, avoid_first=avoid_first)
         out = Answer(choice.plans, choice.agreement, tuple(self.names))
         self._cache[k] = out
         if len(self._cache) > self._cache_size:
@@ -148,7 +149,7 @@ class RemotePlanner:
         self.max_plans, self.with_images = max_plans, images
         self.name = f"zenoh-{method}"
 
-    def __call__(self, observation: np.ndarray, goal: np.ndarray) -> Answer:
+    def __call__(self, observation: np.ndarray, goal: np.ndarray, avoid_first=()) -> Answer:
         reply = self.client.plan(
             observation,
             goal,
@@ -156,6 +157,7 @@ class RemotePlanner:
             max_plans=self.max_plans,
             images=self.with_images,
             method=self.method,
+            avoid_first=avoid_first,
         )
         return Answer(reply.plans, reply.agreement, tuple(reply.answered), tuple(reply.missing))
 
@@ -171,8 +173,19 @@ class LoopConfig:
     min_agreement: float = 0.0  # below it a step looks again, then stops (0: never)
     confidence_retries: int = 2  # fresh observations taken when the agreement is too low
     query_retries: int = 2  # fresh observations taken when the planner fails
+    no_repeat: bool = False  # no plan may begin with the pick-and-place just executed
+
+    def key(self) -> dict:
+        """The settings as a cache key: ``no_repeat`` only when set, so episode records
+        cached before the option existed keep matching the loop that made them."""
+        d = asdict(self)
+        if not d["no_repeat"]:
+            del d["no_repeat"]
+        return d
 
     def __post_init__(self) -> None:
+        if not isinstance(self.no_repeat, bool):
+            raise ConfigError(f"no_repeat must be True or False, got {self.no_repeat!r}")
         for name in ("max_steps", "confidence_retries", "query_retries"):
             v = getattr(self, name)
             lo = 1 if name == "max_steps" else 0
@@ -205,14 +218,16 @@ def episode_seeds(seed: int, episode: int) -> tuple[int, int]:
     return int(a), int(b)
 
 
-def _ask(env, planner: Planner, obs, goal, cfg: LoopConfig, rec: dict):
+def _ask(env, planner: Planner, obs, goal, cfg: LoopConfig, rec: dict, avoid=()):
     """One step's query, looking again (bounded) when the planner fails or its agreement is
-    too low; (answer or None, the observation it answers, stop reason or None)."""
+    too low; (answer or None, the observation it answers, stop reason or None). ``avoid``:
+    first actions no plan may have (the planner drops them before selecting)."""
     errors = confident_misses = 0
     while True:
         t0 = time.perf_counter()
         try:
-            ans = planner(obs, goal)
+            # a planner is asked to avoid only when there is something to avoid
+            ans = planner(obs, goal, avoid_first=avoid) if len(avoid) else planner(obs, goal)
         except (RemoteError, TransportError) as e:
             rec["latency_ms"].append(round((time.perf_counter() - t0) * 1e3, 3))
             rec["query_errors"].append(e.code)
@@ -283,7 +298,8 @@ def run_episode(
     for step in range(cfg.max_steps):
         if on_step is not None:
             on_step(episode, step)
-        ans, obs, why = _ask(env, planner, obs, goal_img, cfg, rec)
+        last = rec["actions"][-1:] if cfg.no_repeat else []
+        ans, obs, why = _ask(env, planner, obs, goal_img, cfg, rec, last)
         if why is not None:
             stop = why
             break

@@ -19,7 +19,7 @@ import hashlib
 import json
 import os
 import time
-from dataclasses import asdict, replace
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -155,7 +155,7 @@ def run_size(
         key = {
             **base,
             "planner": planner.name,
-            "loop": asdict(loop),
+            "loop": loop.key(),
             "episodes": episodes_digest(eps),
         }
         key |= {"members": planner.names, "max_plans": planner.max_plans}

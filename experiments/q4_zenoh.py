@@ -187,14 +187,13 @@ def run(
 
 def _in_process(path: Path, cfg: X.LoopConfig, episodes: list) -> list[dict] | None:
     """q4's cached in-process ENS-LSR records of the same episodes and loop, if any."""
-    from dataclasses import asdict
 
     try:
         saved = json.loads(path.read_text())
     except (OSError, json.JSONDecodeError):
         return None
     key = saved.get("key", {})
-    if key.get("record") != RECORD_VERSION or key.get("loop") != asdict(cfg):
+    if key.get("record") != RECORD_VERSION or key.get("loop") != cfg.key():
         return None
     if key.get("episodes") != episodes_digest(episodes):
         return None

@@ -13,4 +13,6 @@ MAX_DEADLINE_MS = 60_000
 MAX_NDIM = 8  # dimensions of an array
 MAX_QUERY_ID = 128  # characters of a query id
 MAX_MIN_MEMBERS = 10_000
+MAX_AVOID = 16  # actions a request may ask no plan to begin with
+MAX_ACTION_WIDTH = 64  # values of one action
 DTYPES = ("uint8", "int32", "int64", "float32", "float64")

@@ -8,6 +8,7 @@ converters between a :class:`~enslsr.plan.Plan` and its map.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, fields
 from typing import Any
 
@@ -30,6 +31,8 @@ from enslsr.wire.codec import (
 from enslsr.wire.limits import (
     DEFAULT_DEADLINE_MS,
     DEFAULT_MAX_PLANS,
+    MAX_ACTION_WIDTH,
+    MAX_AVOID,
     MAX_DEADLINE_MS,
     MAX_MIN_MEMBERS,
     MAX_PLANS,
@@ -54,6 +57,9 @@ class PlanRequest:
     # once q members have answered and ``grace_ms`` more has passed (or all answered)
     quorum: int = 0
     grace_ms: int = 0
+    # first actions no selected plan may have (a closed loop's action just executed); the
+    # aggregator drops the candidates beginning with one before it selects
+    avoid_first: tuple[tuple[float, ...], ...] = ()
 
     KIND = "plan_request"
 
@@ -73,6 +79,11 @@ class PlanRequest:
                 "method": self.method,
                 "quorum": int(self.quorum),
                 "grace_ms": int(self.grace_ms),
+                **(
+                    {"avoid_first": [[float(x) for x in a] for a in self.avoid_first]}
+                    if len(self.avoid_first)
+                    else {}
+                ),
             },
         )
         if len(body) > MAX_REQUEST_BYTES:
@@ -101,7 +112,29 @@ class PlanRequest:
             query_id=get_str(m, "query_id", MAX_QUERY_ID),
             quorum=get_int(m, "quorum", 0, MAX_MIN_MEMBERS, 0),
             grace_ms=get_int(m, "grace_ms", 0, MAX_DEADLINE_MS, 0),
+            avoid_first=_actions(get(m, "avoid_first", list, [])),
         )
+
+
+def _actions(value: list) -> tuple[tuple[float, ...], ...]:
+    """``avoid_first``: at most MAX_AVOID actions of one width (1..MAX_ACTION_WIDTH), each
+    a list of finite numbers."""
+    if len(value) > MAX_AVOID:
+        raise WireError(
+            Code.BAD_MESSAGE, f"avoid_first has {len(value)} actions; the limit is {MAX_AVOID}"
+        )
+    out = []
+    for a in value:
+        ok = isinstance(a, list) and 1 <= len(a) <= MAX_ACTION_WIDTH
+        ok = ok and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in a)
+        if not ok or not all(math.isfinite(x) for x in a):
+            raise WireError(
+                Code.BAD_MESSAGE, f"avoid_first action {a!r} is not a list of finite numbers"
+            )
+        out.append(tuple(float(x) for x in a))
+    if len({len(a) for a in out}) > 1:
+        raise WireError(Code.BAD_MESSAGE, "avoid_first actions differ in width")
+    return tuple(out)
 
 
 def _image_kind(value: str) -> str:

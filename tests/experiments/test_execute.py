@@ -236,3 +236,59 @@ def test_the_execute_command_names_bad_flags(tiny, capsys):
         assert main([*base, *extra]) == 2
         err = capsys.readouterr().err
         assert err.startswith("enslsr execute: error: ") and flag in err, err
+
+
+class Repeating(Scripted):
+    """Proposes the same illegal pick-and-place first, then the oracle's plan; honours
+    ``avoid_first`` as the ensemble does (drops the plans beginning with it)."""
+
+    def __init__(self, env: TaskEnv) -> None:
+        super().__init__(env, "illegal")
+        self.avoided = []
+
+    def __call__(self, observation, goal, avoid_first=()) -> X.Answer:
+        self.avoided.append([list(a) for a in avoid_first])
+        bad = Scripted.__call__(self, observation, goal).plans
+        self.mode = "oracle"
+        good = Scripted.__call__(self, observation, goal).plans
+        self.mode = "illegal"
+        keep = [
+            p
+            for p in bad + good
+            if not len(p.plan.actions)
+            or not any(np.allclose(p.plan.actions[0], a) for a in avoid_first)
+        ]
+        return X.Answer(keep[:1], 1.0)
+
+
+def test_no_repeat_asks_to_avoid_the_action_just_executed(env):
+    cfg = X.LoopConfig(max_steps=8)
+    [stuck] = X.run_episodes(env, Repeating(env), EPISODES[:1], seed=0, cfg=cfg)
+    assert stuck["illegal"] == 8 and not stuck["success"]  # the same illegal action, again
+    p = Repeating(env)
+    [r] = X.run_episodes(
+        env, p, EPISODES[:1], seed=0, cfg=X.LoopConfig(max_steps=8, no_repeat=True)
+    )
+    # the illegal action is tried, avoided once, tried again after a legal step (only the
+    # action just executed is avoided): never twice in a row, and the goal is reached
+    assert r["success"] and 1 <= r["illegal"] <= (r["steps"] + 1) // 2
+    assert p.avoided[0] == [] and p.avoided[1] == [r["actions"][0]]
+    assert all(a != b for a, b in zip(r["actions"], r["actions"][1:]))
+    assert (
+        "no_repeat" not in X.LoopConfig().key() and X.LoopConfig(no_repeat=True).key()["no_repeat"]
+    )
+    with pytest.raises(ConfigError, match="no_repeat"):
+        X.LoopConfig(no_repeat=1)
+
+
+@pytest.mark.parametrize("method", ["ensemble", "naive"])
+def test_no_repeat_with_real_members_never_executes_an_action_twice_in_a_row(tiny, method):
+    ds, _, slsrs = tiny
+    eps = X.random_episodes(ds.task, 4, 2)
+    cfg = X.LoopConfig(max_steps=6, no_repeat=True)
+    planner = X.InProcessPlanner(slsrs, method)
+    recs = X.run_episodes(TaskEnv(ds.task, size=32), planner, eps, seed=1, cfg=cfg)
+    for r in recs:
+        assert all(a != b for a, b in zip(r["actions"], r["actions"][1:])), r["actions"]
+    again = X.run_episodes(TaskEnv(ds.task, size=32), planner, eps, seed=1, cfg=cfg)
+    assert _strip_time(again) == _strip_time(recs)

@@ -186,6 +186,40 @@ def test_combine_names_the_missing_and_matches_select_plans():
     assert e.value.code == Code.DEADLINE
 
 
+def test_avoid_first_travels_and_the_aggregator_selects_among_the_rest():
+    p1, p2 = plan([[0, 0, 1, 1]], [[1], [2]]), plan([[0, 0, 2, 2]], [[1], [3]])
+    replies = {m: MemberReply(info(m), ps) for m, ps in {"a": [p1, p2], "b": [p1]}.items()}
+    req = PlanRequest.decode(PlanRequest(IMG, IMG, avoid_first=((0, 0, 1, 1),)).encode())
+    assert req.avoid_first == ((0.0, 0.0, 1.0, 1.0),)
+    assert PlanRequest.decode(PlanRequest(IMG, IMG).encode()).avoid_first == ()
+    out = combine(req, "default", ["a", "b"], replies, {}, [])
+    assert [(p.member, p.index) for p in out.plans] == [("a", 1)]  # a's own index of p2
+    wide = PlanRequest(IMG, IMG, avoid_first=((0, 0, 1),))  # the members' actions have 4
+    with pytest.raises(RemoteError, match="3 values") as e:
+        combine(wide, "default", ["a", "b"], replies, {}, [])
+    assert e.value.code == Code.BAD_MESSAGE
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [
+        [[0, 0, 1, float("nan")]],
+        [[0, 0, 1, True]],
+        [[0, 0], [0, 0, 1]],
+        [[]],
+        [[0, 0, 1, 1]] * 17,
+        ["0011"],
+        5,
+    ],
+)
+def test_bad_avoid_first_is_refused_by_name(bad):
+    m = msgpack.unpackb(PlanRequest(IMG, IMG).encode())
+    m["avoid_first"] = bad
+    with pytest.raises(WireError, match="avoid_first") as e:
+        PlanRequest.decode(msgpack.packb(m))
+    assert e.value.code == Code.BAD_MESSAGE
+
+
 from hypothesis import given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
@@ -219,7 +253,7 @@ def test_any_bytes_decode_to_a_message_or_a_coded_wire_error(data):
 
 FIELDS = st.sampled_from(
     "start goal deadline_ms max_plans images min_members method query_id info plans plan_ms "
-    "plan_cpu_ms wait_ms "
+    "plan_cpu_ms wait_ms avoid_first quorum grace_ms "
     "member index score nodes latents actions compositions ensemble answered missing "
     "excluded failed timings_ms members counters dtype shape data dataset_fingerprint "
     "fingerprint agreement".split()
