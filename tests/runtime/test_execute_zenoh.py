@@ -31,12 +31,14 @@ def _same_steps(recs):
     return [{k: v for k, v in r.items() if k not in drop} for r in recs]
 
 
-@pytest.mark.parametrize("method", ["ensemble", "naive"])
-def test_episodes_over_zenoh_equal_the_in_process_ones(deployed, method):
+@pytest.mark.parametrize(
+    ("method", "no_repeat"), [("ensemble", False), ("naive", False), ("ensemble", True)]
+)
+def test_episodes_over_zenoh_equal_the_in_process_ones(deployed, method, no_repeat):
     ds, paths, dep = deployed
     assert len(dep.workers) == 3
     eps = X.random_episodes(ds.task, 3, 7)
-    cfg = X.LoopConfig(max_steps=4)
+    cfg = X.LoopConfig(max_steps=4, no_repeat=no_repeat)  # with it, requests avoid_first
     with dep.client() as client:
         remote = X.RemotePlanner(client, method, deadline=10.0, max_plans=20)
         got = X.run_episodes(TaskEnv(ds.task, size=32), remote, eps, seed=2, cfg=cfg)
