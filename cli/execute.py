@@ -142,10 +142,15 @@ def register(sub) -> None:
     )
     x.add_argument(
         "--no-repeat",
-        action="store_true",
-        help="select among the plans that do not begin with the pick-and-place just executed "
-        "(done again at once it cannot work: its pick cell is empty, or it was illegal and "
-        "changed nothing)",
+        type=int,
+        nargs="?",
+        const=1,
+        default=0,
+        metavar="K",
+        help="select among the plans that do not begin with one of the last K pick-and-places "
+        "executed (K 1 when not given: done again at once a pick-and-place cannot work, its "
+        "pick cell is empty or it was illegal and changed nothing; K 2 also breaks two illegal "
+        "actions tried in turn)",
     )
     x.add_argument(
         "--max-plans", type=int, default=DEFAULT_MAX_PLANS, help="candidate plans per member"

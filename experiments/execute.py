@@ -41,7 +41,7 @@ import numpy as np
 from enslsr.errors import ConfigError, RemoteError, TransportError
 from enslsr.plan import SelectedPlan
 from enslsr.seeding import make_rng
-from enslsr.wire.limits import DEFAULT_MAX_PLANS
+from enslsr.wire.limits import DEFAULT_MAX_PLANS, MAX_AVOID
 
 REACHED, NO_PLAN, NOT_CONFIDENT = "reached", "no plan", "no confident plan"
 NO_ANSWER, MAX_STEPS = "no answer", "max steps"
@@ -173,10 +173,11 @@ class LoopConfig:
     min_agreement: float = 0.0  # below it a step looks again, then stops (0: never)
     confidence_retries: int = 2  # fresh observations taken when the agreement is too low
     query_retries: int = 2  # fresh observations taken when the planner fails
-    no_repeat: bool = False  # no plan may begin with the pick-and-place just executed
+    # no plan may begin with one of the last ``no_repeat`` pick-and-places executed (0: off)
+    no_repeat: int = 0
 
     def key(self) -> dict:
-        """The settings as a cache key: ``no_repeat`` only when set, so episode records
+        """The settings as a cache key: ``no_repeat`` only when on, so episode records
         cached before the option existed keep matching the loop that made them."""
         d = asdict(self)
         if not d["no_repeat"]:
@@ -184,13 +185,13 @@ class LoopConfig:
         return d
 
     def __post_init__(self) -> None:
-        if not isinstance(self.no_repeat, bool):
-            raise ConfigError(f"no_repeat must be True or False, got {self.no_repeat!r}")
-        for name in ("max_steps", "confidence_retries", "query_retries"):
+        for name in ("max_steps", "confidence_retries", "query_retries", "no_repeat"):
             v = getattr(self, name)
             lo = 1 if name == "max_steps" else 0
-            if isinstance(v, bool) or not isinstance(v, int) or v < lo:
-                raise ConfigError(f"{name} must be an integer >= {lo}, got {v!r}", name)
+            hi = MAX_AVOID if name == "no_repeat" else None
+            if isinstance(v, bool) or not isinstance(v, int) or v < lo or (hi and v > hi):
+                span = f">= {lo}" if hi is None else f"in [{lo}, {hi}]"
+                raise ConfigError(f"{name} must be an integer {span}, got {v!r}", name)
         a = self.min_agreement
         if isinstance(a, bool) or not isinstance(a, (int, float)) or not 0.0 <= a <= 1.0:
             raise ConfigError(f"min_agreement must be in [0, 1], got {a!r}", "min_agreement")
@@ -298,7 +299,7 @@ def run_episode(
     for step in range(cfg.max_steps):
         if on_step is not None:
             on_step(episode, step)
-        last = rec["actions"][-1:] if cfg.no_repeat else []
+        last = rec["actions"][-cfg.no_repeat :] if cfg.no_repeat else []
         ans, obs, why = _ask(env, planner, obs, goal_img, cfg, rec, last)
         if why is not None:
             stop = why

@@ -266,29 +266,30 @@ def test_no_repeat_asks_to_avoid_the_action_just_executed(env):
     [stuck] = X.run_episodes(env, Repeating(env), EPISODES[:1], seed=0, cfg=cfg)
     assert stuck["illegal"] == 8 and not stuck["success"]  # the same illegal action, again
     p = Repeating(env)
-    [r] = X.run_episodes(
-        env, p, EPISODES[:1], seed=0, cfg=X.LoopConfig(max_steps=8, no_repeat=True)
-    )
+    [r] = X.run_episodes(env, p, EPISODES[:1], seed=0, cfg=X.LoopConfig(max_steps=8, no_repeat=1))
     # the illegal action is tried, avoided once, tried again after a legal step (only the
     # action just executed is avoided): never twice in a row, and the goal is reached
     assert r["success"] and 1 <= r["illegal"] <= (r["steps"] + 1) // 2
     assert p.avoided[0] == [] and p.avoided[1] == [r["actions"][0]]
     assert all(a != b for a, b in zip(r["actions"], r["actions"][1:]))
-    assert (
-        "no_repeat" not in X.LoopConfig().key() and X.LoopConfig(no_repeat=True).key()["no_repeat"]
-    )
-    with pytest.raises(ConfigError, match="no_repeat"):
-        X.LoopConfig(no_repeat=1)
+    assert "no_repeat" not in X.LoopConfig().key() and X.LoopConfig(no_repeat=1).key()["no_repeat"]
+    p2 = Repeating(env)
+    [r2] = X.run_episodes(env, p2, EPISODES[:1], seed=0, cfg=X.LoopConfig(no_repeat=2))
+    assert p2.avoided[2] == r2["actions"][:2]  # the last two executed, oldest first
+    for bad in (True, -1, 17, 1.0):
+        with pytest.raises(ConfigError, match="no_repeat"):
+            X.LoopConfig(no_repeat=bad)
 
 
-@pytest.mark.parametrize("method", ["ensemble", "naive"])
-def test_no_repeat_with_real_members_never_executes_an_action_twice_in_a_row(tiny, method):
+@pytest.mark.parametrize(("method", "k"), [("ensemble", 1), ("naive", 1), ("ensemble", 2)])
+def test_no_repeat_with_real_members_never_executes_a_recent_action_again(tiny, method, k):
     ds, _, slsrs = tiny
     eps = X.random_episodes(ds.task, 4, 2)
-    cfg = X.LoopConfig(max_steps=6, no_repeat=True)
+    cfg = X.LoopConfig(max_steps=6, no_repeat=k)
     planner = X.InProcessPlanner(slsrs, method)
     recs = X.run_episodes(TaskEnv(ds.task, size=32), planner, eps, seed=1, cfg=cfg)
     for r in recs:
-        assert all(a != b for a, b in zip(r["actions"], r["actions"][1:])), r["actions"]
+        a = r["actions"]
+        assert all(a[i] not in a[max(i - k, 0) : i] for i in range(len(a))), a
     again = X.run_episodes(TaskEnv(ds.task, size=32), planner, eps, seed=1, cfg=cfg)
     assert _strip_time(again) == _strip_time(recs)

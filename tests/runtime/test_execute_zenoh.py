@@ -31,9 +31,7 @@ def _same_steps(recs):
     return [{k: v for k, v in r.items() if k not in drop} for r in recs]
 
 
-@pytest.mark.parametrize(
-    ("method", "no_repeat"), [("ensemble", False), ("naive", False), ("ensemble", True)]
-)
+@pytest.mark.parametrize(("method", "no_repeat"), [("ensemble", 0), ("naive", 0), ("ensemble", 2)])
 def test_episodes_over_zenoh_equal_the_in_process_ones(deployed, method, no_repeat):
     ds, paths, dep = deployed
     assert len(dep.workers) == 3
