@@ -7,17 +7,12 @@ import pytest
 
 from enslsr.aggregator.ensemble import choose, starts_with
 from enslsr.errors import ConfigError
-from enslsr.plan import Plan
+from tests.runtime.test_wire import plan as wire_plan
 
 
-def plan(actions, nodes) -> Plan:
-    k = len(actions)
-    return Plan(
-        tuple(range(k + 1)),
-        np.zeros((k + 1, 2), np.float32),
-        np.asarray(actions, np.float32).reshape(k, 4),
-        tuple(np.array([n]) for n in nodes),
-    )
+def plan(actions, nodes):
+    """A plan whose node i holds the one observation ``nodes[i]``."""
+    return wire_plan(actions, [[n] for n in nodes])
 
 
 A, B = [0, 0, 1, 1], [2, 0, 1, 1]
