@@ -26,6 +26,7 @@ _W_DIRECTED = (0, 1, 1, 2)  # number of directed edges a mask stands for
 _W_UNDIRECTED = (0, 1, 1, 1)
 UNREACHABLE = np.iinfo(np.uint16).max  # hops_to of a node with no path to the goal
 HOP_TABLE_MAX_NODES = 8192  # 128 MiB of uint16; larger roadmaps search once per goal
+HOP_BLOCK_ROWS = 256  # rows of the hop table read at a time when scanning all of it
 
 
 @dataclass(frozen=True)
@@ -199,9 +200,14 @@ class Roadmap:
             u = int(np.argmax(d))
             return u, 0, int(max(d[u], 0))
         self.hops_to(0)  # builds the table
-        d = np.where(self._hop_table == UNREACHABLE, -1, self._hop_table.astype(np.int64))
-        g, u = np.unravel_index(int(np.argmax(d)), d.shape)  # row g: hops to g
-        return int(u), int(g), int(max(d[g, u], 0))
+        best = (0, 0, 0)
+        for lo in range(0, n, HOP_BLOCK_ROWS):  # in blocks: no n x n copy of the table
+            block = self._hop_table[lo : lo + HOP_BLOCK_ROWS]
+            d = np.where(block == UNREACHABLE, -1, block.astype(np.int32))
+            g, u = np.unravel_index(int(np.argmax(d)), d.shape)  # row g: hops to g
+            if d[g, u] > best[2]:
+                best = (int(u), int(lo + g), int(d[g, u]))
+        return best
 
     def n_components(self) -> int:
         """Number of weakly connected components of the roadmap graph."""

@@ -153,8 +153,12 @@ def test_hops_to_matches_networkx_with_and_without_the_table(monkeypatch, table)
         assert (rm._hop_table is not None) == table
 
 
-def test_longest_route_is_a_longest_shortest_path():
+@pytest.mark.parametrize("block", [256, 5])
+def test_longest_route_is_a_longest_shortest_path(monkeypatch, block):
     """What a member's warm-up plans along (the decoder shapes of its longest plans)."""
+    import enslsr.worker.roadmap as R
+
+    monkeypatch.setattr(R, "HOP_BLOCK_ROWS", block)  # 5: the table read in several blocks
     for seed in range(25):
         directed = bool(seed % 2)
         g = nx.gnp_random_graph(12, 0.2, seed=seed, directed=directed)
