@@ -15,7 +15,7 @@ import numpy as np
 from enslsr.aggregator.selection import agreement, naive, select
 from enslsr.defaults import DEFAULT_METHOD, METHODS
 from enslsr.errors import ConfigError
-from enslsr.plan import Plan, SelectedPlan
+from enslsr.plan import Plan, SelectedPlan, avoided_actions
 
 
 def select_plans(
@@ -50,12 +50,16 @@ class Choice:
     agreement: float | None
 
 
-AVOID_TOLERANCE = 0.5  # a first action within this of an avoided one (max norm) is it
+# A first action within this of an avoided one in every value (max norm) is that action:
+# the loop rounds each value to a cell, so this is "rounds to the same cells". Not the
+# Euclidean SAME_ACTION_TOL of same_actions (plan equality), which would let a fractional
+# mean action through that the loop executes as the avoided one.
+AVOID_TOLERANCE = 0.5
 
 
 def starts_with(plan: Plan, avoid: np.ndarray, tolerance: float = AVOID_TOLERANCE) -> bool:
     """Whether ``plan``'s first action is one of ``avoid`` (K, A): every value within
-    ``tolerance`` (on grid tasks, whose actions are cells, 0.5 is the same cells)."""
+    ``tolerance`` (:data:`AVOID_TOLERANCE`)."""
     a = np.asarray(plan.actions, dtype=np.float64)
     if a.ndim != 2 or not len(a) or not len(avoid):
         return False
@@ -91,9 +95,7 @@ def choose(
         raise ConfigError(f"unknown method {method!r}; choose one of {METHODS}", "method")
     kept = [list(range(len(s))) for s in plan_sets]
     if len(avoid_first):
-        avoid = np.asarray(avoid_first, dtype=np.float64)
-        if avoid.ndim != 2 or not np.isfinite(avoid).all():
-            raise ConfigError(f"avoid_first must be finite actions (K, A), got {avoid_first!r}")
+        avoid = avoided_actions(avoid_first)
         kept = [
             [j for j, p in enumerate(s) if not starts_with(p, avoid, tolerance)] for s in plan_sets
         ]

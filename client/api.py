@@ -20,7 +20,7 @@ import numpy as np
 from enslsr import wire
 from enslsr.defaults import DEFAULT_ENDPOINT, DEFAULT_ENSEMBLE, DEFAULT_METHOD
 from enslsr.errors import Code, ConfigError, RemoteError, TransportError, WireError
-from enslsr.plan import image_kind
+from enslsr.plan import avoided_actions, image_kind
 from enslsr.runtime.transport import CONNECT_TIMEOUT_MS, open_session, zenoh_config
 from enslsr.wire import PlanReply, PlanRequest, Status
 
@@ -96,9 +96,7 @@ class Client:
         listed missing). ``avoid_first``: actions (K, A) no selected plan may begin with; the
         aggregator selects among the other candidates (a closed loop passes the
         pick-and-place it has just executed)."""
-        avoid = np.asarray(avoid_first, dtype=np.float64)
-        if avoid.size and (avoid.ndim != 2 or not np.isfinite(avoid).all()):
-            raise ConfigError(f"avoid_first must be finite actions (K, A), got {avoid_first!r}")
+        avoid = avoided_actions(avoid_first)
         if isinstance(quorum, bool) or not isinstance(quorum, int) or quorum < 0:
             raise ConfigError(f"quorum must be an integer >= 0, got {quorum!r}", "quorum")
         if not 0.0 <= float(grace) <= float(deadline):

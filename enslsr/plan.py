@@ -57,6 +57,17 @@ def same_actions(a: np.ndarray, b: np.ndarray, tol: float = SAME_ACTION_TOL) -> 
     return bool(len(a) == 0 or np.all(np.linalg.norm(a - b, axis=-1) < tol))
 
 
+def avoided_actions(value) -> np.ndarray:
+    """``avoid_first`` as a float64 array of actions (K, A); ConfigError naming the value
+    when it holds anything but finite actions of one width (nothing to avoid passes)."""
+    from enslsr.errors import ConfigError
+
+    avoid = np.asarray(value, dtype=np.float64)
+    if avoid.size and (avoid.ndim != 2 or not np.isfinite(avoid).all()):
+        raise ConfigError(f"avoid_first must be finite actions (K, A), got {value!r}")
+    return avoid
+
+
 @dataclass(frozen=True)
 class SelectedPlan:
     """One plan of the output set P*: the member that proposed it, the plan's index among

@@ -150,10 +150,10 @@ def warm_up(slsr) -> None:
     start = goal = np.zeros((size, size, 3), np.uint8)
     cents = slsr.roadmap.centroids
     try:
-        u, v, hops = slsr.roadmap.longest_route()
-        if slsr.node_images is not None and len(cents):
-            start, goal = slsr.node_images[u], slsr.node_images[v]
         if len(cents):
+            u, v, hops = slsr.roadmap.longest_route()
+            if slsr.node_images is not None:
+                start, goal = slsr.node_images[u], slsr.node_images[v]
             for k in range(1, min(hops + 1, WARM_MAX_NODES) + 1):  # a plan of k nodes
                 slsr.decode(cents[np.arange(k) % len(cents)])
         for _ in range(2):  # as a query asks: every image kind, the default plan count
