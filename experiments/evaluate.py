@@ -459,6 +459,67 @@ def _hops(adj) -> np.ndarray:
     return shortest_path(adj, method="D", directed=True, unweighted=True)
 
 
+def _observed_moves(ds, obs_states: np.ndarray, keep: np.ndarray | None = None) -> np.ndarray:
+    """(n_states, n_states) bool: s -> t where a training tuple shows an action from a view
+    of s to a view of t (both ways for an undirected task), only between states ``keep``
+    marks when given; never s -> s."""
+    from scipy.sparse import csr_matrix
+
+    n = ds.task.n_states
+    act = np.asarray(ds.a, dtype=bool)
+    src = obs_states[np.asarray(ds.i)[act]]
+    dst = obs_states[np.asarray(ds.j)[act]]
+    if not ds.directed:
+        src, dst = np.concatenate([src, dst]), np.concatenate([dst, src])
+    if keep is not None:
+        both = keep[src] & keep[dst]
+        src, dst = src[both], dst[both]
+    seen = csr_matrix((np.ones(len(src)), (src, dst)), shape=(n, n)).toarray() > 0
+    seen[np.arange(n), np.arange(n)] = False
+    return seen
+
+
+def episode_coverage(ds, episodes, min_node_size: int) -> dict:
+    """What the training data allows a closed loop at best, before any perception error.
+
+    ``reachable``: the share (%) of (start, goal) ``episodes`` (state ids or states) whose
+    goal the graph of true states joined by the tuples' observed actions reaches from the
+    start, in any number of steps. ``reachable_min_node``: the same on the states with at
+    least ``min_node_size`` views (observations). A roadmap whose every node is one pure
+    scene keeps a scene's node only when that many of its views fall together, so this is
+    what such a roadmap reaches at best, built from all of these tuples (each member sees a
+    subset of them). Roadmaps whose nodes mix scenes can exceed it where an action seen in
+    one scene is also right in the scenes mixed with it, and the loop replans after every
+    step. Also the mean number of views per state and how many states have
+    ``min_node_size`` of them. Needs the simulator's true states."""
+    from scipy.sparse import csr_matrix
+
+    obs_states, _ = ds.states()
+    n = ds.task.n_states
+    views = np.bincount(np.asarray(obs_states), minlength=n)
+    keep = views >= int(min_node_size)
+
+    def sid(x) -> int:
+        return int(x) if np.isscalar(x) else ds.task.state_id(x)
+
+    eps = np.asarray([(sid(s), sid(g)) for s, g in episodes], dtype=np.int64).reshape(-1, 2)
+    start, goal = eps[:, 0], eps[:, 1]
+    out = {
+        "episodes": len(eps),
+        "min_node_size": int(min_node_size),
+        "views_per_state": round(float(views.mean()), 2),
+        "states": n,
+        "states_min_node": int(keep.sum()),
+    }
+    for name, mask in (("reachable", None), ("reachable_min_node", keep)):
+        hops = _hops(csr_matrix(_observed_moves(ds, obs_states, mask).astype(np.float64)))
+        ok = np.isfinite(hops[start, goal])
+        if mask is not None:
+            ok &= mask[start] & mask[goal]
+        out[name] = round(100.0 * float(np.mean(ok)), 1) if len(eps) else 0.0
+    return out
+
+
 def coverage_bound(ds, pairs: np.ndarray) -> dict:
     """How many of the queries' optimal plans the training data can give at all: on the
     graph of true states joined where a training tuple shows an action (``observed``), a
@@ -470,14 +531,7 @@ def coverage_bound(ds, pairs: np.ndarray) -> dict:
     from scipy.sparse import csr_matrix
 
     obs_states, hold_states = ds.states()
-    n = ds.task.n_states
-    act = np.asarray(ds.a, dtype=bool)
-    src = obs_states[np.asarray(ds.i)[act]]
-    dst = obs_states[np.asarray(ds.j)[act]]
-    if not ds.directed:
-        src, dst = np.concatenate([src, dst]), np.concatenate([dst, src])
-    seen = csr_matrix((np.ones(len(src)), (src, dst)), shape=(n, n)).toarray() > 0
-    seen[np.arange(n), np.arange(n)] = False
+    seen = _observed_moves(ds, obs_states)
     two = (seen.astype(np.int64) @ seen.astype(np.int64)) > 0
     adj = csr_matrix(seen.astype(np.float64))
     composed = csr_matrix((seen | (two & (ds.task.distances == 1))).astype(np.float64))

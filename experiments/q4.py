@@ -182,7 +182,11 @@ def run_size(
             incomplete.append(f"{label}-{which}")
         return records
 
+    from enslsr.experiments.evaluate import episode_coverage
+
     out: dict = {"tuples": int(ds.n_tuples), "members": [name_of(s) for s in slsrs]}
+    # what these tuples allow at best, before any perception error (evaluate.episode_coverage)
+    out["coverage"] = {w: episode_coverage(ds, eps, MIN_NODE_SIZE) for w, (eps, _) in sets.items()}
     recs: dict = {}
     ens = X.InProcessPlanner(slsrs, "ensemble")
     for method, planner in (("ensemble", ens), ("naive", X.InProcessPlanner(slsrs, "naive"))):
@@ -417,6 +421,13 @@ def table(res: dict) -> str:
         ("mean single S-LSR", "single_mean_success"),
     ):
         lines.append(f"| {label} | " + " | ".join(f"{r[key]:.1f}" for _, r in sizes) + " |")
+    if all("coverage" in r for _, r in sizes):
+        lines.append(
+            "| *bound: goal reachable on the tuples' observed moves, pure nodes of >= "
+            f"{res['min_node_size']} views* | "
+            + " | ".join(f"*{r['coverage']['random']['reachable_min_node']:.1f}*" for _, r in sizes)
+            + " |"
+        )
     for name, r in sizes:
         lines += [
             "",

@@ -312,3 +312,63 @@ def test_coverage_bound_matches_networkx_on_random_tuples(task):
                     h.add_edge(s, e)
     assert out["optimal_composed"] == share(h)
     assert out["optimal_composed"] >= out["optimal_observed"]
+
+
+def test_episode_coverage_drops_scenes_with_fewer_views_than_a_node_needs():
+    from enslsr.experiments.evaluate import episode_coverage
+
+    t = STACKING
+    s0 = next(s for s in range(t.n_states) if len(t.successors[s]) >= 1)
+    s1 = t.successors[s0][0]
+    s2 = next(s for s in t.successors[s1] if s != s0)
+    far = next(s for s in range(t.n_states) if s not in (s0, s1, s2))
+    # views: s0 x3, s1 x2, s2 x1; moves s0 -> s1 -> s2, and a no-action pair of s0
+    ds = _Tuples(t, [s0, s1, s1, s2, s0, s0], [0, 2, 4], [1, 3, 5], [1, 1, 0], [])
+    episodes = [(s0, s2), (s1, s0), (s0, far), (s2, s2)]
+    every = episode_coverage(ds, episodes, 1)
+    assert every["reachable"] == every["reachable_min_node"] == 75.0  # all but (s0, far)
+    two = episode_coverage(ds, episodes, 2)
+    assert two["reachable"] == 75.0
+    assert two["reachable_min_node"] == 25.0  # (s1, s0): s2 has one view, far none
+    assert two["states_min_node"] == 2 and two["views_per_state"] == round(6 / t.n_states, 2)
+    assert episode_coverage(ds, episodes, 4)["reachable_min_node"] == 0.0
+
+
+@pytest.mark.parametrize("task", [STACKING, HARVESTING], ids=lambda t: t.name)
+def test_episode_coverage_matches_networkx_on_random_tuples(task):
+    from enslsr.experiments.evaluate import episode_coverage
+    from enslsr.experiments.execute import random_episodes
+
+    rng = np.random.default_rng(8)
+    movable = np.array([s for s in range(task.n_states) if task.successors[s]])
+    starts = rng.choice(movable, size=300)
+    ends = np.array([rng.choice(task.successors[s]) for s in starts])
+    a = rng.random(300) < 0.7
+    obs = np.concatenate([starts, ends])
+    ds = _Tuples(task, obs, np.arange(300), np.arange(300, 600), a, [])
+    episodes = random_episodes(task, 80, seed=9)
+    views = np.bincount(obs, minlength=task.n_states)
+    for m in (1, 3):
+        g = nx.DiGraph() if task.directed else nx.Graph()
+        g.add_nodes_from(s for s in range(task.n_states) if views[s] >= m)
+        g.add_edges_from(
+            (int(s), int(e))
+            for s, e, act in zip(starts, ends, a, strict=True)
+            if act and views[s] >= m and views[e] >= m and s != e
+        )
+        hits = sum(s in g and e in g and nx.has_path(g, s, e) for s, e in episodes)
+        out = episode_coverage(ds, episodes, m)
+        assert out["reachable_min_node"] == round(100.0 * hits / len(episodes), 1)
+    assert out["reachable"] >= out["reachable_min_node"]
+
+
+def test_episode_coverage_takes_states_or_state_ids():
+    from enslsr.experiments.evaluate import episode_coverage
+
+    t = STACKING
+    s0 = next(s for s in range(t.n_states) if t.successors[s])
+    s1 = t.successors[s0][0]
+    ds = _Tuples(t, [s0, s1], [0], [1], [1], [])
+    by_id = episode_coverage(ds, [(s0, s1)], 1)
+    by_state = episode_coverage(ds, [(t.states[s0], list(t.states[s1]))], 1)
+    assert by_id == by_state and by_id["reachable"] == 100.0
