@@ -633,6 +633,51 @@ def merge_clusters(latents: np.ndarray, labels: np.ndarray, tau: float, metric: 
 COMPOSE_ROUNDS = 3  # compositions of compositions: an object moved up to 2**3 times in a row
 
 
+COMPOSE_CHUNK = 1 << 20  # candidate (step, next step) pairs looked at in one block
+
+
+def _compositions(step: dict, h: int, tol: float, directed: bool) -> dict:
+    """One round of :func:`compose_edges`: {(a, c): action} for every new pair of nodes,
+    each with the first composition met walking ``step`` in its order (and, for each step
+    a -> b, the steps out of b in theirs), in that order."""
+    keys = np.array(list(step), dtype=np.int64).reshape(-1, 2)
+    vals = np.array(list(step.values()), dtype=np.float64).reshape(len(keys), 2 * h)
+    n = int(keys.max()) + 1
+    by_src = np.argsort(keys[:, 0], kind="stable")  # each node's steps out, in step order
+    lo = np.searchsorted(keys[by_src, 0], keys[:, 1], side="left")
+    count = np.searchsorted(keys[by_src, 0], keys[:, 1], side="right") - lo
+    known = np.sort(keys[:, 0] * n + keys[:, 1])
+    begins = np.cumsum(count) - count  # where each step's pairs begin in the walk
+    found_ac: list[np.ndarray] = []
+    found_u: list[np.ndarray] = []
+    first = 0
+    while first < len(keys):  # blocks of whole steps, about COMPOSE_CHUNK pairs each
+        last = max(first + 1, int(np.searchsorted(begins, begins[first] + COMPOSE_CHUNK)))
+        cnt = count[first:last]
+        i = np.repeat(np.arange(first, last), cnt)  # step a -> b, once per step out of b
+        r = np.arange(len(i)) - np.repeat(begins[first:last] - begins[first], cnt)
+        j = by_src[np.repeat(lo[first:last], cnt) + r]  # the r-th step out of b
+        first = last
+        a, c = keys[i, 0], keys[j, 1]
+        d = vals[j, :h] - vals[i, h:]
+        ok = np.sqrt(np.einsum("ij,ij->i", d, d)) < tol  # the same object picked again
+        comp = np.concatenate([vals[i, :h], vals[j, h:]], axis=1)
+        d = comp[:, :h] - comp[:, h:]
+        ok &= np.sqrt(np.einsum("ij,ij->i", d, d)) >= tol  # not put back: an action
+        ok &= c != a
+        code = a * n + c
+        at = np.minimum(np.searchsorted(known, code), len(known) - 1)
+        ok &= known[at] != code  # not a step already
+        found_ac.append(np.column_stack([a[ok], c[ok]]))
+        found_u.append(comp[ok])
+    ac = np.concatenate(found_ac) if found_ac else np.zeros((0, 2), np.int64)
+    u = np.concatenate(found_u) if found_u else np.zeros((0, 2 * h))
+    pair = ac[:, 0] * n + ac[:, 1] if directed else ac.min(1) * n + ac.max(1)
+    _, kept = np.unique(pair, return_index=True)  # the first composition of each pair
+    kept.sort()
+    return {(int(x), int(y)): u[k] for k, (x, y) in zip(kept.tolist(), ac[kept].tolist())}
+
+
 def compose_edges(
     edges: np.ndarray, actions: np.ndarray, *, directed: bool, tol: float = SAME_ACTION_TOL
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -648,6 +693,8 @@ def compose_edges(
     if width % 2 or len(edges) == 0:
         return np.zeros((0, 2), np.int64), np.zeros((0, width))
     h = width // 2
+    # the walkable steps in a fixed order (the edges', then each round's new ones): the
+    # first composition found in that order is the one kept for a pair of nodes
     step: dict[tuple[int, int], np.ndarray] = {}
     for (a, b), u in zip(edges.tolist(), actions):
         step[a, b] = u
@@ -656,31 +703,16 @@ def compose_edges(
     new_e: list[tuple[int, int]] = []
     new_u: list[np.ndarray] = []
     for _ in range(COMPOSE_ROUNDS):
-        out: dict[int, list[tuple[int, np.ndarray]]] = {}
-        for (a, b), u in step.items():
-            out.setdefault(a, []).append((b, u))
-        found: dict[tuple[int, int], np.ndarray] = {}
-        for (a, b), u1 in step.items():
-            for c, u2 in out.get(b, ()):
-                if c == a or (a, c) in step or (a, c) in found:
-                    continue
-                if np.linalg.norm(u1[h:] - u2[:h]) >= tol:  # not the same object again
-                    continue
-                comp = np.concatenate([u1[:h], u2[h:]])
-                if np.linalg.norm(comp[:h] - comp[h:]) < tol:  # put back: no action
-                    continue
-                if not directed and (c, a) in found:
-                    continue
-                found[a, c] = comp
+        found = _compositions(step, h, tol, directed)
         if not found:
             break
         for (a, c), u in found.items():
             step[a, c] = u
             if not directed:
                 step[c, a] = reverse_action(u)
-            lo, hi = (a, c) if directed or a < c else (c, a)
-            new_e.append((lo, hi))
-            new_u.append(u if (lo, hi) == (a, c) else reverse_action(u))
+            lo_, hi_ = (a, c) if directed or a < c else (c, a)
+            new_e.append((lo_, hi_))
+            new_u.append(u if (lo_, hi_) == (a, c) else reverse_action(u))
     if not new_e:
         return np.zeros((0, 2), np.int64), np.zeros((0, width))
     return np.asarray(new_e, dtype=np.int64), np.asarray(new_u, dtype=np.float64)

@@ -186,3 +186,65 @@ def test_the_default_build_joins_a_scene_split_by_the_cut_from_the_data_alone():
     assert len(build_roadmap(*args, directed=True, config=off).centroids) == 3
     on = build_roadmap(*args, directed=True, config=RoadmapConfig(cmax=1), same_pairs=[[1, 3]])
     assert len(on.centroids) == 2
+
+
+def _compose_by_loop(edges, actions, *, directed, tol=0.5, rounds=3):
+    """compose_edges written as the plain loop its docstring describes (the reference)."""
+    from enslsr.worker.roadmap import reverse_action
+
+    h = actions.shape[1] // 2
+    step = {}
+    for (a, b), u in zip(edges.tolist(), actions):
+        step[a, b] = u
+        if not directed:
+            step[b, a] = reverse_action(u)
+    new_e, new_u = [], []
+    for _ in range(rounds):
+        out = {}
+        for (a, b), u in step.items():
+            out.setdefault(a, []).append((b, u))
+        found = {}
+        for (a, b), u1 in step.items():
+            for c, u2 in out.get(b, ()):
+                if c == a or (a, c) in step or (a, c) in found:
+                    continue
+                if np.linalg.norm(u1[h:] - u2[:h]) >= tol:
+                    continue
+                comp = np.concatenate([u1[:h], u2[h:]])
+                if np.linalg.norm(comp[:h] - comp[h:]) < tol:
+                    continue
+                if not directed and (c, a) in found:
+                    continue
+                found[a, c] = comp
+        if not found:
+            break
+        for (a, c), u in found.items():
+            step[a, c] = u
+            if not directed:
+                step[c, a] = reverse_action(u)
+            lo, hi = (a, c) if directed or a < c else (c, a)
+            new_e.append((lo, hi))
+            new_u.append(u if (lo, hi) == (a, c) else reverse_action(u))
+    return np.asarray(new_e, dtype=np.int64).reshape(-1, 2), np.asarray(new_u).reshape(-1, 2 * h)
+
+
+@pytest.mark.parametrize("chunk", [None, 7])
+@pytest.mark.parametrize("directed", [False, True])
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_compose_edges_equals_the_plain_loop_on_random_grid_roadmaps(
+    directed, seed, chunk, monkeypatch
+):
+    if chunk is not None:  # many small blocks of candidate pairs instead of one
+        monkeypatch.setattr("enslsr.worker.roadmap.COMPOSE_CHUNK", chunk)
+    rng = np.random.default_rng(seed)
+    n = 40
+    pairs = {tuple(sorted(p)) if not directed else tuple(p) for p in rng.integers(n, size=(300, 2))}
+    edges = np.array([p for p in sorted(pairs) if p[0] != p[1]], dtype=np.int64)
+    # pick and place on a 3 x 3 grid of cells, with a little noise: many compositions match
+    acts = rng.integers(3, size=(len(edges), 4)).astype(np.float64)
+    acts += rng.normal(0, 0.05, size=acts.shape)
+    got_e, got_u = compose_edges(edges, acts, directed=directed)
+    want_e, want_u = _compose_by_loop(edges, acts, directed=directed)
+    assert len(want_e) > 20  # the case composes many edges, over more than one round
+    np.testing.assert_array_equal(got_e, want_e)
+    np.testing.assert_array_equal(got_u, want_u)
