@@ -14,7 +14,7 @@ from collections.abc import Iterator
 import numpy as np
 
 from enslsr.errors import ConfigError, InputError
-from enslsr.plan import Plan, same_actions
+from enslsr.plan import SAME_ACTION_TOL, Plan
 from enslsr.worker.roadmap import UNREACHABLE, Roadmap
 
 ENUMERATE_PER_PLAN = 20  # paths looked at per plan asked for, when many repeat actions
@@ -89,14 +89,22 @@ def plan_between_nodes(
     paths looked at. ``distinct=False`` keeps every path (the first ``max_plans``)."""
     plans: list[Plan] = []
     width = roadmap.action_dim
+    kept = np.zeros((max_plans, 0, width))  # the kept plans' actions (all of one length)
     for k, path in enumerate(_shortest_paths(roadmap, start, goal)):
         if len(plans) >= max_plans or k >= ENUMERATE_PER_PLAN * max_plans:
             break
         acts = np.zeros((len(path) - 1, width), dtype=np.float32)
         for i, (u, v) in enumerate(zip(path, path[1:], strict=False)):
             acts[i] = roadmap.step_action(u, v)
-        if distinct and any(same_actions(acts, p.actions) for p in plans):
-            continue
+        if distinct:
+            # same_actions against every kept plan at once: shortest paths share a length
+            if not plans:
+                kept = np.zeros((max_plans, *acts.shape))
+            elif len(acts) == 0 or np.any(
+                np.all(np.linalg.norm(kept[: len(plans)] - acts, axis=-1) < SAME_ACTION_TOL, 1)
+            ):
+                continue
+            kept[len(plans)] = acts
         plans.append(
             Plan(
                 nodes=tuple(int(p) for p in path),
