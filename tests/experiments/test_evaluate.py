@@ -258,6 +258,16 @@ class _Tuples:
         return self._states
 
 
+def _random_moves(task, n: int, p_action: float, *, seed: int):
+    """n random legal moves (start state, end state) of ``task``, each shown as an action
+    with probability ``p_action`` (else as a no-action pair)."""
+    rng = np.random.default_rng(seed)
+    movable = np.array([s for s in range(task.n_states) if task.successors[s]])
+    starts = rng.choice(movable, size=n)
+    ends = np.array([rng.choice(task.successors[s]) for s in starts])
+    return starts, ends, rng.random(n) < p_action
+
+
 def test_coverage_bound_counts_a_detour_the_data_forces_and_composing_removes():
     from enslsr.experiments.evaluate import coverage_bound
 
@@ -280,12 +290,8 @@ def test_coverage_bound_counts_a_detour_the_data_forces_and_composing_removes():
 def test_coverage_bound_matches_networkx_on_random_tuples(task):
     from enslsr.experiments.evaluate import coverage_bound
 
-    rng = np.random.default_rng(3)
-    movable = np.array([s for s in range(task.n_states) if task.successors[s]])
-    starts = rng.choice(movable, size=400)
-    ends = np.array([rng.choice(task.successors[s]) for s in starts])
+    starts, ends, a = _random_moves(task, 400, 0.8, seed=3)
     obs = np.concatenate([starts, ends])
-    a = rng.random(400) < 0.8
     hold = random_holdout(task, 60, seed=4)
     pairs = sample_pairs(task, hold, 100, seed=5)
     out = coverage_bound(_Tuples(task, obs, np.arange(400), np.arange(400, 800), a, hold), pairs)
@@ -339,11 +345,7 @@ def test_episode_coverage_matches_networkx_on_random_tuples(task):
     from enslsr.experiments.evaluate import episode_coverage
     from enslsr.experiments.execute import random_episodes
 
-    rng = np.random.default_rng(8)
-    movable = np.array([s for s in range(task.n_states) if task.successors[s]])
-    starts = rng.choice(movable, size=300)
-    ends = np.array([rng.choice(task.successors[s]) for s in starts])
-    a = rng.random(300) < 0.7
+    starts, ends, a = _random_moves(task, 300, 0.7, seed=8)
     obs = np.concatenate([starts, ends])
     ds = _Tuples(task, obs, np.arange(300), np.arange(300, 600), a, [])
     episodes = random_episodes(task, 80, seed=9)

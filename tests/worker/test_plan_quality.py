@@ -193,12 +193,10 @@ def _compose_by_loop(edges, actions, *, directed, tol=0.5, rounds=3):
     from enslsr.worker.roadmap import reverse_action
 
     h = actions.shape[1] // 2
-    step = {}
+    step = {}  # (from, to) -> action, each edge then its way back
     for (a, b), u in zip(edges.tolist(), actions):
-        step[a, b] = u
-        if not directed:
-            step[b, a] = reverse_action(u)
-    new_e, new_u = [], []
+        step.update({(a, b): u} if directed else {(a, b): u, (b, a): reverse_action(u)})
+    added = []
     for _ in range(rounds):
         out = {}
         for (a, b), u in step.items():
@@ -219,13 +217,14 @@ def _compose_by_loop(edges, actions, *, directed, tol=0.5, rounds=3):
         if not found:
             break
         for (a, c), u in found.items():
-            step[a, c] = u
-            if not directed:
-                step[c, a] = reverse_action(u)
-            lo, hi = (a, c) if directed or a < c else (c, a)
-            new_e.append((lo, hi))
-            new_u.append(u if (lo, hi) == (a, c) else reverse_action(u))
-    return np.asarray(new_e, dtype=np.int64).reshape(-1, 2), np.asarray(new_u).reshape(-1, 2 * h)
+            step.update({(a, c): u} if directed else {(a, c): u, (c, a): reverse_action(u)})
+        added += found.items()
+    # stored as the roadmap stores edges: (low, high) when undirected, the action turned along
+    rows = [
+        (ac, u) if directed or ac[0] < ac[1] else (ac[::-1], reverse_action(u)) for ac, u in added
+    ]
+    edges_out = np.array([e for e, _ in rows], dtype=np.int64).reshape(-1, 2)
+    return edges_out, np.array([u for _, u in rows]).reshape(-1, 2 * h)
 
 
 @pytest.mark.parametrize("chunk", [None, 7])
