@@ -89,7 +89,7 @@ def plan_between_nodes(
     paths looked at. ``distinct=False`` keeps every path (the first ``max_plans``)."""
     plans: list[Plan] = []
     width = roadmap.action_dim
-    kept = np.zeros((max_plans, 0, width))  # the kept plans' actions (all of one length)
+    kept = np.zeros(0)  # the kept plans' actions, (max_plans, length, width) from the first
     for k, path in enumerate(_shortest_paths(roadmap, start, goal)):
         if len(plans) >= max_plans or k >= ENUMERATE_PER_PLAN * max_plans:
             break

@@ -631,8 +631,6 @@ def merge_clusters(latents: np.ndarray, labels: np.ndarray, tau: float, metric: 
 
 
 COMPOSE_ROUNDS = 3  # compositions of compositions: an object moved up to 2**3 times in a row
-
-
 COMPOSE_CHUNK = 1 << 20  # candidate (step, next step) pairs looked at in one block
 
 
@@ -710,9 +708,9 @@ def compose_edges(
             step[a, c] = u
             if not directed:
                 step[c, a] = reverse_action(u)
-            lo_, hi_ = (a, c) if directed or a < c else (c, a)
-            new_e.append((lo_, hi_))
-            new_u.append(u if (lo_, hi_) == (a, c) else reverse_action(u))
+            lo, hi = (a, c) if directed or a < c else (c, a)
+            new_e.append((lo, hi))
+            new_u.append(u if (lo, hi) == (a, c) else reverse_action(u))
     if not new_e:
         return np.zeros((0, 2), np.int64), np.zeros((0, width))
     return np.asarray(new_e, dtype=np.int64), np.asarray(new_u, dtype=np.float64)
