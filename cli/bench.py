@@ -47,13 +47,16 @@ def cmd_serve(args) -> int:
 
 
 def cmd_floor_peer(args) -> int:
+    from enslsr.errors import ConfigError
     from enslsr.runtime.floor import serve_peer
     from enslsr.runtime.logs import setup_logging
     from enslsr.runtime.signals import StopSignal
 
+    if not (args.connect or args.listen):
+        raise ConfigError("a floor peer needs --connect (a router) or --listen", "connect")
     setup_logging("INFO")
     with StopSignal() as stop:
-        return serve_peer(args.role, args.connect, stop, args.reply_bytes)
+        return serve_peer(args.role, args.connect or [], stop, args.reply_bytes, args.listen)
 
 
 def cmd_soak(args) -> int:
@@ -156,7 +159,12 @@ def register(sub) -> None:
         "floor-peer", help="bench serve's helper: an echo or relay peer for the transport floor"
     )
     fp.add_argument("--role", choices=["echo", "relay"], required=True)
-    fp.add_argument("--connect", action="append", required=True, help="router endpoint")
+    fp.add_argument(
+        "--connect", action="append", help="router endpoint (or, with --listen, a peer's)"
+    )
+    fp.add_argument(
+        "--listen", action="append", help="run as a Zenoh peer listening here (no router)"
+    )
     fp.add_argument("--reply-bytes", type=int, default=1024)
     fp.set_defaults(fn=cmd_floor_peer)
 

@@ -173,54 +173,81 @@ def run_bench(
 
 
 def transport_floor(dep, queries: int, plan_p50_ms: float, res: dict) -> dict:
-    """The transport's floor through the deployment's router, in the same run: bare gets of
-    one hop (client -> router -> echo) and two (client -> relay -> echo), replies the size
-    of a typical plan reply; and the limit ``slowest worker process's plan p50 + two-hop
-    floor`` (a process plans its members in turn: their plan times add up)
-    against which the distributed p50 is put."""
-    from enslsr.deploy.process import spawn, wait_until
-    from enslsr.runtime import floor
-    from enslsr.runtime.transport import open_session, zenoh_config
+    """The transport's floor in the same run: bare gets of one hop (client -> echo) and two
+    (client -> relay -> echo), replies the size of a typical plan reply, through the
+    deployment's router and again between peers connected directly on loopback (no router:
+    what the router's hops cost); and the limit ``slowest worker process's plan p50 +
+    two-hop floor`` (through the router, as the system runs; a process plans its members in
+    turn: their plan times add up) against which the distributed p50 is put."""
+    from enslsr.deploy.process import free_port
 
-    logs = Path(dep.logs)
-    peers = [
-        spawn(
-            f"floor-{role}",
-            [
-                "bench",
-                "floor-peer",
-                "--role",
-                role,
-                "--connect",
-                dep.endpoint,
-                "--reply-bytes",
-                "2048",
-            ],
-            logs / f"floor-{role}.log",
-        )
-        for role in floor.ROLES
-    ]
-    session = open_session(zenoh_config("client", connect=[dep.endpoint]), "bench floor")
-    try:
-        for role in floor.ROLES:
-            if not wait_until(lambda role=role: floor.ready(session, role), 30):
-                raise ConfigError(f"the floor's {role} peer did not start (see {logs})", "floor")
-        floor.measure(session, floor.KEY_RELAY, 20)  # warm both paths
-        one = floor.measure(session, floor.KEY_ECHO, queries)
-        two = floor.measure(session, floor.KEY_RELAY, queries)
-    finally:
-        session.close()
-        for p in peers:
-            p.stop()
+    one, two = _floor(Path(dep.logs), queries, router=dep.endpoint)
+    echo, relay = (f"tcp/127.0.0.1:{free_port()}" for _ in range(2))
+    one_d, two_d = _floor(Path(dep.logs), queries, direct=(echo, relay))
     two_p50 = _pct(two, 50)
     limit = round(plan_p50_ms + two_p50, 3)
     return {
         "floor_one_hop_p50_ms": _pct(one, 50),
         "floor_two_hop_p50_ms": two_p50,
+        "floor_direct_one_hop_p50_ms": _pct(one_d, 50),
+        "floor_direct_two_hop_p50_ms": _pct(two_d, 50),
+        "router_two_hop_ms": round(two_p50 - _pct(two_d, 50), 3),  # the router's share
         "limit_p50_ms": limit,  # slowest process's plan time + the two-hop floor
         "distributed_over_limit": round(res["distributed_p50_ms"] / limit, 3),
         "distributed_minus_limit_ms": round(res["distributed_p50_ms"] - limit, 3),
     }
+
+
+def _floor(logs: Path, queries: int, *, router: str | None = None, direct=None):
+    """(one-hop, two-hop) get times in ms: through the router at ``router``, or with
+    ``direct`` (echo, relay) endpoints, the peers listening there and the relay and this
+    session connected straight to them."""
+    from enslsr.deploy.process import spawn, wait_until
+    from enslsr.runtime import floor
+    from enslsr.runtime.transport import open_session, zenoh_config
+
+    tag = "" if direct is None else "-direct"
+    common = ["bench", "floor-peer", "--reply-bytes", "2048"]
+    if direct is None:
+        argv = {role: [*common, "--role", role, "--connect", router] for role in floor.ROLES}
+        config = zenoh_config("client", connect=[router])
+    else:
+        echo, relay = direct
+        argv = {
+            "echo": [*common, "--role", "echo", "--listen", echo],
+            "relay": [*common, "--role", "relay", "--listen", relay, "--connect", echo],
+        }
+        config = zenoh_config("peer", connect=[echo, relay])
+    peers = []
+    session = None
+    try:
+        for role in floor.ROLES:  # the echo first: the relay connects to it
+            peers.append(spawn(f"floor-{role}{tag}", argv[role], logs / f"floor-{role}{tag}.log"))
+            if direct is not None:
+                host, port = direct[floor.ROLES.index(role)].split("/")[1].rsplit(":", 1)
+                if not wait_until(lambda h=host, p=int(port): _listening(h, p), 30):
+                    raise ConfigError(f"the floor's {role}{tag} peer did not start ({logs})")
+        session = open_session(config, f"bench floor{tag}")
+        for role in floor.ROLES:
+            if not wait_until(lambda role=role: floor.ready(session, role), 30):
+                raise ConfigError(f"the floor's {role}{tag} peer did not start (see {logs})")
+        floor.measure(session, floor.KEY_RELAY, 20)  # warm both paths
+        one = floor.measure(session, floor.KEY_ECHO, queries)
+        two = floor.measure(session, floor.KEY_RELAY, queries)
+    finally:
+        if session is not None:
+            session.close()
+        for p in peers:
+            p.stop()
+    return one, two
+
+
+def _listening(host: str, port: int) -> bool:
+    import socket
+
+    with socket.socket() as s:
+        s.settimeout(0.2)
+        return s.connect_ex((host, port)) == 0
 
 
 def machine_pauses(seconds: float = 3.0, over_ms: float = 2.0) -> dict:

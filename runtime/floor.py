@@ -6,6 +6,11 @@
 back: the aggregator's hop without its work). A client's get on ``KEY_ECHO`` is the floor
 of one hop (client -> router -> member), one on ``KEY_RELAY`` the floor of the system's
 two hops (client -> aggregator -> member). The keys live outside the ensembles' space.
+
+The same two peers can also run without the router (``listen``: Zenoh's peer mode, the
+echo listening on a loopback port and the relay connecting to it directly, as the client
+does to both): that floor, against the routed one, is what the router's hop costs, the
+price of the one-router-per-host design on one machine.
 """
 
 from __future__ import annotations
@@ -24,15 +29,25 @@ ROLES = ("echo", "relay")
 log = logging.getLogger("enslsr.floor")
 
 
-def serve_peer(role: str, connect: list[str], stop: StopSignal, reply_bytes: int = 1024) -> int:
-    """Run an echo or a relay until ``stop``; replies carry ``reply_bytes`` bytes (echo)."""
+def serve_peer(
+    role: str,
+    connect: list[str],
+    stop: StopSignal,
+    reply_bytes: int = 1024,
+    listen: list[str] | None = None,
+) -> int:
+    """Run an echo or a relay until ``stop``; replies carry ``reply_bytes`` bytes (echo).
+    With ``listen`` it is a Zenoh peer listening there (no router; ``connect`` may be
+    empty), else a client of the router at ``connect``."""
     import zenoh
 
     if role not in ROLES:
         from enslsr.errors import ConfigError
 
         raise ConfigError(f"floor peer role must be one of {ROLES}, got {role!r}", "role")
-    session = open_session(zenoh_config("client", connect=connect), f"floor {role}")
+    mode = "peer" if listen else "client"
+    config = zenoh_config(mode, connect=connect, listen=listen)
+    session = open_session(config, f"floor {role}")
     body = b"x" * int(reply_bytes)
     worker = None
     if role == "echo":

@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 import tempfile
 
+import pytest
+
 from enslsr.cli import main as cli_main
 
 KEYS = {
@@ -24,6 +26,9 @@ KEYS = {
     "distributed_p99_over_p50",
     "floor_one_hop_p50_ms",
     "floor_two_hop_p50_ms",
+    "floor_direct_one_hop_p50_ms",
+    "floor_direct_two_hop_p50_ms",
+    "router_two_hop_ms",
     "limit_p50_ms",
     "distributed_over_limit",
 }
@@ -43,7 +48,16 @@ def test_bench_serve_prints_its_keys(ensemble, capsys, tmp_path, monkeypatch):
     assert res["floor_one_hop_p50_ms"] > 0
     assert 0 < res["pss_mb_total"] <= res["rss_mb_total"]  # PSS shares what RSS repeats
     assert 0 < res["floor_two_hop_p50_ms"] <= res["limit_p50_ms"]
+    # ... and again between peers connected straight to each other, without the router
+    assert res["floor_direct_one_hop_p50_ms"] > 0 and res["floor_direct_two_hop_p50_ms"] > 0
+    routed, direct = res["floor_two_hop_p50_ms"], res["floor_direct_two_hop_p50_ms"]
+    assert res["router_two_hop_ms"] == pytest.approx(routed - direct, abs=1e-3)
     assert res["process_plan_max_p50_ms"] == res["member_plan_max_p50_ms"]  # a worker each
+
+
+def test_a_floor_peer_needs_a_router_or_a_listen_endpoint(capsys):
+    assert cli_main(["bench", "floor-peer", "--role", "echo"]) == 2
+    assert "needs --connect (a router) or --listen" in capsys.readouterr().err
 
 
 def test_bench_serve_takes_the_members_at_one_cmax(ensemble, capsys):
