@@ -182,8 +182,7 @@ def transport_floor(dep, queries: int, plan_p50_ms: float, res: dict) -> dict:
     from enslsr.deploy.process import free_port
 
     one, two = _floor(Path(dep.logs), queries, router=dep.endpoint)
-    echo, relay = (f"tcp/127.0.0.1:{free_port()}" for _ in range(2))
-    one_d, two_d = _floor(Path(dep.logs), queries, direct=(echo, relay))
+    one_d, two_d = _floor(Path(dep.logs), queries, direct=(free_port(), free_port()))
     two_p50 = _pct(two, 50)
     limit = round(plan_p50_ms + two_p50, 3)
     return {
@@ -200,9 +199,9 @@ def transport_floor(dep, queries: int, plan_p50_ms: float, res: dict) -> dict:
 
 def _floor(logs: Path, queries: int, *, router: str | None = None, direct=None):
     """(one-hop, two-hop) get times in ms: through the router at ``router``, or with
-    ``direct`` (echo, relay) endpoints, the peers listening there and the relay and this
-    session connected straight to them."""
-    from enslsr.deploy.process import spawn, wait_until
+    ``direct`` (echo, relay) loopback ports, the peers listening there and the relay and
+    this session connected straight to them."""
+    from enslsr.deploy.process import spawn, wait_port, wait_until
     from enslsr.runtime import floor
     from enslsr.runtime.transport import open_session, zenoh_config
 
@@ -212,7 +211,7 @@ def _floor(logs: Path, queries: int, *, router: str | None = None, direct=None):
         argv = {role: [*common, "--role", role, "--connect", router] for role in floor.ROLES}
         config = zenoh_config("client", connect=[router])
     else:
-        echo, relay = direct
+        echo, relay = (f"tcp/127.0.0.1:{port}" for port in direct)
         argv = {
             "echo": [*common, "--role", "echo", "--listen", echo],
             "relay": [*common, "--role", "relay", "--listen", relay, "--connect", echo],
@@ -223,10 +222,8 @@ def _floor(logs: Path, queries: int, *, router: str | None = None, direct=None):
     try:
         for role in floor.ROLES:  # the echo first: the relay connects to it
             peers.append(spawn(f"floor-{role}{tag}", argv[role], logs / f"floor-{role}{tag}.log"))
-            if direct is not None:
-                host, port = direct[floor.ROLES.index(role)].split("/")[1].rsplit(":", 1)
-                if not wait_until(lambda h=host, p=int(port): _listening(h, p), 30):
-                    raise ConfigError(f"the floor's {role}{tag} peer did not start ({logs})")
+            if direct is not None and not wait_port(direct[floor.ROLES.index(role)], 30):
+                raise ConfigError(f"the floor's {role}{tag} peer did not start ({logs})")
         session = open_session(config, f"bench floor{tag}")
         for role in floor.ROLES:
             if not wait_until(lambda role=role: floor.ready(session, role), 30):
@@ -240,14 +237,6 @@ def _floor(logs: Path, queries: int, *, router: str | None = None, direct=None):
         for p in peers:
             p.stop()
     return one, two
-
-
-def _listening(host: str, port: int) -> bool:
-    import socket
-
-    with socket.socket() as s:
-        s.settimeout(0.2)
-        return s.connect_ex((host, port)) == 0
 
 
 def machine_pauses(seconds: float = 3.0, over_ms: float = 2.0) -> dict:

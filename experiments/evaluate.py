@@ -459,10 +459,9 @@ def _hops(adj) -> np.ndarray:
     return shortest_path(adj, method="D", directed=True, unweighted=True)
 
 
-def _observed_moves(ds, obs_states: np.ndarray, keep: np.ndarray | None = None) -> np.ndarray:
+def _observed_moves(ds, obs_states: np.ndarray) -> np.ndarray:
     """(n_states, n_states) bool: s -> t where a training tuple shows an action from a view
-    of s to a view of t (both ways for an undirected task), only between states ``keep``
-    marks when given; never s -> s."""
+    of s to a view of t (both ways for an undirected task); never s -> s."""
     from scipy.sparse import csr_matrix
 
     n = ds.task.n_states
@@ -471,9 +470,6 @@ def _observed_moves(ds, obs_states: np.ndarray, keep: np.ndarray | None = None) 
     dst = obs_states[np.asarray(ds.j)[act]]
     if not ds.directed:
         src, dst = np.concatenate([src, dst]), np.concatenate([dst, src])
-    if keep is not None:
-        both = keep[src] & keep[dst]
-        src, dst = src[both], dst[both]
     seen = csr_matrix((np.ones(len(src)), (src, dst)), shape=(n, n)).toarray() > 0
     seen[np.arange(n), np.arange(n)] = False
     return seen
@@ -511,12 +507,17 @@ def episode_coverage(ds, episodes, min_node_size: int) -> dict:
         "states": n,
         "states_min_node": int(keep.sum()),
     }
-    for name, mask in (("reachable", None), ("reachable_min_node", keep)):
-        hops = _hops(csr_matrix(_observed_moves(ds, obs_states, mask).astype(np.float64)))
-        ok = np.isfinite(hops[start, goal])
-        if mask is not None:
-            ok &= mask[start] & mask[goal]
-        out[name] = round(100.0 * float(np.mean(ok)), 1) if len(eps) else 0.0
+
+    def share(graph: np.ndarray, ends_kept) -> float:
+        ok = np.isfinite(_hops(csr_matrix(graph.astype(np.float64)))[start, goal]) & ends_kept
+        return round(100.0 * float(np.mean(ok)), 1) if len(eps) else 0.0
+
+    seen = _observed_moves(ds, obs_states)
+    out["reachable"] = share(seen, True)
+    # only the moves between states with a node, and episodes whose both ends have one
+    out["reachable_min_node"] = share(
+        seen & keep[:, None] & keep[None, :], keep[start] & keep[goal]
+    )
     return out
 
 

@@ -187,7 +187,6 @@ def run(
 
 def _in_process(path: Path, cfg: X.LoopConfig, episodes: list) -> list[dict] | None:
     """q4's cached in-process ENS-LSR records of the same episodes and loop, if any."""
-
     try:
         saved = json.loads(path.read_text())
     except (OSError, json.JSONDecodeError):
