@@ -137,7 +137,11 @@ def member_plan_sets(
         key = (nodes[s], nodes[g])
         if key not in cache:
             cache[key] = plan_between_nodes(
-                slsr.roadmap, *key, max_plans=max_plans, distinct=distinct
+                slsr.roadmap,
+                *key,
+                max_plans=max_plans,
+                distinct=distinct,
+                cells=bool(getattr(slsr, "grid_actions", False)),
             )
         out.append(cache[key])
     return out

@@ -2,7 +2,8 @@
 
 Start and goal latents snap to their L1-nearest nodes; every shortest path by hop count
 between them is a candidate plan (latent plan, oriented action plan, node compositions),
-and a member answers distinct action sequences only. Paths come in lexicographic order of
+and a member answers distinct action sequences only (for grid actions, distinct in the
+cells they pick and place as well). Paths come in lexicographic order of
 their node ids, enumerated lazily in that order so the ``max_plans`` cap bounds the work
 even when there are exponentially many paths.
 """
@@ -65,10 +66,16 @@ def _shortest_paths(roadmap: Roadmap, start: int, goal: int) -> Iterator[list[in
 
 
 def plan_paths(
-    roadmap: Roadmap, z_start: np.ndarray, z_goal: np.ndarray, *, max_plans: int = 100
+    roadmap: Roadmap,
+    z_start: np.ndarray,
+    z_goal: np.ndarray,
+    *,
+    max_plans: int = 100,
+    cells: bool = False,
 ) -> list[Plan]:
     """The shortest plans between the nodes nearest to z_start and z_goal (at most
-    max_plans, deterministic order); an empty list when there is no path or no node."""
+    max_plans, deterministic order); an empty list when there is no path or no node.
+    ``cells``: the actions are grid cells (see :func:`plan_between_nodes`)."""
     if isinstance(max_plans, bool) or not isinstance(max_plans, (int, np.integer)) or max_plans < 1:
         raise ConfigError(f"max_plans must be an integer >= 1, got {max_plans!r}", "max_plans")
     z_start = _check_z(roadmap, z_start, "z_start")
@@ -76,20 +83,32 @@ def plan_paths(
     if len(roadmap.centroids) == 0:
         return []
     start, goal = nearest_node(roadmap, z_start), nearest_node(roadmap, z_goal)
-    return plan_between_nodes(roadmap, start, goal, max_plans=int(max_plans))
+    return plan_between_nodes(roadmap, start, goal, max_plans=int(max_plans), cells=cells)
 
 
 def plan_between_nodes(
-    roadmap: Roadmap, start: int, goal: int, *, max_plans: int, distinct: bool = True
+    roadmap: Roadmap,
+    start: int,
+    goal: int,
+    *,
+    max_plans: int,
+    distinct: bool = True,
+    cells: bool = False,
 ) -> list[Plan]:
     """The shortest plans from node ``start`` to node ``goal`` with distinct action
     sequences (:func:`enslsr.plan.same_actions`): of paths that repeat another's actions
     through other nodes (several nodes of one scene state), the first in lexicographic node
-    order is kept. At most ``max_plans``, from at most ``ENUMERATE_PER_PLAN * max_plans``
-    paths looked at. ``distinct=False`` keeps every path (the first ``max_plans``)."""
+    order is kept. With ``cells`` (grid actions, executed on the nearest cell) two plans
+    are also the same when every action rounds to the same cells: an edge's action is the
+    mean of its tuples', so a node that mixes scenes gives means such as (0.4, 0.4, 1.6,
+    1.4) that lie further than the tolerance from (0, 0, 2, 1) and still pick and place
+    on the same cells. At most ``max_plans``, from at most ``ENUMERATE_PER_PLAN *
+    max_plans`` paths looked at. ``distinct=False`` keeps every path (the first
+    ``max_plans``)."""
     plans: list[Plan] = []
     width = roadmap.action_dim
     kept = np.zeros(0)  # the kept plans' actions, (max_plans, length, width) from the first
+    kept_cells = np.zeros(0)  # and their cells (rounded), when ``cells``
     for k, path in enumerate(_shortest_paths(roadmap, start, goal)):
         if len(plans) >= max_plans or k >= ENUMERATE_PER_PLAN * max_plans:
             break
@@ -98,13 +117,19 @@ def plan_between_nodes(
             acts[i] = roadmap.step_action(u, v)
         if distinct:
             # same_actions against every kept plan at once: shortest paths share a length
+            n = len(plans)
             if not plans:
                 kept = np.zeros((max_plans, *acts.shape))
+                kept_cells = np.zeros((max_plans, *acts.shape)) if cells else kept_cells
             elif len(acts) == 0 or np.any(
-                np.all(np.linalg.norm(kept[: len(plans)] - acts, axis=-1) < SAME_ACTION_TOL, 1)
+                np.all(np.linalg.norm(kept[:n] - acts, axis=-1) < SAME_ACTION_TOL, 1)
             ):
                 continue
-            kept[len(plans)] = acts
+            elif cells and np.any(np.all(kept_cells[:n] == np.rint(acts), axis=(1, 2))):
+                continue
+            kept[n] = acts
+            if cells:
+                kept_cells[n] = np.rint(acts)
         plans.append(
             Plan(
                 nodes=tuple(int(p) for p in path),

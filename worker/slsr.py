@@ -113,8 +113,18 @@ class SLSR:
             x = torch.nn.functional.interpolate(x, scale_factor=self.model.pool, mode="bilinear")
         return (x.permute(0, 2, 3, 1).clamp(0, 1).cpu().numpy() * 255 + 0.5).astype(np.uint8)
 
+    @property
+    def grid_actions(self) -> bool:
+        """Whether this member's actions are grid cells (its manifest's action spec): its
+        plans are then distinct in the cells they pick and place, not only within the
+        tolerance."""
+        spec = (self.manifest or {}).get("action")
+        return isinstance(spec, dict) and spec.get("kind") == "grid"
+
     def plan_latent(self, z_start, z_goal, *, max_plans: int = 100) -> list[Plan]:
-        return plan_paths(self.roadmap, z_start, z_goal, max_plans=max_plans)
+        return plan_paths(
+            self.roadmap, z_start, z_goal, max_plans=max_plans, cells=self.grid_actions
+        )
 
     def plan(
         self,

@@ -56,6 +56,36 @@ def test_paths_that_repeat_actions_through_other_nodes_are_answered_once():
     assert len(plan_paths(rm2, at(0), at(3))) == 2
 
 
+
+def test_grid_plans_are_distinct_in_cells_not_only_within_the_tolerance():
+    """Edge actions are means of their tuples': a node that mixes scenes gives (0.4, 0.4,
+    1.4, 0.4), 0.8 from (0, 0, 1, 0) and still the same cells. With grid actions the
+    member answers the two routes once; other actions keep both, and a different cell on
+    one step is a different plan either way."""
+    mean = [[0, 0, 1, 0], [0.4, 0.4, 1.4, 0.4], [1, 0, 2, 0], [1, 0, 2, 0]]
+    rm = roadmap([(0, 1), (0, 2), (1, 3), (2, 3)], mean, 4)
+    assert not same_actions(np.array(mean[:1]), np.array(mean[1:2]))
+    assert [p.nodes for p in plan_between_nodes(rm, 0, 3, max_plans=10)] == [(0, 1, 3), (0, 2, 3)]
+    [one] = plan_between_nodes(rm, 0, 3, max_plans=10, cells=True)
+    assert one.nodes == (0, 1, 3)
+    assert [p.nodes for p in plan_paths(rm, at(0), at(3), cells=True)] == [(0, 1, 3)]
+    other = [[0, 0, 1, 0], [0.4, 0.4, 1.6, 0.4], [1, 0, 2, 0], [1, 0, 2, 0]]  # cell (2, 0)
+    rm2 = roadmap([(0, 1), (0, 2), (1, 3), (2, 3)], other, 4)
+    assert len(plan_between_nodes(rm2, 0, 3, max_plans=10, cells=True)) == 2
+
+
+def test_a_member_with_grid_actions_plans_distinct_cells():
+    """SLSR.grid_actions comes from the member's action spec and reaches the planner."""
+    from enslsr.worker.slsr import SLSR
+
+    mean = [[0, 0, 1, 0], [0.4, 0.4, 1.4, 0.4], [1, 0, 2, 0], [1, 0, 2, 0]]
+    rm = roadmap([(0, 1), (0, 2), (1, 3), (2, 3)], mean, 4)
+    grid = SLSR(None, rm, {"action": {"kind": "grid", "width": 4, "grid": [3, 3]}})
+    assert grid.grid_actions and len(grid.plan_latent(at(0), at(3))) == 1
+    plain = SLSR(None, rm, {"action": {"kind": "vector", "width": 4}})
+    assert not plain.grid_actions and len(plain.plan_latent(at(0), at(3))) == 2
+    assert not SLSR(None, rm, {}).grid_actions
+
 def test_no_member_answer_repeats_an_action_sequence():
     """A wide random roadmap with many parallel nodes: every answer is distinct."""
     rng = np.random.default_rng(0)
