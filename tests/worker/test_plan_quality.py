@@ -56,7 +56,6 @@ def test_paths_that_repeat_actions_through_other_nodes_are_answered_once():
     assert len(plan_paths(rm2, at(0), at(3))) == 2
 
 
-
 def test_grid_plans_are_distinct_in_cells_not_only_within_the_tolerance():
     """Edge actions are means of their tuples': a node that mixes scenes gives (0.4, 0.4,
     1.4, 0.4), 0.8 from (0, 0, 1, 0) and still the same cells. With grid actions the
@@ -85,6 +84,7 @@ def test_a_member_with_grid_actions_plans_distinct_cells():
     plain = SLSR(None, rm, {"action": {"kind": "vector", "width": 4}})
     assert not plain.grid_actions and len(plain.plan_latent(at(0), at(3))) == 2
     assert not SLSR(None, rm, {}).grid_actions
+
 
 def test_no_member_answer_repeats_an_action_sequence():
     """A wide random roadmap with many parallel nodes: every answer is distinct."""
