@@ -11,6 +11,7 @@ random ``subset`` of the tuples with its own seed; the rest is its validation sp
 
 from __future__ import annotations
 
+import platform
 import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -259,6 +260,7 @@ def train_member(
         "train_tuples": int(len(train_idx)),
         "validation_tuples": int(len(val_idx)),
         "training_time_s": round(state["elapsed"], 2),
+        "trained_on": trained_on(dev),
         "final": state["history"][-1],
         "validation": validation_loss(model, ds, val_idx, state["dm"], cfg.contrast_on),
     }
@@ -333,6 +335,31 @@ def _check_same_run(path, record: dict, ds, cfg, mseed) -> None:
         raise ArtifactError(
             f"{path} was made with another configuration or seed; delete it to train again"
         )
+
+
+def trained_on(device) -> dict:
+    """What a member was trained with, beside its seed: the same seed gives bit-identical
+    weights on one machine, but torch picks its CPU kernels by instruction set, and
+    thousands of steps amplify their floating-point differences, so members trained on
+    another CPU (or torch) can differ. Recorded, not checked."""
+    return {
+        "torch": str(torch.__version__),
+        "device": str(device),
+        "cpu_capability": str(torch.backends.cpu.get_cpu_capability()),
+        "threads": int(torch.get_num_threads()),
+        "machine": platform.machine(),
+        "cpu": _cpu_model(),
+    }
+
+
+def _cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor()
 
 
 def _run_of(ds: Dataset, member: int, seed: int, cfg: TrainConfig):

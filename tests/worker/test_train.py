@@ -68,6 +68,17 @@ def test_same_seed_twice_gives_identical_weights_and_history(runs):
     assert strip(a["manifest"]) == strip(b["manifest"])
 
 
+def test_a_member_records_what_it_was_trained_with(runs):
+    """Weights are reproducible per machine, not across CPUs: the manifest says which."""
+    import torch
+
+    on = runs["m0"]["manifest"]["trained_on"]
+    assert on["torch"] == str(torch.__version__) and on["device"] == "cpu"
+    assert on["cpu_capability"] == torch.backends.cpu.get_cpu_capability()
+    assert isinstance(on["threads"], int) and on["threads"] >= 1
+    assert isinstance(on["cpu"], str) and isinstance(on["machine"], str)
+
+
 def test_another_member_gets_other_weights_and_another_subset(runs, ds):
     m0, m1 = runs["m0"]["manifest"], runs["m1"]["manifest"]
     assert (m0["member"], m1["member"]) == (0, 1)
