@@ -107,8 +107,7 @@ def plan_between_nodes(
     ``max_plans``)."""
     plans: list[Plan] = []
     width = roadmap.action_dim
-    kept = np.zeros(0)  # the kept plans' actions, (max_plans, length, width) from the first
-    kept_cells = np.zeros(0)  # and their cells (rounded), when ``cells``
+    kept = kept_cells = np.zeros(0)  # the kept plans' actions and their rounded cells
     for k, path in enumerate(_shortest_paths(roadmap, start, goal)):
         if len(plans) >= max_plans or k >= ENUMERATE_PER_PLAN * max_plans:
             break
@@ -117,19 +116,16 @@ def plan_between_nodes(
             acts[i] = roadmap.step_action(u, v)
         if distinct:
             # same_actions against every kept plan at once: shortest paths share a length
-            n = len(plans)
+            n, rounded = len(plans), np.rint(acts)
             if not plans:
-                kept = np.zeros((max_plans, *acts.shape))
-                kept_cells = np.zeros((max_plans, *acts.shape)) if cells else kept_cells
-            elif len(acts) == 0 or np.any(
-                np.all(np.linalg.norm(kept[:n] - acts, axis=-1) < SAME_ACTION_TOL, 1)
+                kept, kept_cells = np.zeros((2, max_plans, *acts.shape))
+            elif (
+                len(acts) == 0
+                or np.all(np.linalg.norm(kept[:n] - acts, axis=-1) < SAME_ACTION_TOL, 1).any()
+                or (cells and np.all(kept_cells[:n] == rounded, axis=(1, 2)).any())
             ):
                 continue
-            elif cells and np.any(np.all(kept_cells[:n] == np.rint(acts), axis=(1, 2))):
-                continue
-            kept[n] = acts
-            if cells:
-                kept_cells[n] = np.rint(acts)
+            kept[n], kept_cells[n] = acts, rounded
         plans.append(
             Plan(
                 nodes=tuple(int(p) for p in path),
