@@ -4,6 +4,7 @@ and a soak run of the deployed ensemble."""
 from __future__ import annotations
 
 from enslsr.cli.common import add_output, emit, progress
+from enslsr.defaults import DEFAULT_CMAX
 
 
 def cmd_roadmap(args) -> int:
@@ -117,7 +118,7 @@ def register(sub) -> None:
         "--synthetic", action="store_true", help="use the synthetic latent map even if cached"
     )
     br.add_argument("--tuples", type=int, default=2500, help="size of the synthetic map")
-    br.add_argument("--cmax", type=int, default=20)
+    br.add_argument("--cmax", type=int, default=DEFAULT_CMAX)
     br.add_argument("--seed", type=int, default=0)
     add_output(br, progress=False)
     br.set_defaults(fn=cmd_roadmap)
@@ -177,7 +178,9 @@ def register(sub) -> None:
     so.add_argument(
         "--slsr", default=None, help="a folder of S-LSR files (default: the bench's own ensemble)"
     )
-    so.add_argument("--cmax", type=int, default=20, help="serve the folder's S-LSRs of this c_max")
+    so.add_argument(
+        "--cmax", type=int, default=DEFAULT_CMAX, help="serve the folder's S-LSRs of this c_max"
+    )
     so.add_argument("--bad-every", type=int, default=5, help="one bad request in this many")
     so.add_argument("--far-every", type=int, default=2000, help="one 48 MiB request in this many")
     so.add_argument("--max-seconds", type=float, default=3600.0, help="no new request after this")

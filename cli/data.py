@@ -8,7 +8,7 @@ import time
 from pathlib import Path
 
 from enslsr.cli.common import add_output, add_render, emit, progress, render_kwargs
-from enslsr.defaults import PRESETS
+from enslsr.defaults import DEFAULT_CMAX, PRESETS
 
 DEVICE_HELP = "auto (cuda when torch sees one), cpu or cuda"
 
@@ -296,7 +296,7 @@ def register(sub) -> None:
 
     b = sub.add_parser("build", help="build one S-LSR per (mapping module, c_max)")
     b.add_argument("--models", required=True, help="the models folder of `enslsr train`")
-    b.add_argument("--cmax", type=int, nargs="+", default=[20])
+    b.add_argument("--cmax", type=int, nargs="+", default=[DEFAULT_CMAX])
     b.add_argument("--min-node-size", type=int, default=1)
     b.add_argument("--data", default=None, help="default: the dataset the models were trained on")
     b.add_argument("--out", default=None, help="folder of the S-LSR files (default MODELS/slsr)")

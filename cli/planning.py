@@ -216,6 +216,7 @@ def cmd_experiment(args) -> int:
             **render_kwargs(args, args.task),
             "steps": preset_steps(args, args.task),
             "holdout_seed": args.holdout_seed,
+            "cmax": args.cmax,
         },
     )
     emit(args, res, table(res))
@@ -224,7 +225,7 @@ def cmd_experiment(args) -> int:
 
 def register(sub) -> None:
     from enslsr.aggregator.selection import MEASURES
-    from enslsr.defaults import DEVICES
+    from enslsr.defaults import DEFAULT_CMAX, DEVICES
     from enslsr.experiments.execute import DEFAULT_MAX_STEPS
     from enslsr.experiments.q4 import EPISODES, REPETITIONS, SCARCE_TUPLES
 
@@ -297,9 +298,11 @@ def register(sub) -> None:
     e.set_defaults(fn=cmd_evaluate)
 
     x = sub.add_parser(
-        "experiment", help="the paper's experiments q1-q3, closed loop q4, plan quality (resumable)"
+        "experiment",
+        help="the paper's experiments q1-q3, closed loop q4, plan quality, the c_max sweep "
+        "(resumable)",
     )
-    x.add_argument("experiment", choices=["q1", "q2", "q3", "q4", "quality"])
+    x.add_argument("experiment", choices=["q1", "q2", "q3", "q4", "quality", "cmax"])
     x.add_argument("--task", choices=["stacking", "harvesting"], required=True)
     x.add_argument("--runs", default="runs", help="cache of data, members and S-LSRs")
     x.add_argument("--out", default="results", help="where JSON, table and plot go")
@@ -316,6 +319,12 @@ def register(sub) -> None:
         type=int,
         default=None,
         help="evaluate on the holdout states rendered anew with this seed (fresh nuisance)",
+    )
+    x.add_argument(
+        "--cmax",
+        type=int,
+        default=None,
+        help=f"c_max of q1, q3 and quality (default {DEFAULT_CMAX}; the paper's q1: 20)",
     )
     x.add_argument("--members", type=int, default=10)
     x.add_argument("--pairs", type=int, default=1000)

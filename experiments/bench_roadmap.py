@@ -14,6 +14,7 @@ import numpy as np
 from scipy.cluster.hierarchy import fcluster
 from scipy.optimize import minimize_scalar
 
+from enslsr.defaults import DEFAULT_CMAX
 from enslsr.worker.roadmap import RoadmapConfig, build_roadmap, compute_linkage, cut_graph
 
 
@@ -127,7 +128,7 @@ def run_bench(
     *,
     directed: bool = False,
     n_tuples: int = 2500,
-    cmax: int = 20,
+    cmax: int = DEFAULT_CMAX,
     min_node_size: int = 1,
     seed: int = 0,
 ) -> dict:

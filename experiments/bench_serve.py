@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from enslsr.defaults import DEFAULT_CMAX
 from enslsr.errors import ConfigError
 
 CACHE = Path("runs/bench-serve")
@@ -34,7 +35,7 @@ def ensure_ensemble(
     members: int,
     root: Path = CACHE,
     *,
-    cmaxes: tuple[int, ...] = (20,),
+    cmaxes: tuple[int, ...] = (DEFAULT_CMAX,),
     preset_name: str = "paper",
     progress: bool = True,
 ) -> Path:
@@ -99,7 +100,7 @@ def run_bench(
     concurrency: tuple[int, ...] = (1, 4),
     warmup: int = 20,
     seed: int = 0,
-    cmax: int | tuple[int, ...] = 20,
+    cmax: int | tuple[int, ...] = DEFAULT_CMAX,
     members_per_worker: int = 1,
     progress: bool = True,
 ) -> dict:

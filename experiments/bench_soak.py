@@ -35,6 +35,7 @@ from pathlib import Path
 import msgpack
 import numpy as np
 
+from enslsr.defaults import DEFAULT_CMAX
 from enslsr.errors import Code, ConfigError, TransportError
 from enslsr.experiments.bench_serve import rss_mb
 
@@ -77,7 +78,7 @@ def run_soak(
     sessions: int = 20,
     members: int = 4,
     slsr: str | None = None,
-    cmax: int = 20,
+    cmax: int = DEFAULT_CMAX,
     bad_every: int = 5,
     far_every: int = 2000,
     max_seconds: float = 3600.0,

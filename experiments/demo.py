@@ -16,7 +16,7 @@ from pathlib import Path
 
 import torch
 
-from enslsr.defaults import preset
+from enslsr.defaults import DEFAULT_CMAX, preset
 from enslsr.errors import ConfigError
 from enslsr.experiments.evaluate import evaluate_ensemble, evaluate_single, sample_pairs
 from enslsr.tasks import dataset as D
@@ -123,7 +123,7 @@ def run(
     tuples: int = 2500,
     members: int = 3,
     seed: int = 0,
-    cmax: int = 20,
+    cmax: int = DEFAULT_CMAX,
     pairs: int = 300,
     steps: int = DEMO_STEPS,
     render: dict | None = None,

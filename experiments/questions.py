@@ -1,12 +1,15 @@
 """The paper's three experiments on one task, each resumable, writing JSON + Markdown + PNG.
 
-* ``q1``: ten mapping modules (own seed, own 85 % of the tuples), c_max 20; for m = 3..10
+* ``q1``: ten mapping modules (own seed, own 85 % of the tuples), c_max 10 (the project's
+  default, DEFAULT_CMAX; the paper's q1 uses 20); for m = 3..10
   (the first m members): % all of ENS-LSR, the naive ensemble and the single members
   (mean, min, max).
 * ``q2``: one mapping module (member 0) at c_max in {1, 10, 20, ..., 90}: % all and
   % exists of each S-LSR and of ENS-LSR over all ten.
 * ``q3``: the similarity ablation (s^u, s^u_eucl, s^u_edit, s^n, s^n_indiv, s^n + s^u)
   over m = 3..10 with the q1 members.
+* ``cmax``: the q1 ensemble with every member at each c_max of CMAX_SWEEP (how the default
+  was chosen).
 
 Every step caches its output under ``runs/<task>/`` (dataset, trained members with
 per-epoch checkpoints, S-LSR artifacts), so an interrupted run continues where it stopped.
@@ -20,11 +23,13 @@ from pathlib import Path
 
 import numpy as np
 
+from enslsr.defaults import DEFAULT_CMAX
 from enslsr.errors import ConfigError
 from enslsr.worker.workspace import name_of
 
-CMAX = 20
+CMAX = DEFAULT_CMAX  # q1, q3 and quality (q2 sweeps its own; the cmax experiment CMAX_SWEEP)
 Q2_CMAX = (1, 10, 20, 30, 40, 50, 60, 70, 80, 90)
+CMAX_SWEEP = (1, 5, 10, 20, 30)  # the cmax experiment: the q1 ensemble at each of these
 Q3_MEASURES = ("su", "su_eucl", "su_edit", "sn", "sn_indiv", "s")
 LABELS = {
     "s": "s^n + s^u (ENS-LSR)",
@@ -51,7 +56,18 @@ SCALE = {
     "harsh_lighting": None,  # None: the default scale of harsh images
     "steps": None,  # None: worker.train's default training budget
     "holdout_seed": None,  # None: the dataset's own holdout; else one rendered anew (seeded)
+    "cmax": None,  # None: CMAX (q1, q3 and quality; q2 and cmax sweep their own)
 }
+
+
+def _cmax(scale) -> int:
+    """The c_max of q1, q3 and quality: ``scale['cmax']`` when given, else CMAX."""
+    c = (scale or {}).get("cmax")
+    if c is None:
+        return CMAX
+    if isinstance(c, bool) or not isinstance(c, (int, np.integer)) or c < 1:
+        raise ConfigError(f"cmax must be an integer >= 1, got {c!r}", "cmax")
+    return int(c)
 
 
 def prepare(task: str, runs: Path, members: int, seed: int, progress: bool = True, scale=None):
@@ -129,11 +145,12 @@ def _pairs(ds, n_pairs: int, seed: int) -> np.ndarray:
 
 
 def _grid_over_m(task, runs, members, seed, n_pairs, progress, scale, **grid_kw):
-    """The q1/q3 set-up: the ten members at CMAX, evaluated for every m = 3..members."""
+    """The q1/q3 set-up: the ten members at c_max (CMAX unless ``scale`` names one),
+    evaluated for every m = 3..members."""
     from enslsr.experiments.evaluate import evaluate_grid
 
     ds, models = prepare(task, runs, members, seed, progress, scale)
-    slsrs = [slsr_at(models, m, ds, CMAX) for m in range(members)]
+    slsrs = [slsr_at(models, m, ds, _cmax(scale)) for m in range(members)]
     ms = list(range(3, members + 1))
     t0 = time.perf_counter()
     grid = evaluate_grid(
@@ -166,7 +183,7 @@ def run_q1(task, runs, members, seed, n_pairs, progress=True, scale=None) -> dic
     out = {
         "task": task,
         "experiment": "q1",
-        "cmax": CMAX,
+        "cmax": _cmax(scale),
         "pairs": n_pairs,
         "seed": seed,
         "m": ms,
@@ -246,7 +263,7 @@ def run_q3(task, runs, members, seed, n_pairs, progress=True, scale=None) -> dic
     return {
         "task": task,
         "experiment": "q3",
-        "cmax": CMAX,
+        "cmax": _cmax(scale),
         "pairs": n_pairs,
         "seed": seed,
         "m": ms,
@@ -274,7 +291,7 @@ QUALITY_KEYS = ("any", "all", "exists", "optimal", "extra_actions", "duplicates"
 
 
 def run_quality(task, runs, members, seed, n_pairs, progress=True, scale=None) -> dict:
-    """Plan quality under each roadmap/planner option on the q1 members (c_max 20):
+    """Plan quality under each roadmap/planner option on the q1 members (at _cmax):
     single members (mean) and ENS-LSR over all of them; the S-LSRs are built in memory."""
     from enslsr.experiments.evaluate import coverage_bound, evaluate_grid
     from enslsr.worker.roadmap import RoadmapConfig
@@ -288,7 +305,7 @@ def run_quality(task, runs, members, seed, n_pairs, progress=True, scale=None) -
     t0 = time.perf_counter()
     for name, compose, evidence, by_action, merge, distinct in QUALITY_OPTIONS:
         config = RoadmapConfig(
-            cmax=CMAX,
+            cmax=_cmax(scale),
             compose=compose,
             merge_evidence=evidence,
             merge_by_action=by_action,
@@ -318,7 +335,7 @@ def run_quality(task, runs, members, seed, n_pairs, progress=True, scale=None) -
     return {
         "task": task,
         "experiment": "quality",
-        "cmax": CMAX,
+        "cmax": _cmax(scale),
         "pairs": n_pairs,
         "seed": seed,
         "members": members,
@@ -328,7 +345,56 @@ def run_quality(task, runs, members, seed, n_pairs, progress=True, scale=None) -
     }
 
 
-RUNNERS = {"q1": run_q1, "q2": run_q2, "q3": run_q3, "quality": run_quality}
+def run_cmax(task, runs, members, seed, n_pairs, progress=True, scale=None) -> dict:
+    """The q1 ensemble (every member) at each c_max of CMAX_SWEEP: ENS-LSR, the naive
+    ensemble and the single members, at m = 3 and m = members, with plan quality; what
+    the default c_max (enslsr.defaults.DEFAULT_CMAX) was chosen by."""
+    from enslsr.experiments.evaluate import evaluate_grid
+
+    ds, models = prepare(task, runs, members, seed, progress, scale)
+    pairs = _pairs(ds, n_pairs, seed)
+    everyone, first3 = tuple(range(members)), (0, 1, 2)
+    rows = []
+    t0 = time.perf_counter()
+    for c in CMAX_SWEEP:
+        slsrs = [slsr_at(models, m, ds, c) for m in everyone]
+        grid = evaluate_grid(slsrs, ds, pairs, subsets=[first3, everyone], read=False)
+        single = [grid.summary(("single", i)) for i in everyone]
+        ens = grid.summary(("ensemble", "s", everyone))
+        nai = grid.summary(("naive", everyone))
+        alls = np.array([r["all"] for r in single])
+        wrong = np.array([r["exists"] - r["all"] for r in single])
+        rows.append(
+            {
+                "cmax": c,
+                "ensemble_all": ens["all"],
+                "ensemble_exists": ens["exists"],
+                "ensemble_optimal": ens["optimal"],
+                "ensemble_all_m3": grid.summary(("ensemble", "s", first3))["all"],
+                "naive_all": nai["all"],
+                "naive_all_m3": grid.summary(("naive", first3))["all"],
+                "naive_any_optimal": nai["any_optimal"],
+                "single_all": alls.tolist(),
+                "single_exists_minus_all": np.round(wrong, 2).tolist(),
+                "single_mean_all": round(float(alls.mean()), 2),
+                "single_best_all": float(alls.max()),
+                "members_with_wrong_plans": int((wrong >= 1.0).sum()),
+                "nodes_mean": round(float(np.mean([len(s.roadmap.centroids) for s in slsrs])), 1),
+            }
+        )
+    return {
+        "task": task,
+        "experiment": "cmax",
+        "default_cmax": CMAX,
+        "pairs": n_pairs,
+        "seed": seed,
+        "members": members,
+        "rows": rows,
+        "eval_s": round(time.perf_counter() - t0, 1),
+    }
+
+
+RUNNERS = {"q1": run_q1, "q2": run_q2, "q3": run_q3, "quality": run_quality, "cmax": run_cmax}
 
 
 def _num(v, digits: int = 1) -> str:
@@ -361,6 +427,23 @@ def table(res: dict) -> str:
                 f"{cov['optimal_composed']:.1f} % with two moves of one object composed.",
             ]
         return "\n".join(lines)
+    if exp == "cmax":
+        m = res["members"]
+        head = (
+            f"| c_max | ENS-LSR % all (m = {m}) | ENS-LSR optimal % | ENS-LSR % all (m = 3) "
+            f"| naive % all (m = 3 / {m}) | single mean % all | best single % all "
+            "| members with wrong plans | some member optimal % | nodes |"
+        )
+        rows = [
+            f"| {r['cmax']}{' (default)' if r['cmax'] == res['default_cmax'] else ''} "
+            f"| {r['ensemble_all']:.1f} | {_num(r['ensemble_optimal'])} "
+            f"| {r['ensemble_all_m3']:.1f} | {r['naive_all_m3']:.1f} / {r['naive_all']:.1f} "
+            f"| {r['single_mean_all']:.1f} | {r['single_best_all']:.1f} "
+            f"| {r['members_with_wrong_plans']} of {m} | {_num(r['naive_any_optimal'])} "
+            f"| {r['nodes_mean']:.0f} |"
+            for r in res["rows"]
+        ]
+        return "\n".join([head, "|---" * 10 + "|", *rows])
     if exp == "q1":
         head = (
             "| m | ENS-LSR % all | naive % all | single mean | single min | single max "
@@ -446,6 +529,17 @@ def plot(res: dict, path: Path) -> None:
             label="single S-LSRs (min-max)",
         )
         ax.set_xlabel("number of S-LSRs m")
+    elif exp == "cmax":
+        x = np.arange(len(res["rows"]))
+        for key, style, label in (
+            ("ensemble_all", "o-", "ENS-LSR % all"),
+            ("ensemble_optimal", "^-", "ENS-LSR % optimal length"),
+            ("single_mean_all", "s--", "single mean % all"),
+            ("naive_all", "x:", "naive % all"),
+        ):
+            ax.plot(x, [r[key] or 0.0 for r in res["rows"]], style, label=label)
+        ax.set_xticks(x, [str(r["cmax"]) for r in res["rows"]])
+        ax.set_xlabel("c_max (every member)")
     elif exp == "q2":
         x = np.arange(len(res["cmax"]))
         ax.bar(x - 0.2, res["single_all"], 0.4, color="tab:red", label="S-LSR % all")

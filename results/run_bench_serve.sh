@@ -8,8 +8,9 @@
 #   m30k6   10 mapping modules x c_max 1, 5, 10, six S-LSRs (two modules) per worker, 5
 #           workers                                    -> bench-serve-m30.json
 # The bench's own ensemble is trained on first use (runs/bench-serve; 10 mapping modules,
-# each built at c_max 20, and at 1, 5 and 10 for the 30-member deployment). About 25
-# minutes on 2 cores.
+# each built at c_max 20, and at 1, 5 and 10 for the 30-member deployment). The committed
+# runs serve c_max 20 S-LSRs (the default before it became 10), so M = 2 and 10 name it.
+# About 25 minutes on 2 cores.
 set -euo pipefail
 out=results/bench-serve-runs
 mkdir -p "$out"
@@ -19,9 +20,9 @@ run() {  # config run args...
     .venv/bin/enslsr bench serve "$@" --json --quiet > "$out/$name-$i.json"
 }
 for i in 1 2 3; do
-    run m2 "$i" --members 2
-    run m10 "$i" --members 10
-    run m10k5 "$i" --members 10 --members-per-worker 5
+    run m2 "$i" --members 2 --cmax 20
+    run m10 "$i" --members 10 --cmax 20
+    run m10k5 "$i" --members 10 --members-per-worker 5 --cmax 20
     run m30k6 "$i" --members 30 --cmax 1 5 10 --members-per-worker 6
 done
 python3 - "$out" <<'PY'

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Reproduces the headline results in results/ (from the repository root, after
 # `make venv`), at the default task settings: the paper preset (stacking: lighting range
-# x1.6, 3000 steps per member; harvesting: grape contrast 0.78, 2400 steps). Resumable:
+# x1.6, 3000 steps per member; harvesting: grape contrast 0.78, 2400 steps), c_max 10. Resumable:
 # data, trained members and S-LSRs are cached under runs/, so an interrupted run picks up
 # where it stopped. Ten members per task take about 2 x 50 minutes of training on 2 cores
 # (two single-thread trainers at once), then a few minutes of evaluation per experiment.
@@ -23,5 +23,6 @@ for task in $tasks; do
     $bin experiment q2 --task "$task"      # member 0 at c_max 1..90  -> results/q2-$task.*
     $bin experiment q3 --task "$task"      # similarity ablation      -> results/q3-$task.*
     $bin experiment quality --task "$task" # roadmap/planner options  -> results/quality-$task.*
+    $bin experiment cmax --task "$task"    # the ten at c_max 1..30   -> results/cmax-$task.*
     bash results/run_single.sh "$task"     # the ten members alone    -> results/single-$task.json
 done

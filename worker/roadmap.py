@@ -18,6 +18,7 @@ from scipy.sparse import coo_matrix, csr_matrix
 from scipy.sparse.csgraph import connected_components, shortest_path
 from scipy.spatial.distance import cdist, pdist
 
+from enslsr.defaults import DEFAULT_CMAX
 from enslsr.errors import ConfigError
 from enslsr.plan import SAME_ACTION_TOL
 
@@ -33,7 +34,7 @@ HOP_BLOCK_ROWS = 256  # rows of the hop table read at a time when scanning all o
 class RoadmapConfig:
     """Parameters of the roadmap build (validated on construction)."""
 
-    cmax: int = 20
+    cmax: int = DEFAULT_CMAX
     min_node_size: int = 1
     metric: str = "cityblock"
     # infer the edge A -> C wherever A -> B and B -> C move the same object twice (the

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+from enslsr.defaults import DEFAULT_CMAX
 from enslsr.experiments import demo
 from enslsr.worker import artifact
 
@@ -13,12 +14,12 @@ KW = {"tuples": 20, "members": 1, "pairs": 5, "distributed": False, "holdout": 6
 def test_the_demo_reuses_its_cache_and_redoes_a_stale_member(tmp_path):
     summary = demo.run(tmp_path, steps=2, **KW)
     text = demo.report(summary)
-    assert "single m00-c20" in text and "naive ensemble" in text and "ENS-LSR" in text
+    assert f"single m00-c{DEFAULT_CMAX}" in text and "naive ensemble" in text and "ENS-LSR" in text
     assert (tmp_path / "summary.json").is_file()
     assert list(summary["phases_s"]) == ["data", "train", "roadmaps", "evaluate", "plan"]
     assert "train " in text.splitlines()[-1]  # the last line: seconds in all and per step
     mapping = tmp_path / "models" / "member-00" / "mapping.pt"
-    slsr = tmp_path / "models" / "slsr" / "m00-c20.slsr"
+    slsr = tmp_path / "models" / "slsr" / f"m00-c{DEFAULT_CMAX}.slsr"
     evaluation = tmp_path / "evaluation.json"
     first = (mapping.stat().st_mtime_ns, slsr.stat().st_mtime_ns, evaluation.stat().st_mtime_ns)
     again = demo.run(tmp_path, steps=2, **KW)  # same settings: nothing is redone

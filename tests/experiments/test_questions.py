@@ -18,7 +18,7 @@ def ran(tmp_path_factory):
     runs, out = root / "runs", root / "results"
     res = {
         q: Q.run(q, "stacking", runs=runs, out=out, members=3, pairs=15, progress=False, scale=TINY)
-        for q in ("q1", "q2", "q3", "quality")
+        for q in ("q1", "q2", "q3", "quality", "cmax")
     }
     return runs, out, res
 
@@ -64,6 +64,56 @@ def test_quality_compares_every_option(ran):
     cov = res["quality"]["coverage"]
     assert 0.0 <= cov["optimal_observed"] <= cov["optimal_composed"] <= 100.0
     assert "training data allows at best" in (out / "quality-stacking.md").read_text()
+
+
+def test_cmax_sweeps_the_q1_ensemble_and_its_default_row_is_q1(ran):
+    _, out, res = ran
+    rows = res["cmax"]["rows"]
+    assert [r["cmax"] for r in rows] == list(Q.CMAX_SWEEP) and Q.CMAX in Q.CMAX_SWEEP
+    assert res["cmax"]["default_cmax"] == Q.CMAX == res["q1"]["cmax"]
+    for r in rows:
+        assert len(r["single_all"]) == len(r["single_exists_minus_all"]) == 3
+        assert r["single_best_all"] == max(r["single_all"])
+        assert r["members_with_wrong_plans"] == sum(w >= 1.0 for w in r["single_exists_minus_all"])
+    # the row at the default c_max is q1's own ensemble at m = members
+    row = rows[list(Q.CMAX_SWEEP).index(Q.CMAX)]
+    q1 = res["q1"]
+    assert row["ensemble_all"] == q1["ensemble_all"][-1] == row["ensemble_all_m3"]
+    assert row["naive_all"] == q1["naive_all"][-1]
+    assert row["single_all"] == [r["all"] for r in q1["single"]]
+    md = (out / "cmax-stacking.md").read_text()
+    assert md.startswith("| c_max |") and f"| {Q.CMAX} (default) |" in md
+    assert (out / "cmax-stacking.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_q1_at_another_cmax_is_the_sweeps_row(ran, tmp_path):
+    runs, _, res = ran
+    other = next(c for c in Q.CMAX_SWEEP if c != Q.CMAX)
+    q1 = Q.run(
+        "q1",
+        "stacking",
+        runs=runs,
+        out=tmp_path,
+        members=3,
+        pairs=15,
+        progress=False,
+        scale={**TINY, "cmax": other},
+    )
+    row = res["cmax"]["rows"][list(Q.CMAX_SWEEP).index(other)]
+    assert q1["cmax"] == other and q1["single"][0]["member"] == f"m00-c{other}"
+    assert q1["ensemble_all"][-1] == row["ensemble_all"]
+    assert [r["all"] for r in q1["single"]] == row["single_all"]
+    with pytest.raises(ConfigError, match="cmax must be an integer >= 1, got 0"):
+        Q.run(
+            "q1",
+            "stacking",
+            runs=runs,
+            out=tmp_path,
+            members=3,
+            pairs=15,
+            progress=False,
+            scale={**TINY, "cmax": 0},
+        )
 
 
 def test_q3_has_every_measure(ran):

@@ -11,7 +11,8 @@ from enslsr.cli import main as cli_main
 
 def test_bench_soak_answers_every_valid_query_and_refuses_every_bad_one(ensemble, capsys):
     _, folder = ensemble
-    argv = ["bench", "soak", "--slsr", str(folder), "--members", "2", "--queries", "300"]
+    argv = ["bench", "soak", "--slsr", str(folder), "--cmax", "20", "--members", "2"]
+    argv += ["--queries", "300"]  # the tiny ensemble's folder holds c_max 20 S-LSRs
     argv += ["--sessions", "4", "--far-every", "150", "--max-seconds", "240", "--json"]
     assert cli_main(argv) == 0
     res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
