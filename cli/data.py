@@ -296,7 +296,13 @@ def register(sub) -> None:
 
     b = sub.add_parser("build", help="build one S-LSR per (mapping module, c_max)")
     b.add_argument("--models", required=True, help="the models folder of `enslsr train`")
-    b.add_argument("--cmax", type=int, nargs="+", default=[DEFAULT_CMAX])
+    b.add_argument(
+        "--cmax",
+        type=int,
+        nargs="+",
+        default=[DEFAULT_CMAX],
+        help=f"one S-LSR per value (default {DEFAULT_CMAX}; the paper's q1: 20)",
+    )
     b.add_argument("--min-node-size", type=int, default=1)
     b.add_argument("--data", default=None, help="default: the dataset the models were trained on")
     b.add_argument("--out", default=None, help="folder of the S-LSR files (default MODELS/slsr)")
