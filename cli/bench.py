@@ -142,7 +142,7 @@ def register(sub) -> None:
         "--cmax",
         type=int,
         nargs="+",
-        default=[20],
+        default=[DEFAULT_CMAX],
         help="serve the S-LSRs of these c_max (the bench's own ensemble: each mapping module "
         "at every one, e.g. --members 30 --cmax 1 5 10)",
     )

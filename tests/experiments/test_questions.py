@@ -89,31 +89,18 @@ def test_cmax_sweeps_the_q1_ensemble_and_its_default_row_is_q1(ran):
 def test_q1_at_another_cmax_is_the_sweeps_row(ran, tmp_path):
     runs, _, res = ran
     other = next(c for c in Q.CMAX_SWEEP if c != Q.CMAX)
-    q1 = Q.run(
-        "q1",
-        "stacking",
-        runs=runs,
-        out=tmp_path,
-        members=3,
-        pairs=15,
-        progress=False,
-        scale={**TINY, "cmax": other},
-    )
+
+    def q1_at(cmax):
+        kw = {"runs": runs, "out": tmp_path, "members": 3, "pairs": 15, "progress": False}
+        return Q.run("q1", "stacking", scale={**TINY, "cmax": cmax}, **kw)
+
+    q1 = q1_at(other)
     row = res["cmax"]["rows"][list(Q.CMAX_SWEEP).index(other)]
     assert q1["cmax"] == other and q1["single"][0]["member"] == f"m00-c{other}"
     assert q1["ensemble_all"][-1] == row["ensemble_all"]
     assert [r["all"] for r in q1["single"]] == row["single_all"]
     with pytest.raises(ConfigError, match="cmax must be an integer >= 1, got 0"):
-        Q.run(
-            "q1",
-            "stacking",
-            runs=runs,
-            out=tmp_path,
-            members=3,
-            pairs=15,
-            progress=False,
-            scale={**TINY, "cmax": 0},
-        )
+        q1_at(0)
 
 
 def test_q3_has_every_measure(ran):

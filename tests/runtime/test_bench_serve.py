@@ -38,7 +38,7 @@ def test_bench_serve_prints_its_keys(ensemble, capsys, tmp_path, monkeypatch):
     _, folder = ensemble
     monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))  # where its deployment lives
     argv = ["bench", "serve", "--members", "2", "--queries", "6", "--concurrency", "1", "2"]
-    assert cli_main([*argv, "--slsr", str(folder), "--json"]) == 0
+    assert cli_main([*argv, "--slsr", str(folder), "--cmax", "20", "--json"]) == 0  # the folder's
     assert not list(tmp_path.iterdir())  # its deployment's state folder is gone
     res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert KEYS <= set(res), sorted(KEYS - set(res))
