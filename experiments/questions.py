@@ -581,6 +581,7 @@ def run(
         )
     if members < 3:
         raise ConfigError(f"members must be >= 3 (m runs from 3), got {members}", "members")
+    _cmax(scale)  # a bad c_max is refused before any data or member is made
     res = RUNNERS[experiment](task, Path(runs), members, seed, pairs, progress, scale)
     holdout_seed = (scale or {}).get("holdout_seed")
     if holdout_seed is not None:

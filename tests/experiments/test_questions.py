@@ -90,17 +90,12 @@ def test_q1_at_another_cmax_is_the_sweeps_row(ran, tmp_path):
     runs, _, res = ran
     other = next(c for c in Q.CMAX_SWEEP if c != Q.CMAX)
 
-    def q1_at(cmax):
-        kw = {"runs": runs, "out": tmp_path, "members": 3, "pairs": 15, "progress": False}
-        return Q.run("q1", "stacking", scale={**TINY, "cmax": cmax}, **kw)
-
-    q1 = q1_at(other)
+    kw = {"runs": runs, "out": tmp_path, "members": 3, "pairs": 15, "progress": False}
+    q1 = Q.run("q1", "stacking", scale={**TINY, "cmax": other}, **kw)
     row = res["cmax"]["rows"][list(Q.CMAX_SWEEP).index(other)]
     assert q1["cmax"] == other and q1["single"][0]["member"] == f"m00-c{other}"
     assert q1["ensemble_all"][-1] == row["ensemble_all"]
     assert [r["all"] for r in q1["single"]] == row["single_all"]
-    with pytest.raises(ConfigError, match="cmax must be an integer >= 1, got 0"):
-        q1_at(0)
 
 
 def test_q3_has_every_measure(ran):
@@ -128,6 +123,13 @@ def test_bad_arguments_are_named():
         Q.run("q9", "stacking")
     with pytest.raises(ConfigError, match="members"):
         Q.run("q1", "stacking", members=2)
+
+
+def test_a_bad_cmax_is_refused_before_anything_is_made(tmp_path):
+    for bad in (0, -3, 2.5, True):
+        with pytest.raises(ConfigError, match=f"cmax must be an integer >= 1, got {bad!r}"):
+            Q.run("q1", "stacking", runs=tmp_path, out=tmp_path, scale={"cmax": bad})
+    assert not list(tmp_path.iterdir())  # no dataset rendered, no member trained
 
 
 @pytest.mark.parametrize(
