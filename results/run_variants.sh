@@ -8,16 +8,18 @@
 # training per variant on 2 cores, then a few minutes per experiment.
 set -euo pipefail
 bin=.venv/bin/enslsr
+# the committed variants were run at c_max 20 (the default until 2026-12-17), so q1 and q3
+# name it (q2 sweeps its own c_max values)
 for q in q1 q2 q3; do
     for task in stacking harvesting; do  # today's easy setting: the tasks' own rendering
-        $bin experiment $q --task $task --preset easy --runs runs/easy --out results/easy
+        $bin experiment $q --cmax 20 --task $task --preset easy --runs runs/easy --out results/easy
     done
-    $bin experiment $q --task stacking --preset easy --lighting 1.6 --steps 2400 \
+    $bin experiment $q --cmax 20 --task stacking --preset easy --lighting 1.6 --steps 2400 \
         --runs runs/lighting-1.6 --out results/lighting-1.6
-    $bin experiment $q --task stacking --preset easy --lighting 1.6 --steps 3000 \
+    $bin experiment $q --cmax 20 --task stacking --preset easy --lighting 1.6 --steps 3000 \
         --runs runs/lighting-1.6-steps-3000 --out results/lighting-1.6-steps-3000
-    $bin experiment $q --task harvesting --preset easy --lighting 1.3 --steps 3000 \
+    $bin experiment $q --cmax 20 --task harvesting --preset easy --lighting 1.3 --steps 3000 \
         --runs runs/lighting-1.3-steps-3000 --out results/lighting-1.3-steps-3000
-    $bin experiment $q --task harvesting --preset easy --contrast 0.78 \
+    $bin experiment $q --cmax 20 --task harvesting --preset easy --contrast 0.78 \
         --runs runs/contrast-0.78 --out results/contrast-0.78
 done
