@@ -4,7 +4,7 @@
 # -> results/seed-1/q1-TASK.{json,md,png}. From the repository root, after `make venv`.
 # The pairs are drawn with the same seed (1), so the members and the pairs both change.
 # About 30-50 minutes of training per task on 2 cores (two single-thread trainers).
-# Usage: bash results/run_second_draw.sh [harvesting] [stacking]
+# Usage: bash results/run_second_draw.sh [harvesting] [stacking]   (default: harvesting)
 set -euo pipefail
 bin=.venv/bin/enslsr
 tasks=${*:-harvesting}
