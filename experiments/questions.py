@@ -150,7 +150,8 @@ def _grid_over_m(task, runs, members, seed, n_pairs, progress, scale, **grid_kw)
     from enslsr.experiments.evaluate import evaluate_grid
 
     ds, models = prepare(task, runs, members, seed, progress, scale)
-    slsrs = [slsr_at(models, m, ds, _cmax(scale)) for m in range(members)]
+    cmax = _cmax(scale)
+    slsrs = [slsr_at(models, m, ds, cmax) for m in range(members)]
     ms = list(range(3, members + 1))
     t0 = time.perf_counter()
     grid = evaluate_grid(
@@ -299,13 +300,14 @@ def run_quality(task, runs, members, seed, n_pairs, progress=True, scale=None) -
     from enslsr.worker.workspace import mapping_path
 
     ds, models = prepare(task, runs, members, seed, progress, scale)
+    cmax = _cmax(scale)
     pairs = _pairs(ds, n_pairs, seed)
     everyone = tuple(range(members))
     rows = []
     t0 = time.perf_counter()
     for name, compose, evidence, by_action, merge, distinct in QUALITY_OPTIONS:
         config = RoadmapConfig(
-            cmax=_cmax(scale),
+            cmax=cmax,
             compose=compose,
             merge_evidence=evidence,
             merge_by_action=by_action,
@@ -335,7 +337,7 @@ def run_quality(task, runs, members, seed, n_pairs, progress=True, scale=None) -
     return {
         "task": task,
         "experiment": "quality",
-        "cmax": _cmax(scale),
+        "cmax": cmax,
         "pairs": n_pairs,
         "seed": seed,
         "members": members,
