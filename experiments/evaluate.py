@@ -532,18 +532,34 @@ def coverage_bound(ds, pairs: np.ndarray) -> dict:
     best roadmap built from these tuples, with every node one pure scene, reaches this and
     no more. ``composed``: the same after adding, once, every edge s -> t that one legal
     action makes and two observed transitions s -> u -> t join (what composing two
-    pick-and-places of one object can add at best). Needs the simulator's true states."""
+    pick-and-places of one object can add). ``chained``: the same composition repeated as
+    often as the roadmap repeats it (``worker.roadmap.COMPOSE_ROUNDS`` rounds, each on the
+    edges of the round before: one object moved up to 2**rounds times in a row), the most
+    a pure-node roadmap with composed edges can reach. A state pair one legal action apart
+    counts whichever objects the two moves carried, so both are upper bounds. Needs the
+    simulator's true states."""
     from scipy.sparse import csr_matrix
+
+    from enslsr.worker.roadmap import COMPOSE_ROUNDS
 
     obs_states, hold_states = ds.states()
     seen = _observed_moves(ds, obs_states)
-    two = (seen.astype(np.int64) @ seen.astype(np.int64)) > 0
-    adj = csr_matrix(seen.astype(np.float64))
-    composed = csr_matrix((seen | (two & (ds.task.distances == 1))).astype(np.float64))
+    one = ds.task.distances == 1
+
+    def compose(graph: np.ndarray) -> np.ndarray:
+        return graph | (((graph.astype(np.int64) @ graph.astype(np.int64)) > 0) & one)
+
+    composed = compose(seen)
+    chained = composed
+    for _ in range(COMPOSE_ROUNDS - 1):
+        more = compose(chained)
+        if np.array_equal(more, chained):
+            break
+        chained = more
     start, goal = hold_states[pairs[:, 0]], hold_states[pairs[:, 1]]
     opt = ds.task.distances[start, goal]
     out = {"transitions": int(seen.sum()) // (1 if ds.directed else 2)}
-    for name, graph in (("observed", adj), ("composed", composed)):
-        hops = _hops(graph)[start, goal]
+    for name, graph in (("observed", seen), ("composed", composed), ("chained", chained)):
+        hops = _hops(csr_matrix(graph.astype(np.float64)))[start, goal]
         out[f"optimal_{name}"] = round(100.0 * float(np.mean(hops == opt)), 1)
     return out

@@ -426,7 +426,9 @@ def table(res: dict) -> str:
                 "",
                 f"Optimal plans the training data allows at best: {cov['optimal_observed']:.1f} % "
                 f"of the pairs on its {cov['transitions']} observed transitions, "
-                f"{cov['optimal_composed']:.1f} % with two moves of one object composed.",
+                f"{cov['optimal_composed']:.1f} % with two moves of one object composed, "
+                f"{_num(cov.get('optimal_chained'))} % with compositions repeated as the "
+                "roadmap repeats them.",
             ]
         return "\n".join(lines)
     if exp == "cmax":

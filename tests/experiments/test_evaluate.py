@@ -17,7 +17,7 @@ from enslsr.experiments.evaluate import (
 from enslsr.tasks import dataset as D
 from enslsr.tasks import get_task
 from enslsr.worker.planner import Plan, plan_paths
-from enslsr.worker.roadmap import RoadmapConfig, build_roadmap
+from enslsr.worker.roadmap import COMPOSE_ROUNDS, RoadmapConfig, build_roadmap
 
 STACKING = get_task("stacking")
 HARVESTING = get_task("harvesting")
@@ -283,7 +283,38 @@ def test_coverage_bound_counts_a_detour_the_data_forces_and_composing_removes():
     ds = _Tuples(t, [s0, s1, s1, s2], [0, 2], [1, 3], [1, 1], [s0, s1, s2])
     out = coverage_bound(ds, np.array([[0, 2], [0, 1]]))
     # s0 -> s2 is one action but the data only shows it through s1
-    assert out == {"transitions": 2, "optimal_observed": 50.0, "optimal_composed": 100.0}
+    assert out == {
+        "transitions": 2,
+        "optimal_observed": 50.0,
+        "optimal_composed": 100.0,
+        "optimal_chained": 100.0,
+    }
+
+
+def test_coverage_bound_chains_compositions_as_the_roadmap_does():
+    """One bunch carried three times in a row, s0 -> s1 -> s2 -> s3 with s0 and s3 one
+    action apart: composing two moves once still leaves s0 -> s3 two steps; composing the
+    compositions (the roadmap's rounds) makes it one. (Stacking has no such chain: with
+    the other boxes in place a box has one spot per column, so a third move returns it.)"""
+    from enslsr.experiments.evaluate import coverage_bound
+
+    t = HARVESTING
+    d = t.distances
+    chain = next(
+        (a, b, c, e)
+        for a in range(t.n_states)
+        for b in t.successors[a]
+        for c in t.successors[b]
+        if c != a and d[a, c] == 1
+        for e in t.successors[c]
+        if e not in (a, b) and d[a, e] == 1 and d[b, e] == 1
+    )
+    s0, s1, s2, s3 = chain
+    ds = _Tuples(t, [s0, s1, s1, s2, s2, s3], [0, 2, 4], [1, 3, 5], [1, 1, 1], [s0, s3])
+    out = coverage_bound(ds, np.array([[0, 1]]))
+    assert out["optimal_observed"] == 0.0
+    assert out["optimal_composed"] == 0.0  # s0 -> s2 and s1 -> s3 added, s0 -> s3 not
+    assert out["optimal_chained"] == 100.0
 
 
 @pytest.mark.parametrize("task", [STACKING, HARVESTING], ids=lambda t: t.name)
@@ -318,6 +349,15 @@ def test_coverage_bound_matches_networkx_on_random_tuples(task):
                     h.add_edge(s, e)
     assert out["optimal_composed"] == share(h)
     assert out["optimal_composed"] >= out["optimal_observed"]
+    for _ in range(COMPOSE_ROUNDS - 1):  # the roadmap's later rounds, on the edges so far
+        before = h.copy()
+        for s in before.nodes:
+            for u in before.successors(s) if task.directed else before.neighbors(s):
+                for e in before.successors(u) if task.directed else before.neighbors(u):
+                    if e != s and task.distances[s, e] == 1:
+                        h.add_edge(s, e)
+    assert out["optimal_chained"] == share(h)
+    assert out["optimal_chained"] >= out["optimal_composed"]
 
 
 def test_episode_coverage_drops_scenes_with_fewer_views_than_a_node_needs():

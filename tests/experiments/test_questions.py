@@ -62,7 +62,8 @@ def test_quality_compares_every_option(ran):
         assert r["ensemble_duplicates"] in (0.0, None)
     assert (out / "quality-stacking.md").read_text().startswith("| option |")
     cov = res["quality"]["coverage"]
-    assert 0.0 <= cov["optimal_observed"] <= cov["optimal_composed"] <= 100.0
+    assert 0.0 <= cov["optimal_observed"] <= cov["optimal_composed"]
+    assert cov["optimal_composed"] <= cov["optimal_chained"] <= 100.0
     assert "training data allows at best" in (out / "quality-stacking.md").read_text()
 
 
