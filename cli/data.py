@@ -157,6 +157,7 @@ def cmd_build(args) -> int:
                 min_node_size=args.min_node_size,
                 folder=args.out,
                 device=args.device,
+                merge_rounds=args.merge_rounds,
             )
             rows.append(
                 {
@@ -304,6 +305,14 @@ def register(sub) -> None:
         help=f"one S-LSR per value (default {DEFAULT_CMAX}; the paper's q1: 20)",
     )
     b.add_argument("--min-node-size", type=int, default=1)
+    b.add_argument(
+        "--merge-rounds",
+        type=int,
+        default=0,
+        help="also join nodes by action, in this many rounds (1: shorter plans, but members "
+        "that confuse objects get worse; default 0: off). The files keep their names: give "
+        "--out to keep the default ones",
+    )
     b.add_argument("--data", default=None, help="default: the dataset the models were trained on")
     b.add_argument("--out", default=None, help="folder of the S-LSR files (default MODELS/slsr)")
     add_device(b)

@@ -276,15 +276,17 @@ def run_q3(task, runs, members, seed, n_pairs, progress=True, scale=None) -> dic
     }
 
 
-# The roadmap and planner options compared by the quality experiment (the last is the
-# default): (name, compose pick-and-place edges, merge quantile, distinct action sequences)
-QUALITY_OPTIONS = (  # name, compose, merge_evidence, merge_by_action, merge_quantile, distinct
-    ("published: shortest paths of the c_max cut", False, False, False, None, False),
-    ("distinct action sequences", False, False, False, None, True),
-    ("+ composed edges", True, False, False, None, True),
-    ("+ composed edges + views of one scene joined (default)", True, True, False, None, True),
-    ("+ composed edges + views and actions joined", True, True, True, None, True),
-    ("+ composed edges + merged by distance (q 0.99)", True, False, False, 0.99, True),
+# The roadmap and planner options compared by the quality experiment: (name, compose
+# pick-and-place edges, join the views of one scene, rounds of the by-action join (0: none),
+# merge quantile, distinct action sequences); the fourth is the default
+QUALITY_OPTIONS = (
+    ("published: shortest paths of the c_max cut", False, False, 0, None, False),
+    ("distinct action sequences", False, False, 0, None, True),
+    ("+ composed edges", True, False, 0, None, True),
+    ("+ composed edges + views of one scene joined (default)", True, True, 0, None, True),
+    ("+ composed edges + views joined + actions joined once", True, True, 1, None, True),
+    ("+ composed edges + views and actions joined", True, True, 20, None, True),
+    ("+ composed edges + merged by distance (q 0.99)", True, False, 0, 0.99, True),
 )
 
 
@@ -310,7 +312,8 @@ def run_quality(task, runs, members, seed, n_pairs, progress=True, scale=None) -
             cmax=cmax,
             compose=compose,
             merge_evidence=evidence,
-            merge_by_action=by_action,
+            merge_by_action=by_action > 0,
+            merge_rounds=max(by_action, 1),
             merge_quantile=merge,
         )
         slsrs = [build_slsr(mapping_path(models, m), ds, config=config) for m in everyone]
@@ -320,7 +323,8 @@ def run_quality(task, runs, members, seed, n_pairs, progress=True, scale=None) -
             "option": name,
             "compose": compose,
             "merge_evidence": evidence,
-            "merge_by_action": by_action,
+            "merge_by_action": by_action > 0,
+            "merge_rounds": by_action,
             "merge_quantile": merge,
             "distinct": distinct,
         }

@@ -206,6 +206,28 @@ def test_build_with_a_bad_roadmap_value(capsys, models, flag, tmp_path):
     assert "got 0" in err
 
 
+def test_build_with_a_bad_merge_rounds(capsys, models, tmp_path):
+    err = fails(capsys, "build", "--models", models, "--merge-rounds", -1, "--out", tmp_path)
+    assert "--merge-rounds must be an integer >= 0" in err and "got -1" in err
+
+
+def test_build_joins_by_action_when_asked_and_rebuilds_when_not(capsys, models, tmp_path):
+    """--merge-rounds 1 records the by-action join in the artifact; the same file asked
+    for again without it is rebuilt with the default settings."""
+    from enslsr.worker.slsr import SLSR
+
+    path = tmp_path / "m00-c3.slsr"
+    base = ["build", "--models", str(models), "--cmax", "3", "--out", str(tmp_path)]
+    assert main([*base, "--merge-rounds", "1"]) == 0
+    joined = SLSR.load(path).manifest["roadmap_config"]
+    assert joined["merge_by_action"] is True and joined["merge_rounds"] == 1
+    assert main(base) == 0
+    plain = SLSR.load(path).manifest["roadmap_config"]
+    assert plain["merge_by_action"] is False and "merge_rounds" not in plain
+    assert len(SLSR.load(path).roadmap.centroids) >= 1
+    capsys.readouterr()
+
+
 def test_plan_with_zero_max_plans(capsys, tmp_path, foreign_slsr):
     a = png(tmp_path / "a.png", SIZE)
     err = fails(

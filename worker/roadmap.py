@@ -49,13 +49,17 @@ class RoadmapConfig:
     # it iterates to a fixed point, so one node that mixes two scenes (a member that
     # confuses them) spreads the mix along every action: off by default
     merge_by_action: bool = False
+    # how many rounds the by-action join runs (each joins what one action out of or into
+    # the nodes of the round before says): 20 reaches its fixed point on the shipped tasks;
+    # 1 takes only the direct evidence, so a mixed node spreads its mix one action far
+    merge_rounds: int = 20
     # also merge nodes whose centroids lie closer than this quantile of the latent
     # distances of no-action pairs (single linkage; None: not at all). Off by default:
     # where views of one scene spread as far as scenes lie apart it joins scenes
     merge_quantile: float | None = None
 
     def __post_init__(self) -> None:
-        for name in ("cmax", "min_node_size"):
+        for name in ("cmax", "min_node_size", "merge_rounds"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
                 raise ConfigError(f"{name} must be an integer >= 1, got {value!r}", name)
@@ -76,6 +80,8 @@ class RoadmapConfig:
             "merge_evidence": bool(self.merge_evidence),
             "merge_by_action": bool(self.merge_by_action),
             "merge_quantile": self.merge_quantile,
+            # only where it acts, so S-LSRs built before the option keep their identity
+            **({"merge_rounds": int(self.merge_rounds)} if self.merge_by_action else {}),
         }
 
 
@@ -769,6 +775,7 @@ def build_roadmap(
             actions if pick_place and config.merge_by_action else actions[:0],
             directed=directed,
             reverse=reverse,
+            rounds=config.merge_rounds,
         )
     if config.merge_quantile is not None and same_pairs is not None and len(same_pairs):
         tau = merge_distance(latents, same_pairs, pairs, config.merge_quantile, config.metric)

@@ -144,11 +144,19 @@ def load_or_build(
     min_node_size: int = 1,
     folder: Path | None = None,
     device: str = "cpu",
+    merge_rounds: int = 0,
 ) -> SLSR:
     """The S-LSR of ``member`` at (``cmax``, ``min_node_size``): loaded when its file was
     built on this dataset with today's roadmap settings, else built (encoding on
-    ``device``) and saved."""
-    config = RoadmapConfig(cmax=cmax, min_node_size=min_node_size)
+    ``device``) and saved. ``merge_rounds`` > 0 also joins nodes by action, in that many
+    rounds (``RoadmapConfig.merge_by_action``; 0, the default: not at all)."""
+    if isinstance(merge_rounds, bool) or not isinstance(merge_rounds, int) or merge_rounds < 0:
+        raise ConfigError(
+            f"merge_rounds must be an integer >= 0 (0: no join by action), got {merge_rounds!r}",
+            "merge_rounds",
+        )
+    by_action = {"merge_by_action": True, "merge_rounds": merge_rounds} if merge_rounds else {}
+    config = RoadmapConfig(cmax=cmax, min_node_size=min_node_size, **by_action)
     path = slsr_path(models, member, cmax, min_node_size, folder)
     if path.is_file():
         slsr = SLSR.load(path, dataset_fingerprint=ds.fingerprint, device=device)

@@ -205,6 +205,52 @@ def test_evidence_joins_split_scenes_and_never_two_scenes():
     assert und[0] == und[1]
 
 
+def test_merge_rounds_bound_how_far_the_by_action_join_spreads(monkeypatch):
+    """The same action from cluster 4 leads into 0 and 1 (joined in round one); the same
+    action from 0 and from 1 then leads into 6 and 7, which only a second round joins. A
+    build passes its config's rounds on."""
+    import enslsr.worker.roadmap as R
+
+    labels = np.arange(8)  # one observation per cluster
+    pairs = np.array([[4, 0], [4, 1], [0, 6], [1, 7]])
+    acts = np.array([[0, 0, 1, 0], [0, 0, 1, 0], [2, 0, 2, 1], [2, 0, 2, 1]], float)
+    once = R.merge_by_evidence(labels, None, pairs, acts, directed=True, rounds=1)
+    assert once[0] == once[1] and once[6] != once[7]
+    twice = R.merge_by_evidence(labels, None, pairs, acts, directed=True, rounds=2)
+    assert twice[0] == twice[1] and twice[6] == twice[7]
+    assert len(set(twice.tolist())) == 8 - 2  # and nothing else
+
+    seen = []
+
+    def spy(*args, **kw):
+        seen.append(kw["rounds"])
+        return R.merge_by_evidence.__wrapped__(*args, **kw)
+
+    spy.__wrapped__ = R.merge_by_evidence
+    monkeypatch.setattr(R, "merge_by_evidence", spy)
+    lat = np.arange(8, dtype=float)[:, None] * np.array([[5.0, 0.0]])
+    for rounds in (1, 3):
+        cfg = RoadmapConfig(cmax=1, merge_by_action=True, merge_rounds=rounds)
+        build_roadmap(lat, np.arange(8), pairs, acts, directed=True, config=cfg)
+    assert seen == [1, 3]
+
+
+@pytest.mark.parametrize("rounds", [0, -1, 1.5, True])
+def test_merge_rounds_is_checked(rounds):
+    from enslsr.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="merge_rounds"):
+        RoadmapConfig(merge_rounds=rounds)
+
+
+def test_merge_rounds_names_the_roadmap_only_where_it_acts():
+    """S-LSRs built before the option (by-action join off) keep their configuration."""
+    assert "merge_rounds" not in RoadmapConfig(merge_rounds=1).to_dict()
+    on = RoadmapConfig(merge_by_action=True, merge_rounds=1).to_dict()
+    assert on["merge_rounds"] == 1
+    assert on != RoadmapConfig(merge_by_action=True).to_dict()
+
+
 def test_the_default_build_joins_a_scene_split_by_the_cut_from_the_data_alone():
     """A scene whose views the cut splits in two, with no-action pairs across the split:
     the default build gives it one node, far apart in latent space as the halves are."""
