@@ -340,22 +340,21 @@ def test_coverage_bound_matches_networkx_on_random_tuples(task):
                 pass
         return round(100.0 * hits / len(pairs), 1)
 
+    def composed(graph):  # every one-action edge two steps of graph join, added once
+        more = graph.copy()
+        for s in graph.nodes:
+            for u in graph.successors(s) if task.directed else graph.neighbors(s):
+                for e in graph.successors(u) if task.directed else graph.neighbors(u):
+                    if e != s and task.distances[s, e] == 1:
+                        more.add_edge(s, e)
+        return more
+
     assert out["optimal_observed"] == share(g)
-    h = g.copy()
-    for s in g.nodes:
-        for u in g.successors(s) if task.directed else g.neighbors(s):
-            for e in g.successors(u) if task.directed else g.neighbors(u):
-                if e != s and task.distances[s, e] == 1:
-                    h.add_edge(s, e)
+    h = composed(g)
     assert out["optimal_composed"] == share(h)
     assert out["optimal_composed"] >= out["optimal_observed"]
     for _ in range(COMPOSE_ROUNDS - 1):  # the roadmap's later rounds, on the edges so far
-        before = h.copy()
-        for s in before.nodes:
-            for u in before.successors(s) if task.directed else before.neighbors(s):
-                for e in before.successors(u) if task.directed else before.neighbors(u):
-                    if e != s and task.distances[s, e] == 1:
-                        h.add_edge(s, e)
+        h = composed(h)
     assert out["optimal_chained"] == share(h)
     assert out["optimal_chained"] >= out["optimal_composed"]
 
