@@ -49,9 +49,10 @@ class RoadmapConfig:
     # it iterates to a fixed point, so one node that mixes two scenes (a member that
     # confuses them) spreads the mix along every action: off by default
     merge_by_action: bool = False
-    # how many rounds the by-action join runs (each joins what one action out of or into
-    # the nodes of the round before says): 20 reaches its fixed point on the shipped tasks;
-    # 1 takes only the direct evidence, so a mixed node spreads its mix one action far
+    # at most how many rounds the by-action join runs (each joins what one action out of or
+    # into the nodes of the round before says; it stops early once a round joins nothing):
+    # 20, the cap it always had; 1 takes only the direct evidence, so a node that mixes two
+    # scenes spreads the mix one action far, not along every action
     merge_rounds: int = 20
     # also merge nodes whose centroids lie closer than this quantile of the latent
     # distances of no-action pairs (single linkage; None: not at all). Off by default:
