@@ -297,7 +297,7 @@ def run_quality(task, runs, members, seed, n_pairs, progress=True, scale=None) -
     """Plan quality under each roadmap/planner option on the q1 members (at _cmax):
     single members (mean) and ENS-LSR over all of them; the S-LSRs are built in memory."""
     from enslsr.experiments.evaluate import coverage_bound, evaluate_grid
-    from enslsr.worker.roadmap import RoadmapConfig
+    from enslsr.worker.roadmap import RoadmapConfig, action_join
     from enslsr.worker.slsr import build_slsr
     from enslsr.worker.workspace import mapping_path
 
@@ -312,9 +312,8 @@ def run_quality(task, runs, members, seed, n_pairs, progress=True, scale=None) -
             cmax=cmax,
             compose=compose,
             merge_evidence=evidence,
-            merge_by_action=by_action > 0,
-            merge_rounds=max(by_action, 1),
             merge_quantile=merge,
+            **action_join(by_action),
         )
         slsrs = [build_slsr(mapping_path(models, m), ds, config=config) for m in everyone]
         grid = evaluate_grid(slsrs, ds, pairs, subsets=[everyone], distinct=distinct, read=False)
@@ -323,7 +322,7 @@ def run_quality(task, runs, members, seed, n_pairs, progress=True, scale=None) -
             "option": name,
             "compose": compose,
             "merge_evidence": evidence,
-            "merge_by_action": by_action > 0,
+            "merge_by_action": config.merge_by_action,
             "merge_rounds": by_action,
             "merge_quantile": merge,
             "distinct": distinct,

@@ -86,6 +86,17 @@ class RoadmapConfig:
         }
 
 
+def action_join(rounds: int) -> dict:
+    """The :class:`RoadmapConfig` settings of a by-action join in ``rounds`` rounds, with 0
+    meaning none (the command line's and the experiments' way to name it in one number)."""
+    if isinstance(rounds, bool) or not isinstance(rounds, (int, np.integer)) or rounds < 0:
+        raise ConfigError(
+            f"merge_rounds must be an integer >= 0 (0: no join by action), got {rounds!r}",
+            "merge_rounds",
+        )
+    return {"merge_by_action": True, "merge_rounds": int(rounds)} if rounds else {}
+
+
 REVERSALS = ("swap", "negate", "none")  # how an action is walked back along an edge
 
 

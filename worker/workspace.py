@@ -19,7 +19,7 @@ from pathlib import Path
 
 from enslsr.errors import ArtifactError, ConfigError
 from enslsr.tasks import dataset as D
-from enslsr.worker.roadmap import RoadmapConfig
+from enslsr.worker.roadmap import RoadmapConfig, action_join
 from enslsr.worker.slsr import SLSR, build_slsr
 from enslsr.worker.train import TrainConfig, train_member
 
@@ -150,13 +150,7 @@ def load_or_build(
     built on this dataset with today's roadmap settings, else built (encoding on
     ``device``) and saved. ``merge_rounds`` > 0 also joins nodes by action, in that many
     rounds (``RoadmapConfig.merge_by_action``; 0, the default: not at all)."""
-    if isinstance(merge_rounds, bool) or not isinstance(merge_rounds, int) or merge_rounds < 0:
-        raise ConfigError(
-            f"merge_rounds must be an integer >= 0 (0: no join by action), got {merge_rounds!r}",
-            "merge_rounds",
-        )
-    by_action = {"merge_by_action": True, "merge_rounds": merge_rounds} if merge_rounds else {}
-    config = RoadmapConfig(cmax=cmax, min_node_size=min_node_size, **by_action)
+    config = RoadmapConfig(cmax=cmax, min_node_size=min_node_size, **action_join(merge_rounds))
     path = slsr_path(models, member, cmax, min_node_size, folder)
     if path.is_file():
         slsr = SLSR.load(path, dataset_fingerprint=ds.fingerprint, device=device)

@@ -220,13 +220,12 @@ def test_merge_rounds_bound_how_far_the_by_action_join_spreads(monkeypatch):
     assert twice[0] == twice[1] and twice[6] == twice[7]
     assert len(set(twice.tolist())) == 8 - 2  # and nothing else
 
-    seen = []
+    seen, merge = [], R.merge_by_evidence
 
     def spy(*args, **kw):
         seen.append(kw["rounds"])
-        return R.merge_by_evidence.__wrapped__(*args, **kw)
+        return merge(*args, **kw)
 
-    spy.__wrapped__ = R.merge_by_evidence
     monkeypatch.setattr(R, "merge_by_evidence", spy)
     lat = np.arange(8, dtype=float)[:, None] * np.array([[5.0, 0.0]])
     for rounds in (1, 3):
