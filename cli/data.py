@@ -8,7 +8,7 @@ import time
 from pathlib import Path
 
 from enslsr.cli.common import add_output, add_render, emit, progress, render_kwargs
-from enslsr.defaults import DEFAULT_CMAX, PRESETS
+from enslsr.defaults import DEFAULT_CMAX, DEFAULT_VOTE, PRESETS
 
 DEVICE_HELP = "auto (cuda when torch sees one), cpu or cuda"
 
@@ -158,6 +158,7 @@ def cmd_build(args) -> int:
                 folder=args.out,
                 device=args.device,
                 merge_rounds=args.merge_rounds,
+                vote=args.vote,
             )
             rows.append(
                 {
@@ -312,6 +313,13 @@ def register(sub) -> None:
         help="also join nodes by action, in this many rounds (1: shorter plans, but members "
         "that confuse objects get worse; default 0: off). The files keep their names: give "
         "--out to keep the default ones",
+    )
+    b.add_argument(
+        "--vote",
+        type=int,
+        default=DEFAULT_VOTE,
+        help=f"a query snaps to the node most of its K nearest training observations belong "
+        f"to (default {DEFAULT_VOTE}; 0: the nearest centroid, the published rule)",
     )
     b.add_argument("--data", default=None, help="default: the dataset the models were trained on")
     b.add_argument("--out", default=None, help="folder of the S-LSR files (default MODELS/slsr)")

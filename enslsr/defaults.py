@@ -25,6 +25,19 @@ LEASE_MS = 2000  # a hung service is declared gone after this (Zenoh's link leas
 # single members worse on average). `--cmax 20` gives the paper's own setting.
 DEFAULT_CMAX = 10
 
+# How a member places an observation (a query's start or goal) on its roadmap: its
+# DEFAULT_VOTE nearest training observations (L1, in the member's latent space) vote for
+# their nodes, each with weight 1 / distance. 0 snaps to the nearest centroid, the
+# published procedure. One scene often has several nodes (its views spread over two
+# clusters); the nearest centroid then often picks a node that holds few of the scene's
+# views and few of its edges, where the views around the query pick the well-connected
+# node. On the paper-preset members (c_max 10; results/README.md, "How a member places a
+# query") it lifts the good members (harvesting m04: 89.6 -> 97.5 % all) and ENS-LSR's
+# optimal-length plans (stacking 85.5 -> 88.3, harvesting 84.6 -> 87.0) at the same or
+# better % all (99.2 -> 99.3, 92.7 -> 92.7). An unweighted majority of 15 reaches across
+# scenes (stacking: ENS-LSR 95.9); the weights keep an observation on the query decisive.
+DEFAULT_VOTE = 9
+
 # Task presets: the render settings of a new dataset and the members' training budget.
 # "paper" is the regime the ENS-LSR paper measures (members that propose wrong plans on
 # part of the queries, so the selection has something to filter): stacking under a wider

@@ -126,11 +126,11 @@ def member_plan_sets(
 ) -> list[list[Plan]]:
     """Every query's plans from one member; the holdout is encoded once, not per query.
     ``distinct=False`` keeps plans that repeat another's actions (for comparisons)."""
-    from enslsr.worker.planner import nearest_node, plan_between_nodes
+    from enslsr.worker.planner import plan_between_nodes, snap_node
 
     if len(slsr.roadmap.centroids) == 0:
         return [[] for _ in pairs]
-    nodes = [nearest_node(slsr.roadmap, zz) for zz in slsr.encode(holdout)]
+    nodes = [snap_node(slsr.roadmap, zz) for zz in slsr.encode(holdout)]
     cache: dict[tuple[int, int], list[Plan]] = {}
     out = []
     for s, g in pairs:

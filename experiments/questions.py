@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from enslsr.defaults import DEFAULT_CMAX
+from enslsr.defaults import DEFAULT_CMAX, DEFAULT_VOTE
 from enslsr.errors import ConfigError
 from enslsr.worker.workspace import name_of
 
@@ -279,14 +279,47 @@ def run_q3(task, runs, members, seed, n_pairs, progress=True, scale=None) -> dic
 # The roadmap and planner options compared by the quality experiment: (name, compose
 # pick-and-place edges, join the views of one scene, rounds of the by-action join (0: none),
 # merge quantile, distinct action sequences); the fourth is the default
-QUALITY_OPTIONS = (
-    ("published: shortest paths of the c_max cut", False, False, 0, None, False),
-    ("distinct action sequences", False, False, 0, None, True),
-    ("+ composed edges", True, False, 0, None, True),
-    ("+ composed edges + views of one scene joined (default)", True, True, 0, None, True),
-    ("+ composed edges + views joined + actions joined once", True, True, 1, None, True),
-    ("+ composed edges + views and actions joined", True, True, 20, None, True),
-    ("+ composed edges + merged by distance (q 0.99)", True, False, 0, 0.99, True),
+QUALITY_OPTIONS = (  # (name, compose, views joined, by-action rounds, merge q, distinct, vote)
+    ("published: shortest paths of the c_max cut", False, False, 0, None, False, 0),
+    ("distinct action sequences", False, False, 0, None, True, 0),
+    ("+ composed edges", True, False, 0, None, True, 0),
+    ("+ composed edges + views of one scene joined", True, True, 0, None, True, 0),
+    (
+        f"+ composed edges + views joined + snap by a vote of {DEFAULT_VOTE} (default)",
+        True,
+        True,
+        0,
+        None,
+        True,
+        DEFAULT_VOTE,
+    ),
+    (
+        "+ composed edges + views joined + vote + actions joined once",
+        True,
+        True,
+        1,
+        None,
+        True,
+        DEFAULT_VOTE,
+    ),
+    (
+        "+ composed edges + views and actions joined + vote",
+        True,
+        True,
+        20,
+        None,
+        True,
+        DEFAULT_VOTE,
+    ),
+    (
+        "+ composed edges + merged by distance (q 0.99) + vote",
+        True,
+        False,
+        0,
+        0.99,
+        True,
+        DEFAULT_VOTE,
+    ),
 )
 
 
@@ -307,12 +340,13 @@ def run_quality(task, runs, members, seed, n_pairs, progress=True, scale=None) -
     everyone = tuple(range(members))
     rows = []
     t0 = time.perf_counter()
-    for name, compose, evidence, by_action, merge, distinct in QUALITY_OPTIONS:
+    for name, compose, evidence, by_action, merge, distinct, vote in QUALITY_OPTIONS:
         config = RoadmapConfig(
             cmax=cmax,
             compose=compose,
             merge_evidence=evidence,
             merge_quantile=merge,
+            vote=vote,
             **action_join(by_action),
         )
         slsrs = [build_slsr(mapping_path(models, m), ds, config=config) for m in everyone]
@@ -326,6 +360,7 @@ def run_quality(task, runs, members, seed, n_pairs, progress=True, scale=None) -
             "merge_rounds": by_action,
             "merge_quantile": merge,
             "distinct": distinct,
+            "vote": vote,
         }
         for key, val in (
             ("ensemble", grid.summary(("ensemble", "s", everyone))),

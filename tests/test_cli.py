@@ -211,6 +211,29 @@ def test_build_with_a_bad_merge_rounds(capsys, models, tmp_path):
     assert "--merge-rounds must be an integer >= 0" in err and "got -1" in err
 
 
+def test_build_with_a_bad_vote(capsys, models, tmp_path):
+    err = fails(capsys, "build", "--models", models, "--vote", -1, "--out", tmp_path)
+    assert "--vote must be an integer >= 0" in err and "got -1" in err
+
+
+def test_build_snaps_by_vote_unless_told_and_rebuilds_on_a_change(capsys, models, tmp_path):
+    """By default the artifact records the vote and keeps its observations' latents;
+    --vote 0 builds the published nearest-centroid S-LSR, named as before (no vote key)."""
+    from enslsr.defaults import DEFAULT_VOTE
+    from enslsr.worker.slsr import SLSR
+
+    path = tmp_path / "m00-c3.slsr"
+    base = ["build", "--models", str(models), "--cmax", "3", "--out", str(tmp_path)]
+    assert main(base) == 0
+    voting = SLSR.load(path)
+    assert voting.manifest["roadmap_config"]["vote"] == DEFAULT_VOTE == voting.roadmap.vote
+    assert len(voting.roadmap.member_latents) == sum(map(len, voting.roadmap.compositions))
+    assert main([*base, "--vote", "0"]) == 0
+    plain = SLSR.load(path)
+    assert "vote" not in plain.manifest["roadmap_config"] and plain.roadmap.voters() is None
+    capsys.readouterr()
+
+
 def test_build_joins_by_action_when_asked_and_rebuilds_when_not(capsys, models, tmp_path):
     """--merge-rounds 1 records the by-action join in the artifact; the same file asked
     for again without it is rebuilt with the default settings."""

@@ -1,6 +1,8 @@
 """Shortest-path planning on a Latent Space Roadmap.
 
-Start and goal latents snap to their L1-nearest nodes; every shortest path by hop count
+Start and goal latents snap to a node (:func:`snap_node`: a distance-weighted vote of the
+latent's nearest training observations for their nodes, or on roadmaps built without it
+the L1-nearest centroid); every shortest path by hop count
 between them is a candidate plan (latent plan, oriented action plan, node compositions),
 and a member answers distinct action sequences only (for grid actions, distinct in the
 cells they pick and place as well). Paths come in lexicographic order of
@@ -39,6 +41,28 @@ def nearest_node(roadmap: Roadmap, z: np.ndarray) -> int:
     return int(np.argmin(np.abs(roadmap.centroids64() - z).sum(axis=1)))
 
 
+def snap_node(roadmap: Roadmap, z: np.ndarray) -> int:
+    """The node a latent stands for. With the roadmap's ``vote`` k (and its training
+    observations' latents): a k-nearest-neighbour vote over the nodes' compositions, each
+    of the k L1-nearest training observations voting for its node with weight 1 / distance
+    (a node of many views around the query outvotes a stray view of another, while an
+    observation that sits on the query still decides alone); ties go to the node of the
+    nearest voter. Without: :func:`nearest_node`."""
+    voters = roadmap.voters()
+    if voters is None:
+        return nearest_node(roadmap, z)
+    z = _check_z(roadmap, z, "z")
+    lat, nodes = voters
+    d = np.abs(lat - z).sum(axis=1)
+    k = min(int(roadmap.vote), len(d))
+    near = np.argpartition(d, k - 1)[:k] if k < len(d) else np.arange(len(d))
+    near = near[np.lexsort((near, d[near]))]  # by distance, then by row: deterministic
+    votes = nodes[near]
+    weight = np.bincount(votes, weights=1.0 / np.maximum(d[near], 1e-12))
+    top = weight[votes] == weight.max()  # the heaviest nodes' voters, in distance order
+    return int(votes[np.argmax(top)])
+
+
 def _shortest_paths(roadmap: Roadmap, start: int, goal: int) -> Iterator[list[int]]:
     """Every shortest path start -> goal, lazily, in lexicographic order of node ids."""
     if start == goal:
@@ -73,8 +97,8 @@ def plan_paths(
     max_plans: int = 100,
     cells: bool = False,
 ) -> list[Plan]:
-    """The shortest plans between the nodes nearest to z_start and z_goal (at most
-    max_plans, deterministic order); an empty list when there is no path or no node.
+    """The shortest plans between the nodes z_start and z_goal snap to (:func:`snap_node`;
+    at most max_plans, deterministic order); an empty list when there is no path or no node.
     ``cells``: the actions are grid cells (see :func:`plan_between_nodes`)."""
     if isinstance(max_plans, bool) or not isinstance(max_plans, (int, np.integer)) or max_plans < 1:
         raise ConfigError(f"max_plans must be an integer >= 1, got {max_plans!r}", "max_plans")
@@ -82,7 +106,7 @@ def plan_paths(
     z_goal = _check_z(roadmap, z_goal, "z_goal")
     if len(roadmap.centroids) == 0:
         return []
-    start, goal = nearest_node(roadmap, z_start), nearest_node(roadmap, z_goal)
+    start, goal = snap_node(roadmap, z_start), snap_node(roadmap, z_goal)
     return plan_between_nodes(roadmap, start, goal, max_plans=int(max_plans), cells=cells)
 
 

@@ -18,7 +18,7 @@ from scipy.sparse import coo_matrix, csr_matrix
 from scipy.sparse.csgraph import connected_components, shortest_path
 from scipy.spatial.distance import cdist, pdist
 
-from enslsr.defaults import DEFAULT_CMAX
+from enslsr.defaults import DEFAULT_CMAX, DEFAULT_VOTE
 from enslsr.errors import ConfigError
 from enslsr.plan import SAME_ACTION_TOL
 
@@ -58,12 +58,21 @@ class RoadmapConfig:
     # distances of no-action pairs (single linkage; None: not at all). Off by default:
     # where views of one scene spread as far as scenes lie apart it joins scenes
     merge_quantile: float | None = None
+    # how a query's latent snaps to a node: the node most of its ``vote`` nearest training
+    # observations belong to (ties: the nearest one's); 0: the nearest centroid, the
+    # published rule (enslsr.defaults.DEFAULT_VOTE says why 5)
+    vote: int = DEFAULT_VOTE
 
     def __post_init__(self) -> None:
         for name in ("cmax", "min_node_size", "merge_rounds"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
                 raise ConfigError(f"{name} must be an integer >= 1, got {value!r}", name)
+        v = self.vote
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
+            raise ConfigError(
+                f"vote must be an integer >= 0 (0: the nearest centroid), got {v!r}", "vote"
+            )
         if not isinstance(self.metric, str) or not self.metric:
             raise ConfigError(f"metric must be a non-empty string, got {self.metric!r}", "metric")
         q = self.merge_quantile
@@ -83,6 +92,8 @@ class RoadmapConfig:
             "merge_quantile": self.merge_quantile,
             # only where it acts, so S-LSRs built before the option keep their identity
             **({"merge_rounds": int(self.merge_rounds)} if self.merge_by_action else {}),
+            # likewise: S-LSRs built before snapped to the nearest centroid (vote 0)
+            **({"vote": int(self.vote)} if self.vote else {}),
         }
 
 
@@ -129,11 +140,17 @@ class Roadmap:
     edge_actions: np.ndarray
     edge_counts: np.ndarray
     reverse: str = "swap"  # how an undirected edge's action is walked back (REVERSALS)
+    # a query snaps to the node most of its ``vote`` nearest training observations belong
+    # to (``member_latents``: their latents, in the order of the compositions' ids); 0 or
+    # no latents: to the nearest centroid
+    vote: int = 0
+    member_latents: np.ndarray | None = None
     _graph: nx.Graph | None = field(default=None, init=False, repr=False, compare=False)
     _adj: tuple | None = field(default=None, init=False, repr=False, compare=False)
     _hop_table: np.ndarray | None = field(default=None, init=False, repr=False, compare=False)
     _steps: dict | None = field(default=None, init=False, repr=False, compare=False)
     _c64: np.ndarray | None = field(default=None, init=False, repr=False, compare=False)
+    _voters: tuple | None = field(default=None, init=False, repr=False, compare=False)
 
     def graph(self) -> nx.Graph | nx.DiGraph:
         """The roadmap as a networkx graph (cached); undirected edges carry their 'src'."""
@@ -166,6 +183,17 @@ class Roadmap:
         if self._c64 is None:
             self._c64 = np.asarray(self.centroids, dtype=np.float64)
         return self._c64
+
+    def voters(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """(latents float64 (K, d), node of each) of the training observations a query's
+        snap counts (cached); None when the roadmap snaps to the nearest centroid."""
+        if not self.vote or self.member_latents is None or not len(self.member_latents):
+            return None
+        if self._voters is None:
+            sizes = [len(c) for c in self.compositions]
+            nodes = np.repeat(np.arange(len(sizes), dtype=np.int64), sizes)
+            self._voters = (np.asarray(self.member_latents, dtype=np.float64), nodes)
+        return self._voters
 
     @property
     def action_dim(self) -> int:
@@ -258,6 +286,14 @@ class Roadmap:
             "edge_actions": np.asarray(self.edge_actions, dtype=np.float32),
             "edge_counts": np.asarray(self.edge_counts, dtype=np.int64),
             "reverse": str(self.reverse),
+            **(
+                {
+                    "vote": int(self.vote),
+                    "member_latents": np.asarray(self.member_latents, dtype=np.float32),
+                }
+                if self.vote and self.member_latents is not None
+                else {}
+            ),
         }
 
     @classmethod
@@ -316,8 +352,31 @@ class Roadmap:
         if not directed and reverse == "none":
             raise ValueError("an undirected roadmap needs a way to reverse its actions")
         comps = [ids[ptr[i] : ptr[i + 1]].copy() for i in range(n)]
+        vote, voters = 0, None  # roadmaps written before the vote: the nearest centroid
+        if "vote" in d:
+            vote = int(scalar("vote", "iu"))
+            if vote < 1:
+                raise ValueError(f"roadmap field 'vote' must be >= 1 when stored, got {vote}")
+            voters = arr("member_latents", "f", 2).astype(np.float32)
+            if voters.shape != (len(ids), centroids.shape[1]):
+                raise ValueError(
+                    f"roadmap field 'member_latents' has shape {voters.shape}, expected "
+                    f"{(len(ids), centroids.shape[1])} (one latent per composed observation)"
+                )
+            if not np.isfinite(voters).all():
+                raise ValueError("roadmap field 'member_latents' is not finite")
         return cls(
-            bool(directed), int(cmax), threshold, centroids, comps, edges, actions, counts, reverse
+            bool(directed),
+            int(cmax),
+            threshold,
+            centroids,
+            comps,
+            edges,
+            actions,
+            counts,
+            reverse,
+            vote,
+            voters,
         )
 
 
@@ -810,11 +869,13 @@ def build_roadmap(
     order = np.argsort(g.labels, kind="stable")
     bounds = np.searchsorted(g.labels[order], np.arange(int(g.labels.max()) + 2))
     centroids = np.zeros((len(g.kept), latents.shape[1]), dtype=np.float32)
-    compositions = []
+    compositions, voters = [], []
     for node, lab in enumerate(g.kept.tolist()):
         rows = order[bounds[lab] : bounds[lab + 1]]
         centroids[node] = latents[rows].mean(axis=0)
-        compositions.append(np.sort(obs_ids[rows]))
+        rows = rows[np.argsort(obs_ids[rows], kind="stable")]  # the composition's order
+        compositions.append(obs_ids[rows])
+        voters.append(latents[rows])
     return Roadmap(
         bool(directed),
         config.cmax,
@@ -825,4 +886,6 @@ def build_roadmap(
         edge_actions.astype(np.float32),
         counts,
         reverse,
+        int(config.vote),
+        np.concatenate(voters).astype(np.float32) if config.vote and voters else None,
     )

@@ -17,6 +17,7 @@ import json
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
+from enslsr.defaults import DEFAULT_VOTE
 from enslsr.errors import ArtifactError, ConfigError
 from enslsr.tasks import dataset as D
 from enslsr.worker.roadmap import RoadmapConfig, action_join
@@ -145,12 +146,16 @@ def load_or_build(
     folder: Path | None = None,
     device: str = "cpu",
     merge_rounds: int = 0,
+    vote: int = DEFAULT_VOTE,
 ) -> SLSR:
     """The S-LSR of ``member`` at (``cmax``, ``min_node_size``): loaded when its file was
     built on this dataset with today's roadmap settings, else built (encoding on
     ``device``) and saved. ``merge_rounds`` > 0 also joins nodes by action, in that many
-    rounds (``RoadmapConfig.merge_by_action``; 0, the default: not at all)."""
-    config = RoadmapConfig(cmax=cmax, min_node_size=min_node_size, **action_join(merge_rounds))
+    rounds (``RoadmapConfig.merge_by_action``; 0, the default: not at all); ``vote`` is how
+    a query snaps to a node (``RoadmapConfig.vote``; 0: the nearest centroid)."""
+    config = RoadmapConfig(
+        cmax=cmax, min_node_size=min_node_size, vote=vote, **action_join(merge_rounds)
+    )
     path = slsr_path(models, member, cmax, min_node_size, folder)
     if path.is_file():
         slsr = SLSR.load(path, dataset_fingerprint=ds.fingerprint, device=device)

@@ -8,7 +8,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from enslsr.worker.planner import nearest_node, plan_paths
+from enslsr.errors import InputError
+from enslsr.worker.planner import nearest_node, plan_paths, snap_node
 from enslsr.worker.roadmap import Roadmap, reverse_action
 
 
@@ -180,3 +181,66 @@ def test_longest_route_without_the_table_is_a_route(monkeypatch):
         u, v, hops = rm.longest_route()
         assert nx.shortest_path_length(rm.graph(), u, v) == hops
         assert rm._hop_table is None
+
+
+def voting(vote: int) -> Roadmap:
+    """Two nodes of one scene seen from either side: node 0, a lone view at (0, 0); node
+    1, four views at 4-5.5 and a stray one at 20 (centroid 7.8). A query at 3 lies nearer
+    node 0's centroid (3 against 4.8) but among node 1's views."""
+    views = np.array([[0, 0], [4, 0], [4.5, 0], [5, 0], [5.5, 0], [20, 0]], dtype=np.float32)
+    comps = [np.array([10]), np.array([11, 12, 13, 14, 15])]
+    return Roadmap(
+        False,
+        1,
+        0.5,
+        np.stack([views[0], views[1:].mean(axis=0)]),
+        comps,
+        np.zeros((0, 2), np.int64),
+        np.zeros((0, 4), np.float32),
+        np.zeros(0, np.int64),
+        vote=vote,
+        member_latents=views,
+    )
+
+
+def test_snap_votes_for_the_node_of_the_views_around_the_query():
+    q = np.array([3.0, 0.0])
+    assert nearest_node(voting(0), q) == 0
+    assert snap_node(voting(0), q) == 0  # vote 0: the centroid rule
+    # weights 1/1 + 1/1.5 + 1/2 + 1/2.5 (node 1) outweigh 1/3 (node 0)
+    assert snap_node(voting(5), q) == 1
+    assert [p.nodes for p in plan_paths(voting(5), q, np.array([8.0, 0.0]))] == [(1,)]
+
+
+def test_snap_keeps_an_observation_on_the_query_decisive():
+    """A view the query sits on decides alone, however many views of another node are near
+    (an unweighted majority of 5 would say node 1)."""
+    assert snap_node(voting(5), np.array([0.0, 0.0])) == 0
+    assert snap_node(voting(5), np.array([0.2, 0.0])) == 0
+    assert snap_node(voting(5), np.array([5.0, 0.0])) == 1
+
+
+def test_snap_ties_go_to_the_nearest_voter_and_k_caps_at_the_views():
+    rm = voting(50)  # more voters than views: every view votes
+    assert snap_node(rm, np.array([3.0, 0.0])) == 1
+    even = Roadmap(
+        False,
+        1,
+        0.5,
+        np.array([[-1.0, 0.0], [1.0, 0.0]], dtype=np.float32),
+        [np.array([0]), np.array([1])],
+        np.zeros((0, 2), np.int64),
+        np.zeros((0, 4), np.float32),
+        np.zeros(0, np.int64),
+        vote=2,
+        member_latents=np.array([[-1.0, 0.0], [1.0, 0.0]], dtype=np.float32),
+    )
+    assert snap_node(even, np.zeros(2)) == 0  # equal weights: the lower row is "nearer"
+    assert snap_node(even, np.array([0.01, 0.0])) == 1
+
+
+def test_snap_refuses_bad_latents_like_the_centroid_rule():
+    with pytest.raises(InputError, match="z must have shape"):
+        snap_node(voting(5), np.zeros(3))
+    with pytest.raises(InputError, match="finite"):
+        snap_node(voting(5), np.array([np.inf, 0.0]))

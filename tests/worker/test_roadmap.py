@@ -263,6 +263,8 @@ def test_select_cut_tie_breaks_and_raises_when_nothing_fits():
         ({"min_node_size": 0}, "min_node_size"),
         ({"cmax": 2.5}, "cmax"),
         ({"metric": ""}, "metric"),
+        ({"vote": -1}, "vote"),
+        ({"vote": True}, "vote"),
     ],
 )
 def test_config_validation(kw, word):
@@ -306,6 +308,41 @@ def test_arrays_round_trip(directed):
     assert [c.tolist() for c in back.compositions] == [c.tolist() for c in rm.compositions]
     npz = {k: np.asarray(v) for k, v in rm.to_arrays().items()}  # as np.load would give
     assert Roadmap.from_arrays(npz).edges.tolist() == rm.edges.tolist()
+    assert back.vote == rm.vote == RoadmapConfig().vote
+    np.testing.assert_array_equal(back.member_latents, rm.member_latents)
+
+
+def test_the_vote_keeps_each_composed_observation_latent_in_composition_order():
+    lat, ids, pairs, acts, *_ = clustered_map(3, 5, [3, 2, 4, 3, 2], directed=False)
+    assert not np.array_equal(np.sort(ids), ids)  # observation ids in another order than rows
+    rm = build_roadmap(lat, ids, pairs, acts, directed=False, config=RoadmapConfig(cmax=2))
+    row_of = {int(o): r for r, o in enumerate(ids)}
+    want = np.concatenate([lat[[row_of[int(o)] for o in c]] for c in rm.compositions])
+    np.testing.assert_array_equal(rm.member_latents, want.astype(np.float32))
+    lat64, nodes = rm.voters()
+    assert nodes.tolist() == [k for k, c in enumerate(rm.compositions) for _ in c]
+    off = build_roadmap(lat, ids, pairs, acts, directed=False, config=RoadmapConfig(cmax=2, vote=0))
+    assert off.vote == 0 and off.member_latents is None and off.voters() is None
+    d = off.to_arrays()
+    assert "vote" not in d and "member_latents" not in d  # as roadmaps written before it
+    assert Roadmap.from_arrays(d).voters() is None
+    assert "vote" not in RoadmapConfig(vote=0).to_dict()  # their identity is kept
+    assert RoadmapConfig(vote=3).to_dict()["vote"] == 3
+
+
+@pytest.mark.parametrize(
+    "value, word",
+    [(np.zeros((3, 2), np.float32), "member_latents"), (np.int64(0), "vote")],
+)
+def test_from_arrays_refuses_a_malformed_vote(value, word):
+    d = _sample_roadmap().to_arrays()
+    d["vote" if word == "vote" else "member_latents"] = value
+    with pytest.raises(ValueError, match=word):
+        Roadmap.from_arrays(d)
+    d = _sample_roadmap().to_arrays()
+    d["member_latents"] = np.full_like(d["member_latents"], np.nan)
+    with pytest.raises(ValueError, match="member_latents"):
+        Roadmap.from_arrays(d)
 
 
 @pytest.mark.parametrize(
