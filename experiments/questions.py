@@ -278,49 +278,25 @@ def run_q3(task, runs, members, seed, n_pairs, progress=True, scale=None) -> dic
 
 # The roadmap and planner options compared by the quality experiment: (name, compose
 # pick-and-place edges, join the views of one scene, rounds of the by-action join (0: none),
-# merge quantile, distinct action sequences); the fourth is the default
-QUALITY_OPTIONS = (  # (name, compose, views joined, by-action rounds, merge q, distinct, vote)
+# merge quantile, distinct action sequences, the snap's vote (0: the nearest centroid));
+# the one marked "(default)" is the default
+# fmt: off
+VOTE = DEFAULT_VOTE
+QUALITY_OPTIONS = (
     ("published: shortest paths of the c_max cut", False, False, 0, None, False, 0),
     ("distinct action sequences", False, False, 0, None, True, 0),
     ("+ composed edges", True, False, 0, None, True, 0),
     ("+ composed edges + views of one scene joined", True, True, 0, None, True, 0),
-    (
-        f"+ composed edges + views joined + snap by a vote of {DEFAULT_VOTE} (default)",
-        True,
-        True,
-        0,
-        None,
-        True,
-        DEFAULT_VOTE,
-    ),
-    (
-        "+ composed edges + views joined + vote + actions joined once",
-        True,
-        True,
-        1,
-        None,
-        True,
-        DEFAULT_VOTE,
-    ),
-    (
-        "+ composed edges + views and actions joined + vote",
-        True,
-        True,
-        20,
-        None,
-        True,
-        DEFAULT_VOTE,
-    ),
-    (
-        "+ composed edges + merged by distance (q 0.99) + vote",
-        True,
-        False,
-        0,
-        0.99,
-        True,
-        DEFAULT_VOTE,
-    ),
+    ("+ views joined + the nearest observation's node (vote of 1)", True, True, 0, None, True, 1),
+    ("+ views joined + snap by a vote of 5", True, True, 0, None, True, 5),
+    (f"+ views joined + snap by a vote of {VOTE} (default)", True, True, 0, None, True, VOTE),
+    ("+ views joined + snap by a vote of 15", True, True, 0, None, True, 15),
+    ("+ views joined + vote + actions joined once", True, True, 1, None, True, VOTE),
+    ("+ views and actions joined + vote", True, True, 20, None, True, VOTE),
+    ("+ composed edges + merged by distance (q 0.99) + vote", True, False, 0, 0.99, True, VOTE),
 )
+
+# fmt: on
 
 
 QUALITY_KEYS = ("any", "all", "exists", "optimal", "extra_actions", "duplicates")
