@@ -52,13 +52,13 @@ def snap_node(roadmap: Roadmap, z: np.ndarray) -> int:
     if voters is None:
         return nearest_node(roadmap, z)
     z = _check_z(roadmap, z, "z")
-    lat, nodes = voters
-    d = np.abs(lat - z).sum(axis=1)
-    k = min(int(roadmap.vote), len(d))
-    near = np.argpartition(d, k - 1)[:k] if k < len(d) else np.arange(len(d))
-    near = near[np.lexsort((near, d[near]))]  # by distance, then by row: deterministic
-    votes = nodes[near]
-    weight = np.bincount(votes, weights=1.0 / np.maximum(d[near], 1e-12))
+    tree, nodes = voters
+    k = min(int(roadmap.vote), tree.n)
+    d, near = tree.query(z, k=k, p=1)  # the k L1-nearest (a k-d tree: no scan of all)
+    d, near = np.atleast_1d(d), np.atleast_1d(near)
+    order = np.lexsort((near, d))  # by distance, then by row: deterministic
+    d, votes = d[order], nodes[near[order]]
+    weight = np.bincount(votes, weights=1.0 / np.maximum(d, 1e-12))
     top = weight[votes] == weight.max()  # the heaviest nodes' voters, in distance order
     return int(votes[np.argmax(top)])
 

@@ -16,6 +16,7 @@ import numpy as np
 from scipy.cluster.hierarchy import fcluster, linkage
 from scipy.sparse import coo_matrix, csr_matrix
 from scipy.sparse.csgraph import connected_components, shortest_path
+from scipy.spatial import cKDTree
 from scipy.spatial.distance import cdist, pdist
 
 from enslsr.defaults import DEFAULT_CMAX, DEFAULT_VOTE
@@ -184,15 +185,16 @@ class Roadmap:
             self._c64 = np.asarray(self.centroids, dtype=np.float64)
         return self._c64
 
-    def voters(self) -> tuple[np.ndarray, np.ndarray] | None:
-        """(latents float64 (K, d), node of each) of the training observations a query's
-        snap counts (cached); None when the roadmap snaps to the nearest centroid."""
+    def voters(self) -> tuple[cKDTree, np.ndarray] | None:
+        """(k-d tree over the latents (float64) of the training observations a query's snap
+        counts, node of each), built on first use and cached; None when the roadmap snaps
+        to the nearest centroid."""
         if not self.vote or self.member_latents is None or not len(self.member_latents):
             return None
         if self._voters is None:
             sizes = [len(c) for c in self.compositions]
             nodes = np.repeat(np.arange(len(sizes), dtype=np.int64), sizes)
-            self._voters = (np.asarray(self.member_latents, dtype=np.float64), nodes)
+            self._voters = (cKDTree(np.asarray(self.member_latents, dtype=np.float64)), nodes)
         return self._voters
 
     @property

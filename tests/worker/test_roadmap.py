@@ -319,7 +319,8 @@ def test_the_vote_keeps_each_composed_observation_latent_in_composition_order():
     row_of = {int(o): r for r, o in enumerate(ids)}
     want = np.concatenate([lat[[row_of[int(o)] for o in c]] for c in rm.compositions])
     np.testing.assert_array_equal(rm.member_latents, want.astype(np.float32))
-    lat64, nodes = rm.voters()
+    tree, nodes = rm.voters()
+    np.testing.assert_array_equal(tree.data, rm.member_latents.astype(np.float64))
     assert nodes.tolist() == [k for k, c in enumerate(rm.compositions) for _ in c]
     off = build_roadmap(lat, ids, pairs, acts, directed=False, config=RoadmapConfig(cmax=2, vote=0))
     assert off.vote == 0 and off.member_latents is None and off.voters() is None
