@@ -141,9 +141,9 @@ WARM_MAX_NODES = 64  # plans up to this many nodes have their decoder shapes war
 def warm_up(slsr) -> None:
     """What a first query would pay once, paid before the member joins: torch's start-up in
     the planning thread (its thread pool is per thread), one encode, the planner's hop
-    table, a decode of every batch size a plan of this roadmap can have (torch prepares
-    its convolution kernels per input shape, about 15 ms each the first time, measured),
-    and the images of a plan along the roadmap's longest route."""
+    table and the snap's k-d tree, a decode of every batch size a plan of this roadmap can
+    have (torch prepares its convolution kernels per input shape, about 15 ms each the
+    first time, measured), and the images of a plan along the roadmap's longest route."""
     import numpy as np
 
     size = slsr.cfg.image_size
