@@ -18,9 +18,11 @@ LEASE_MS = 2000  # a hung service is declared gone after this (Zenoh's link leas
 # leave) when none is named: the S-LSR files of `enslsr build`, the experiments' q1, q3 and
 # quality ensembles, `make demo` and the benchmarks. The paper measures q1 at c_max 20 and
 # finds the best single S-LSRs at 10 and 20; on this project's paper-preset members
-# (`enslsr experiment cmax`, results/README.md) c_max 10 gives ENS-LSR more correct and
-# more often shortest plans than 20 on both tasks (stacking 99.2 against 98.6 % all, 85.5
-# against 76.4 % of optimal length; harvesting 92.7 against 90.8, 84.6 against 81.2).
+# (`enslsr experiment cmax`, results/README.md) c_max 10 gave ENS-LSR more correct and
+# more often shortest plans than 20 on both tasks (with the nearest-centroid snap of the
+# time: stacking 99.2 against 98.6 % all, 85.5 against 76.4 % of optimal length;
+# harvesting 92.7 against 90.8, 84.6 against 81.2; with the vote below: 99.3 against
+# 99.3, 88.3 against 82.2; 92.7 against 92.2, 87.0 against 84.2).
 # Lower values trade the bad members' plans for fewer detours (c_max 1: more optimal plans,
 # single members worse on average). `--cmax 20` gives the paper's own setting.
 DEFAULT_CMAX = 10
