@@ -318,8 +318,9 @@ def register(sub) -> None:
         "--vote",
         type=int,
         default=DEFAULT_VOTE,
-        help=f"a query snaps to the node most of its K nearest training observations belong "
-        f"to (default {DEFAULT_VOTE}; 0: the nearest centroid, the published rule)",
+        help=f"a query snaps to the node its K nearest training observations vote for, each "
+        f"with weight 1/distance (default {DEFAULT_VOTE}; 0: the nearest centroid, the "
+        "published rule)",
     )
     b.add_argument("--data", default=None, help="default: the dataset the models were trained on")
     b.add_argument("--out", default=None, help="folder of the S-LSR files (default MODELS/slsr)")

@@ -59,9 +59,9 @@ class RoadmapConfig:
     # distances of no-action pairs (single linkage; None: not at all). Off by default:
     # where views of one scene spread as far as scenes lie apart it joins scenes
     merge_quantile: float | None = None
-    # how a query's latent snaps to a node: the node most of its ``vote`` nearest training
-    # observations belong to (ties: the nearest one's); 0: the nearest centroid, the
-    # published rule (enslsr.defaults.DEFAULT_VOTE says why 5)
+    # how a query's latent snaps to a node: its ``vote`` nearest training observations vote
+    # for their nodes with weight 1 / distance (planner.snap_node); 0: the nearest
+    # centroid, the published rule (enslsr.defaults.DEFAULT_VOTE says why 9)
     vote: int = DEFAULT_VOTE
 
     def __post_init__(self) -> None:
@@ -141,9 +141,9 @@ class Roadmap:
     edge_actions: np.ndarray
     edge_counts: np.ndarray
     reverse: str = "swap"  # how an undirected edge's action is walked back (REVERSALS)
-    # a query snaps to the node most of its ``vote`` nearest training observations belong
-    # to (``member_latents``: their latents, in the order of the compositions' ids); 0 or
-    # no latents: to the nearest centroid
+    # a query snaps to the node its ``vote`` nearest training observations vote for
+    # (planner.snap_node; ``member_latents``: the latents of every composed observation, in
+    # the order of the compositions' ids); 0 or no latents: to the nearest centroid
     vote: int = 0
     member_latents: np.ndarray | None = None
     _graph: nx.Graph | None = field(default=None, init=False, repr=False, compare=False)
