@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import json
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -307,7 +308,7 @@ def run_quality(task, runs, members, seed, n_pairs, progress=True, scale=None) -
     single members (mean) and ENS-LSR over all of them; the S-LSRs are built in memory."""
     from enslsr.experiments.evaluate import coverage_bound, evaluate_grid
     from enslsr.worker.roadmap import RoadmapConfig, action_join
-    from enslsr.worker.slsr import build_slsr
+    from enslsr.worker.slsr import SLSR, build_slsr
     from enslsr.worker.workspace import mapping_path
 
     ds, models = prepare(task, runs, members, seed, progress, scale)
@@ -316,6 +317,7 @@ def run_quality(task, runs, members, seed, n_pairs, progress=True, scale=None) -
     everyone = tuple(range(members))
     rows = []
     t0 = time.perf_counter()
+    built, built_for = [], None
     for name, compose, evidence, by_action, merge, distinct, vote in QUALITY_OPTIONS:
         config = RoadmapConfig(
             cmax=cmax,
@@ -325,7 +327,21 @@ def run_quality(task, runs, members, seed, n_pairs, progress=True, scale=None) -
             vote=vote,
             **action_join(by_action),
         )
-        slsrs = [build_slsr(mapping_path(models, m), ds, config=config) for m in everyone]
+        # the vote only acts when a query is planned: rows that differ in it alone (they
+        # follow each other) share one build, which keeps the observations' latents
+        shared = replace(config, vote=1)
+        if shared != built_for:
+            built = [build_slsr(mapping_path(models, m), ds, config=shared) for m in everyone]
+            built_for = shared
+        slsrs = [
+            SLSR(
+                s.model,
+                replace(s.roadmap, vote=vote),
+                {**s.manifest, "roadmap_config": config.to_dict()},
+                s.node_images,
+            )
+            for s in built
+        ]
         grid = evaluate_grid(slsrs, ds, pairs, subsets=[everyone], distinct=distinct, read=False)
         single = [grid.summary(("single", i)) for i in everyone]
         row = {
