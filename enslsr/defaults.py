@@ -36,8 +36,8 @@ DEFAULT_CMAX = 10
 # node. On the paper-preset members (c_max 10; results/README.md, "How a member places a
 # query") it lifts the good members (harvesting m04: 89.6 -> 97.5 % all) and ENS-LSR's
 # optimal-length plans (stacking 85.5 -> 88.3, harvesting 84.6 -> 87.0) at the same or
-# better % all (99.2 -> 99.3, 92.7 -> 92.7). An unweighted majority of 15 reaches across
-# scenes (stacking: ENS-LSR 95.9); the weights keep an observation on the query decisive.
+# better % all (99.2 -> 99.3, 92.7 -> 92.7). More voters reach into neighbouring scenes
+# (a vote of 15: stacking 98.3); the weights keep an observation on the query decisive.
 DEFAULT_VOTE = 9
 
 # Task presets: the render settings of a new dataset and the members' training budget.
