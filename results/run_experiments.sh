@@ -4,7 +4,8 @@
 # x1.6, 3000 steps per member; harvesting: grape contrast 0.78, 2400 steps), c_max 10. Resumable:
 # data, trained members and S-LSRs are cached under runs/, so an interrupted run picks up
 # where it stopped. Ten members per task take about 2 x 50 minutes of training on 2 cores
-# (two single-thread trainers at once), then a few minutes of evaluation per experiment.
+# (two single-thread trainers at once), then a few minutes of evaluation per experiment, and about an hour per task for q4's
+# closed loop (its own ten members on 562 tuples included).
 # Usage: bash results/run_experiments.sh [stacking] [harvesting]
 set -euo pipefail
 bin=.venv/bin/enslsr
@@ -25,4 +26,10 @@ for task in $tasks; do
     $bin experiment quality --task "$task" # roadmap/planner options  -> results/quality-$task.*
     $bin experiment cmax --task "$task"    # the ten at c_max 1..30   -> results/cmax-$task.*
     bash results/run_single.sh "$task"     # the ten members alone    -> results/single-$task.json
+    # closed loop: the ten x c_max {1, 5, 10}; also trains ten members on 562 tuples
+    # (runs/tuples-562/$task), about an hour per task -> results/q4-$task.*
+    $bin experiment q4 --task "$task" --threads 1
+    $bin experiment q4 --task "$task" --zenoh --threads 1  # -> results/q4-$task-zenoh.*
 done
+bash results/run_no_repeat.sh $tasks          # q4 with --no-repeat -> results/q4-no-repeat.*
+K=2 bash results/run_no_repeat.sh $tasks      #                     -> results/q4-no-repeat-k2.*
