@@ -428,6 +428,18 @@ def random_episodes(task, n: int, seed: int) -> list[tuple[int, int]]:
     return out
 
 
+def illegal_repeats(record: dict) -> int:
+    """How many of an episode's illegal actions repeat the illegal action tried just before
+    (an illegal pick-and-place leaves the scene as it was, so a replan that selects the same
+    plan again tries it again)."""
+    acts, legal = record["actions"], record["legal"]
+    return sum(
+        1
+        for i in range(1, len(acts))
+        if not legal[i] and not legal[i - 1] and list(acts[i]) == list(acts[i - 1])
+    )
+
+
 def summarize(records: Sequence[dict]) -> dict:
     """Success and cost figures of a set of episode records (rates in percent)."""
     n = len(records)
@@ -444,6 +456,7 @@ def summarize(records: Sequence[dict]) -> dict:
         else None,
         "wrong_plans": int(sum(r["wrong_plans"] for r in records)) if judged else None,
         "illegal_actions": int(sum(r["illegal"] for r in records)),
+        "illegal_repeats": int(sum(illegal_repeats(r) for r in records)),
         "detours": int(sum(r["detours"] for r in records)),
         "dead_ends": int(sum(r["dead_ends"] for r in records)),
         "false_stops": int(sum(r["false_stop"] for r in records)),

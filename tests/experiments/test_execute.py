@@ -88,7 +88,7 @@ def test_an_oracle_reaches_every_goal_in_the_fewest_steps(env):
     assert recs[2]["steps"] == 0  # start equal to goal: the first plan has no action
     s = X.summarize(recs)
     assert s["success"] == 100.0 and s["stops"] == {X.REACHED: 3} and s["mean_extra_steps"] == 0
-    assert s["wrong_plan_episodes"] == 0.0
+    assert s["wrong_plan_episodes"] == 0.0 and s["illegal_repeats"] == 0
     assert X.summarize(X.run_episodes(env, Scripted(env), EPISODES, seed=0))["wrong_plans"] is None
 
 
@@ -99,6 +99,16 @@ def test_illegal_actions_leave_the_scene_and_count_until_the_step_limit(env):
     assert r["detours"] == 0 and set(r["plan_failures"]) == {"wrong goal node"}
     assert r["distances"] == [r["shortest"]] * 5 and len(r["illegal_actions"]) == 4
     assert not r["success"]
+    # the same illegal action four times: each after the first repeats the one just tried
+    assert X.illegal_repeats(r) == 3 and X.summarize([r])["illegal_repeats"] == 3
+
+
+def test_illegal_repeats_count_only_an_illegal_action_tried_again_at_once():
+    a, b = [0, 0, 1, 0], [2, 2, 1, 1]
+    rec = {"actions": [a, b, b, a, a], "legal": [True, False, False, False, True]}
+    assert X.illegal_repeats(rec) == 1  # step 2 repeats step 1; step 3 is another action
+    assert X.illegal_repeats({"actions": [b, b], "legal": [True, False]}) == 0
+    assert X.illegal_repeats({"actions": [], "legal": []}) == 0
 
 
 def test_no_plan_stops_at_once(env):
