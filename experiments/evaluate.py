@@ -45,7 +45,29 @@ def sample_pairs(task: Task, holdout_states: np.ndarray, n_pairs: int, *, seed: 
         raise ConfigError(f"pairs must be >= 1, got {n_pairs}", "pairs")
     rng = make_rng(seed)
     n = len(holdout_states)
+    if n < 2:
+        raise ConfigError(
+            f"the holdout set has {n} observation(s); a start/goal pair needs at least 2"
+        )
+    if n_pairs > n * (n - 1):
+        raise ConfigError(
+            f"pairs must be at most {n * (n - 1)} (the ordered pairs of the {n} holdout "
+            f"observations), got {n_pairs}; render a dataset with a larger holdout set",
+            "pairs",
+        )
     reach = task.reachability
+    if 2 * n_pairs > n * (n - 1):  # most of the pairs: draw from all of them at once
+        s, g = np.divmod(rng.permutation(n * n), n)
+        ok = s != g
+        if task.directed:
+            ok &= reach[holdout_states[s], holdout_states[g]]
+        if ok.sum() < n_pairs:
+            raise ConfigError(
+                f"the holdout set of {n} observations has {int(ok.sum())} usable start/goal "
+                f"pairs, fewer than {n_pairs}; render a dataset with a larger holdout set",
+                "pairs",
+            )
+        return np.stack([s[ok], g[ok]], axis=1)[:n_pairs].astype(np.int64)
     chosen: dict[tuple[int, int], None] = {}
     for _ in range(MAX_DRAWS):
         cand = rng.integers(n, size=(4 * n_pairs, 2))
@@ -525,6 +547,40 @@ def episode_coverage(ds, episodes, min_node_size: int) -> dict:
     return out
 
 
+def _roadmap_moves(ds, obs_states: np.ndarray) -> np.ndarray:
+    """(n_states, n_states) bool: the edges of the best roadmap a member can build from the
+    tuples, one whose every node is one true scene: the edges and mean actions
+    ``worker.roadmap.cut_graph`` gives those nodes, plus the edges ``compose_edges`` infers
+    from the actions (the same object picked again where it was placed), both ways for an
+    undirected task; never s -> s."""
+    from enslsr.worker.roadmap import compose_edges, cut_graph
+
+    n = ds.task.n_states
+    act = np.asarray(ds.a, dtype=bool)
+    pairs = np.stack([np.asarray(ds.i)[act], np.asarray(ds.j)[act]], axis=1)
+    spec = ds.action
+    obs_states = np.asarray(obs_states, dtype=np.int64)
+    g = cut_graph(
+        obs_states,
+        pairs,
+        np.asarray(ds.u)[act],
+        directed=ds.directed,
+        min_node_size=1,
+        reverse=spec.reverse or "none",
+    )
+    edges = g.edges
+    if spec.pick_place and len(edges):
+        more, _ = compose_edges(edges, g.edge_actions, directed=ds.directed)
+        edges = np.concatenate([edges, more])
+    state = np.unique(obs_states)[g.kept]  # cut_graph numbers the sorted labels
+    out = np.zeros((n, n), dtype=bool)
+    out[state[edges[:, 0]], state[edges[:, 1]]] = True
+    if not ds.directed:
+        out[state[edges[:, 1]], state[edges[:, 0]]] = True
+    out[np.arange(n), np.arange(n)] = False
+    return out
+
+
 def coverage_bound(ds, pairs: np.ndarray) -> dict:
     """How many of the queries' optimal plans the training data can give at all: on the
     graph of true states joined where a training tuple shows an action (``observed``), a
@@ -536,8 +592,12 @@ def coverage_bound(ds, pairs: np.ndarray) -> dict:
     often as the roadmap repeats it (``worker.roadmap.COMPOSE_ROUNDS`` rounds, each on the
     edges of the round before: one object moved up to 2**rounds times in a row), the most
     a pure-node roadmap with composed edges can reach. A state pair one legal action apart
-    counts whichever objects the two moves carried, so both are upper bounds. Needs the
-    simulator's true states."""
+    counts whichever objects the two moves carried, so both are upper bounds. ``roadmap``:
+    a roadmap of one node per true scene, its edges, actions and compositions made as a
+    member's roadmap makes them (:func:`_roadmap_moves`); it composes only moves of one
+    object, so where two look-alike objects make a move of the other one legal too
+    (harvesting's bunches of one variety), it can lie below ``chained``. That is the most
+    any member's roadmap reaches on these tuples. Needs the simulator's true states."""
     from scipy.sparse import csr_matrix
 
     from enslsr.worker.roadmap import COMPOSE_ROUNDS
@@ -559,7 +619,13 @@ def coverage_bound(ds, pairs: np.ndarray) -> dict:
     start, goal = hold_states[pairs[:, 0]], hold_states[pairs[:, 1]]
     opt = ds.task.distances[start, goal]
     out = {"transitions": int(seen.sum()) // (1 if ds.directed else 2)}
-    for name, graph in (("observed", seen), ("composed", composed), ("chained", chained)):
+    graphs = (
+        ("observed", seen),
+        ("composed", composed),
+        ("chained", chained),
+        ("roadmap", _roadmap_moves(ds, obs_states)),
+    )
+    for name, graph in graphs:
         hops = _hops(csr_matrix(graph.astype(np.float64)))[start, goal]
         out[f"optimal_{name}"] = round(100.0 * float(np.mean(hops == opt)), 1)
     return out

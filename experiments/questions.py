@@ -458,7 +458,10 @@ def table(res: dict) -> str:
                 f"of the pairs on its {cov['transitions']} observed transitions, "
                 f"{cov['optimal_composed']:.1f} % with two moves of one object composed, "
                 f"{_num(cov.get('optimal_chained'))} % with compositions repeated as the "
-                "roadmap repeats them.",
+                "roadmap repeats them, and "
+                f"{_num(cov.get('optimal_roadmap'))} % on a roadmap of one node per scene "
+                "that composes as the members' roadmaps do (moves of one object only): "
+                "the most any member reaches.",
             ]
         return "\n".join(lines)
     if exp == "cmax":

@@ -60,17 +60,28 @@ def test_sample_pairs_can_use_every_ordered_pair():
 
 
 @pytest.mark.parametrize(
-    "task, hold, n",
+    "task, hold, n, words",
     [
-        (STACKING, np.array([0, 1, 2]), 7),
-        (STACKING, np.array([5]), 1),
-        (HARVESTING, np.array([0, 0]), 3),
+        (STACKING, np.array([0, 1, 2]), 7, "pairs must be at most 6"),
+        (STACKING, np.array([5]), 1, "has 1 observation"),
+        (STACKING, np.array([], dtype=np.int64), 1, "has 0 observation"),
+        (HARVESTING, np.array([0, 0]), 3, "pairs must be at most 2"),
     ],
-    ids=["stacking-3-obs", "stacking-1-obs", "harvesting-2-obs"],
+    ids=["stacking-3-obs", "stacking-1-obs", "empty", "harvesting-2-obs"],
 )
-def test_too_small_a_holdout_is_a_config_error(task, hold, n):
-    with pytest.raises(ConfigError, match=f"{len(hold)} observations has fewer than {n}"):
+def test_too_small_a_holdout_is_a_config_error(task, hold, n, words):
+    with pytest.raises(ConfigError, match=words):
         sample_pairs(task, hold, n, seed=0)
+
+
+def test_more_pairs_than_the_holdout_has_fails_at_once():
+    """Far more pairs than exist is refused before any drawing (it once drew for minutes);
+    nearly all of them are drawn from the whole set, each once."""
+    with pytest.raises(ConfigError, match="pairs must be at most 999000") as e:
+        sample_pairs(STACKING, np.arange(1000) % STACKING.n_states, 10**6, seed=0)
+    assert e.value.field == "pairs"
+    pairs = sample_pairs(STACKING, np.arange(30), 30 * 29, seed=0)
+    assert len({tuple(p) for p in pairs.tolist()}) == 30 * 29
 
 
 @pytest.mark.parametrize("n", [0, -5])
@@ -247,15 +258,32 @@ def test_plan_failure_reasons():
 
 
 class _Tuples:
-    """What coverage_bound reads of a dataset: the task, tuples (i, j, a) and true states."""
+    """What coverage_bound reads of a dataset: the task, tuples (i, j, a) with their action
+    vectors (the task's own action from view i's state to view j's, zeros for a no-action
+    tuple) and true states."""
 
     def __init__(self, task, obs_states, i, j, a, hold_states):
-        self.task, self.directed = task, task.directed
+        from enslsr.tasks.actions import spec_of_task
+
+        self.task, self.directed, self.action = task, task.directed, spec_of_task(task)
         self.i, self.j, self.a = np.asarray(i), np.asarray(j), np.asarray(a)
-        self._states = (np.asarray(obs_states), np.asarray(hold_states))
+        obs = np.asarray(obs_states)
+        self.u = np.array(
+            [
+                _action(task, int(obs[x]), int(obs[y])) if act else (0, 0, 0, 0)
+                for x, y, act in zip(self.i, self.j, self.a, strict=True)
+            ],
+            dtype=np.float32,
+        ).reshape(-1, 4)
+        self._states = (obs, np.asarray(hold_states))
 
     def states(self):
         return self._states
+
+
+def _action(task, s: int, t: int):
+    """The task's action that takes state s to state t."""
+    return next(u for u in task.actions(task.states[s]) if task.apply_id(s, np.array(u)) == t)
 
 
 def _random_moves(task, n: int, p_action: float, *, seed: int):
@@ -288,6 +316,7 @@ def test_coverage_bound_counts_a_detour_the_data_forces_and_composing_removes():
         "optimal_observed": 50.0,
         "optimal_composed": 100.0,
         "optimal_chained": 100.0,
+        "optimal_roadmap": 100.0,
     }
 
 
@@ -315,6 +344,30 @@ def test_coverage_bound_chains_compositions_as_the_roadmap_does():
     assert out["optimal_observed"] == 0.0
     assert out["optimal_composed"] == 0.0  # s0 -> s2 and s1 -> s3 added, s0 -> s3 not
     assert out["optimal_chained"] == 100.0
+    assert out["optimal_roadmap"] == 100.0  # the roadmap's three rounds compose it too
+
+
+def test_coverage_bound_roadmap_composes_moves_of_one_object_only():
+    """Bunch X moved from p to q, then a look-alike bunch Y from r into p: the scene is
+    that of Y moved from r to q, one action, so ``chained`` counts s0 -> s2 as one step.
+    A roadmap composes only where the second move picks what the first placed, so its
+    bound keeps the detour."""
+    from enslsr.experiments.evaluate import coverage_bound
+
+    t = HARVESTING
+    s0, s1, s2 = next(
+        (a, b, c)
+        for a in range(t.n_states)
+        for b in t.successors[a]
+        for c in t.successors[b]
+        if c != a
+        and t.distances[a, c] == 1
+        and _action(t, b, c)[2:] == _action(t, a, b)[:2]  # places where the first picked
+    )
+    ds = _Tuples(t, [s0, s1, s1, s2], [0, 2], [1, 3], [1, 1], [s0, s2])
+    out = coverage_bound(ds, np.array([[0, 1]]))
+    assert out["optimal_chained"] == 100.0
+    assert out["optimal_roadmap"] == 0.0
 
 
 @pytest.mark.parametrize("task", [STACKING, HARVESTING], ids=lambda t: t.name)
@@ -357,6 +410,32 @@ def test_coverage_bound_matches_networkx_on_random_tuples(task):
         h = composed(h)
     assert out["optimal_chained"] == share(h)
     assert out["optimal_chained"] >= out["optimal_composed"]
+
+    # the roadmap's bound: one node per state, one object carried on in each composition
+    # (the second move picks where the first placed), rounds as the roadmap runs them
+    step = {}
+    for s, e in zip(starts[a].tolist(), ends[a].tolist(), strict=True):
+        u = tuple(_action(task, s, e))
+        step.setdefault((s, e), u)
+        if not task.directed:
+            step.setdefault((e, s), (u[2], u[3], u[0], u[1]))
+    for _ in range(COMPOSE_ROUNDS):
+        new = {}
+        for (s, m), u in step.items():
+            for (m2, e), v in step.items():
+                if m2 == m and e != s and v[:2] == u[2:] and (s, e) not in step:
+                    new.setdefault((s, e), (*u[:2], *v[2:]))
+        if not new:
+            break
+        for (s, e), u in new.items():
+            step[s, e] = u
+            if not task.directed:
+                step.setdefault((e, s), (u[2], u[3], u[0], u[1]))
+    r = nx.DiGraph() if task.directed else nx.Graph()
+    r.add_nodes_from(range(task.n_states))
+    r.add_edges_from(step)
+    assert out["optimal_roadmap"] == share(r)
+    assert out["optimal_roadmap"] <= out["optimal_chained"]
 
 
 def test_episode_coverage_drops_scenes_with_fewer_views_than_a_node_needs():

@@ -64,6 +64,7 @@ def test_quality_compares_every_option(ran):
     cov = res["quality"]["coverage"]
     assert 0.0 <= cov["optimal_observed"] <= cov["optimal_composed"]
     assert cov["optimal_composed"] <= cov["optimal_chained"] <= 100.0
+    assert cov["optimal_roadmap"] <= cov["optimal_chained"]
     assert "training data allows at best" in (out / "quality-stacking.md").read_text()
 
 
