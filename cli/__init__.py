@@ -25,6 +25,18 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _os_message(e: OSError) -> str:
+    """One line for a file-system error, naming the path."""
+    name = e.filename if e.filename is not None else "a path"
+    if isinstance(e, FileExistsError):
+        return f"cannot create the folder {name}: a file of that name exists"
+    if isinstance(e, IsADirectoryError):
+        return f"{name} is a folder; name a file"
+    if isinstance(e, NotADirectoryError):
+        return f"cannot use {name}: part of the path is a file, not a folder"
+    return f"cannot use {name}: {e.strerror or e}"
+
+
 def _message(args, e: EnslsrError) -> str:
     text = " ".join(str(e).split())  # one line, whatever the library put in
     field = getattr(e, "field", None) if isinstance(e, ConfigError) else None
@@ -40,4 +52,7 @@ def main(argv: list[str] | None = None) -> int:
         return args.fn(args)
     except EnslsrError as e:
         print(f"enslsr {args.command}: error: {_message(args, e)}", file=sys.stderr)
+        return 2
+    except OSError as e:  # a path the command cannot read or write
+        print(f"enslsr {args.command}: error: {_os_message(e)}", file=sys.stderr)
         return 2

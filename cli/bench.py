@@ -3,7 +3,7 @@ and a soak run of the deployed ensemble."""
 
 from __future__ import annotations
 
-from enslsr.cli.common import add_output, emit, progress
+from enslsr.cli.common import add_output, emit, positive_int, progress
 from enslsr.defaults import DEFAULT_CMAX
 
 
@@ -202,7 +202,9 @@ def register(sub) -> None:
     bt.add_argument(
         "--device", choices=["auto", "cpu", "cuda"], default="auto", help="auto: cuda if seen"
     )
-    bt.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
+    bt.add_argument(
+        "--threads", type=positive_int, default=None, help="torch threads (default: torch's)"
+    )
     bt.add_argument("--seed", type=int, default=0)
     add_output(bt, progress=False)
     bt.set_defaults(fn=cmd_train)

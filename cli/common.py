@@ -11,6 +11,39 @@ from enslsr.defaults import DEFAULT_ENDPOINT, DEFAULT_ENSEMBLE
 from enslsr.errors import InputError
 
 
+def positive_int(text: str) -> int:
+    """An argparse type: an integer >= 1 (thread counts and the like)."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1 or str(value) != text.strip().lstrip("+"):
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}")
+    return value
+
+
+def port_number(text: str) -> int:
+    """An argparse type: a TCP port, 0 (a free one) to 65535."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if not 0 <= value <= 65535:
+        raise argparse.ArgumentTypeError(f"must be a port number in [0, 65535], got {text!r}")
+    return value
+
+
+def png_path(text: str) -> str:
+    """An argparse type: the path of a PNG file to write (``.png``, not a folder)."""
+    from pathlib import Path
+
+    if Path(text).suffix.lower() != ".png":
+        raise argparse.ArgumentTypeError(f"must name a .png file, got {text!r}")
+    if Path(text).is_dir():
+        raise argparse.ArgumentTypeError(f"{text!r} is a folder; name a .png file")
+    return text
+
+
 def add_output(p: argparse.ArgumentParser, *, progress: bool = True) -> None:
     """``--json`` (the result as one JSON line) and ``--quiet`` (no progress output)."""
     p.add_argument("--json", action="store_true", help="print the result as one JSON line")

@@ -7,7 +7,15 @@ import argparse
 import time
 from pathlib import Path
 
-from enslsr.cli.common import add_output, add_render, emit, progress, render_kwargs
+from enslsr.cli.common import (
+    add_output,
+    add_render,
+    emit,
+    png_path,
+    positive_int,
+    progress,
+    render_kwargs,
+)
 from enslsr.defaults import DEFAULT_CMAX, DEFAULT_VOTE, PRESETS
 
 DEVICE_HELP = "auto (cuda when torch sees one), cpu or cuda"
@@ -230,7 +238,9 @@ def _register_import(dsub) -> None:
         help="the labels are this simulated task's state ids: judge plans by its rules",
     )
     im.add_argument("--name", default=None, help="the dataset's name (default: the file's)")
-    im.add_argument("--preview", default=None, help="write a contact sheet PNG of sample tuples")
+    im.add_argument(
+        "--preview", type=png_path, default=None, help="write a contact sheet PNG of sample tuples"
+    )
     add_output(im, progress=False)
 
     ex = dsub.add_parser("export", help="export a dataset to the folder or LSR pickle format")
@@ -255,7 +265,9 @@ def register(sub) -> None:
     d.add_argument(
         "--action-fraction", type=float, default=0.7, help="share of tuples with an action (a = 1)"
     )
-    d.add_argument("--preview", default=None, help="write a contact sheet PNG of sample tuples")
+    d.add_argument(
+        "--preview", type=png_path, default=None, help="write a contact sheet PNG of sample tuples"
+    )
     add_render(d)
     add_output(d)
     d.set_defaults(fn=cmd_data, data_command=None)
@@ -291,7 +303,7 @@ def register(sub) -> None:
         default="auto",
         help="the mapping module: auto (conv below 128 px, residual from 128), conv, resnet",
     )
-    t.add_argument("--threads", type=int, default=2)
+    t.add_argument("--threads", type=positive_int, default=2)
     add_device(t)
     add_output(t)
     t.set_defaults(fn=cmd_train)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from enslsr.cli.common import add_output, emit
+from enslsr.cli.common import add_output, emit, port_number
 from enslsr.defaults import DEFAULT_ENSEMBLE, DEFAULT_PORT
 
 
@@ -95,7 +95,9 @@ def register(sub) -> None:
     up.add_argument("--members", type=int, default=None, help="the first N S-LSRs (default all)")
     up.add_argument("--members-per-worker", type=int, default=1, help="S-LSRs per process")
     up.add_argument("--ensemble", default=DEFAULT_ENSEMBLE, help="ensemble name on the wire")
-    up.add_argument("--port", type=int, default=DEFAULT_PORT, help="router port (0: a free one)")
+    up.add_argument(
+        "--port", type=port_number, default=DEFAULT_PORT, help="router port (0: a free one)"
+    )
     up.add_argument(
         "--secure",
         action="store_true",

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from enslsr.cli.common import add_output, add_transport, emit, endpoints, progress
+from enslsr.cli.common import add_output, add_transport, emit, endpoints, positive_int, progress
 
 
 def _dataset(args, slsr_paths):
@@ -163,7 +163,7 @@ def register(sub) -> None:
     )
     x.add_argument("--lighting", type=float, default=None, help="render lighting range")
     x.add_argument("--contrast", type=float, default=None, help="render colour contrast")
-    x.add_argument("--threads", type=int, default=2)
+    x.add_argument("--threads", type=positive_int, default=2)
     add_transport(x)
     add_output(x)
     x.set_defaults(fn=cmd_execute)

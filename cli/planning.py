@@ -8,6 +8,8 @@ from enslsr.cli.common import (
     add_transport,
     emit,
     endpoints,
+    png_path,
+    positive_int,
     preset_steps,
     progress,
     read_png,
@@ -232,7 +234,9 @@ def register(sub) -> None:
     pl = sub.add_parser("plan", help="plan from a start to a goal image")
     pl.add_argument("--start", required=True)
     pl.add_argument("--goal", required=True)
-    pl.add_argument("--out", required=True, help="the PNG strip of the selected plans")
+    pl.add_argument(
+        "--out", type=png_path, required=True, help="the PNG strip of the selected plans"
+    )
     pl.add_argument(
         "--slsr",
         nargs="+",
@@ -292,7 +296,7 @@ def register(sub) -> None:
         help="judge plans by the simulated task's rules or by the state labels (auto: rules "
         "when the dataset follows a simulated task)",
     )
-    e.add_argument("--threads", type=int, default=2)
+    e.add_argument("--threads", type=positive_int, default=2)
     e.add_argument("--device", choices=DEVICES, default="auto", help="auto, cpu or cuda")
     add_output(e, progress=False)
     e.set_defaults(fn=cmd_evaluate)
@@ -329,7 +333,7 @@ def register(sub) -> None:
     x.add_argument("--members", type=int, default=10)
     x.add_argument("--pairs", type=int, default=1000)
     x.add_argument("--seed", type=int, default=0)
-    x.add_argument("--threads", type=int, default=2)
+    x.add_argument("--threads", type=positive_int, default=2)
     q = x.add_argument_group("q4 (closed loop)")
     q.add_argument("--episodes", type=int, default=EPISODES, help="random start/goal episodes")
     q.add_argument("--repetitions", type=int, default=REPETITIONS, help="runs of each fixed goal")

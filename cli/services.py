@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from enslsr.cli.common import add_transport, endpoints
+from enslsr.cli.common import add_transport, endpoints, positive_int
 from enslsr.defaults import DEFAULT_ENDPOINT, LEASE_MS
 
 
@@ -74,7 +74,7 @@ def register(sub) -> None:
         "--lease-ms", type=int, default=LEASE_MS, help="declared gone after this if hung"
     )
     w.add_argument("--queue-size", type=int, default=32, help="waiting queries before OVERLOADED")
-    w.add_argument("--threads", type=int, default=1, help="torch threads")
+    w.add_argument("--threads", type=positive_int, default=1, help="torch threads")
     w.add_argument(
         "--device",
         choices=["auto", "cpu", "cuda"],

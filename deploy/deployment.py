@@ -50,6 +50,15 @@ def dataset_fingerprint(slsrs: Sequence[Path]) -> str:
     return next(iter(seen))
 
 
+def _last_line(log: str | Path) -> str:
+    """The last non-empty line of a process's log (what it said before it exited)."""
+    try:
+        lines = [x for x in Path(log).read_text(errors="replace").splitlines() if x.strip()]
+    except OSError:
+        return "no log"
+    return lines[-1].strip() if lines else "nothing logged"
+
+
 class Deployment:
     """Router, aggregator and workers of one ensemble, recorded under ``state``."""
 
@@ -173,6 +182,8 @@ class Deployment:
             raise ConfigError(
                 f"members_per_worker must be >= 1, got {members_per_worker}", "members_per_worker"
             )
+        if isinstance(port, bool) or not isinstance(port, int) or not 0 <= port <= 65535:
+            raise ConfigError(f"port must be in [0, 65535] (0: a free one), got {port!r}", "port")
         state_file = Path(state) / STATE_FILE
         if state_file.is_file():
             old = cls.load(state)
@@ -252,9 +263,26 @@ class Deployment:
 
     # -- changing it while it runs -----------------------------------------------------------
     def add(self, slsr: str | Path, member: str | None = None, *, timeout=READY_TIMEOUT_S):
-        """Start one more member and wait until the aggregator lists it."""
-        proc = self.start_worker([slsr], member)
-        self.wait_members(self.member_ids(), timeout=timeout)
+        """Start one more member and wait until the aggregator lists it. The S-LSR file is
+        checked first (a readable artifact of this deployment's dataset); a worker that
+        exits or does not join in time is stopped and forgotten, so the record keeps only
+        the members that run."""
+        paths = [Path(slsr).resolve()]
+        fp = dataset_fingerprint(paths)
+        if self.fingerprint and fp != self.fingerprint:
+            raise ConfigError(
+                f"{paths[0]} was built on dataset {fp}; this deployment serves {self.fingerprint}",
+                "slsr",
+            )
+        proc = self.start_worker(paths, member)
+        name = next(n for n, p in self.workers.items() if p is proc)
+        try:
+            self.wait_members(self.members[name], timeout=timeout, process=proc)
+        except BaseException:
+            proc.stop()
+            self.workers.pop(name), self.members.pop(name), self.slsrs.pop(name)
+            self.save()
+            raise
         return proc
 
     def remove(self, member: str, *, timeout: float = READY_TIMEOUT_S) -> None:
@@ -267,7 +295,7 @@ class Deployment:
         self.workers.pop(name).stop()
         self.members.pop(name), self.slsrs.pop(name)
         self.save()
-        self.wait_members(self.member_ids(), gone=gone, timeout=timeout)
+        self.wait_members((), gone=gone, timeout=timeout)
 
     def down(self) -> None:
         """Stop the workers, then the aggregator, then the router; forget the record."""
@@ -314,15 +342,26 @@ class Deployment:
             return None
 
     def wait_members(
-        self, want: Sequence[str], gone: Sequence[str] = (), *, timeout: float = READY_TIMEOUT_S
+        self,
+        want: Sequence[str],
+        gone: Sequence[str] = (),
+        *,
+        timeout: float = READY_TIMEOUT_S,
+        process: Process | None = None,
     ) -> wire.Status:
-        """Wait until the aggregator lists every member of ``want`` and none of ``gone``."""
+        """Wait until the aggregator lists every member of ``want`` and none of ``gone``;
+        fail at once when ``process`` (the worker being waited for) exits."""
         want_s, gone_s = set(want), set(gone)
         last: list[wire.Status | None] = [None]
         try:
             with self.client() as c:
 
                 def ready():
+                    if process is not None and not process.alive():
+                        raise EnslsrError(
+                            f"worker {process.name} exited before its members joined: "
+                            f"{_last_line(process.log)}; log {process.log}"
+                        )
                     try:
                         last[0] = c.status(timeout=1.0)
                     except (RemoteError, TransportError):

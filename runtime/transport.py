@@ -160,7 +160,17 @@ def zenoh_config(
     if config_file:  # the file's endpoints win unless given here
         settings = {k: v for k, v in settings.items() if not (k.endswith("/endpoints") and not v)}
     for key, value in settings.items():
-        cfg.insert_json5(key, json.dumps(value))
+        try:
+            cfg.insert_json5(key, json.dumps(value))
+        except zenoh.ZError as e:
+            if not key.endswith("/endpoints"):
+                raise ConfigError(f"Zenoh refused {key} = {value!r}: {e}", "config") from e
+            field = key.split("/")[0]  # connect or listen
+            raise ConfigError(
+                f"{field} endpoints {value!r}: each must be <protocol>/<address>, "
+                "e.g. tcp/127.0.0.1:7447",
+                field,
+            ) from e
     return cfg
 
 

@@ -108,7 +108,7 @@ def test_evaluate_with_zero_pairs(capsys, data, foreign_slsr):
 
 def test_evaluate_with_more_pairs_than_the_holdout_has(capsys, data, foreign_slsr):
     err = fails(capsys, "evaluate", "--data", data, "--slsr", foreign_slsr, "--pairs", 1000)
-    assert "fewer than 1000" in err and "larger holdout" in err
+    assert "--pairs must be at most 90" in err and "larger holdout" in err
 
 
 @pytest.mark.parametrize("side", [16, 64])
@@ -375,3 +375,83 @@ def test_repeated_slsr_flags_add_up(cmd):
     p = build_parser()
     assert p.parse_args([cmd, "--slsr", "a", "--slsr", "b", "c", *extra]).slsr == ["a", "b", "c"]
     assert p.parse_args([cmd, "--slsr", "a", "b", *extra]).slsr == ["a", "b"]
+
+
+def usage_error(capsys, *argv) -> str:
+    """Run the CLI on a value argparse's type refuses: exit status 2, the error line."""
+    with pytest.raises(SystemExit) as exit_:
+        main([str(a) for a in argv])
+    assert exit_.value.code == 2
+    return capsys.readouterr().err.strip().splitlines()[-1]
+
+
+@pytest.mark.parametrize("cmd", ["evaluate", "execute", "train", "experiment"])
+@pytest.mark.parametrize("value", ["0", "-1", "two"])
+def test_threads_must_be_a_positive_integer(capsys, cmd, value):
+    need = {"evaluate": ["--data", "D", "--slsr", "S"], "train": ["--data", "D", "--out", "M"]}
+    head = ["experiment", "q1"] if cmd == "experiment" else [cmd]
+    err = usage_error(capsys, *head, *need.get(cmd, []), "--threads", value)
+    assert f"argument --threads: must be an integer >= 1, got '{value}'" in err
+
+
+@pytest.mark.parametrize("port", ["99999", "-1"])
+def test_deploy_port_out_of_range(capsys, port):
+    err = usage_error(capsys, "deploy", "up", "--slsr", "S", "--port", port)
+    assert f"argument --port: must be a port number in [0, 65535], got '{port}'" in err
+
+
+def test_deploy_library_refuses_a_port_out_of_range(tmp_path):
+    from enslsr.deploy.deployment import Deployment
+    from enslsr.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="port must be in"):
+        Deployment.up([tmp_path / "x.slsr"], tmp_path / "state", port=70000)
+
+
+@pytest.mark.parametrize("cmd", ["plan", "execute", "router"])
+def test_a_malformed_endpoint_is_named(capsys, tmp_path, foreign_slsr, cmd):
+    img = tmp_path / "a.png"
+    Image.fromarray(np.zeros((SIZE, SIZE, 3), np.uint8)).save(img)
+    argv = {
+        "plan": ["plan", "--start", img, "--goal", img, "--out", tmp_path / "p.png"],
+        "execute": ["execute", "--task", "stacking", "--episodes", 1],
+        "router": ["router"],
+    }[cmd]
+    flag = "--listen" if cmd == "router" else "--connect"
+    err = fails(capsys, *argv, flag, "garbage")
+    assert f"{flag} endpoints ['garbage']: each must be <protocol>/<address>" in err
+
+
+def test_client_refuses_a_malformed_endpoint():
+    from enslsr.client.api import Client
+    from enslsr.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=r"connect endpoints \['tcp/127.0.0.1:7447', 'x'\]"):
+        Client(["tcp/127.0.0.1:7447", "x"])
+
+
+@pytest.mark.parametrize("out", ["p.txt", "folder"])
+def test_plan_out_must_be_a_png_file(capsys, tmp_path, foreign_slsr, out):
+    (tmp_path / "folder").mkdir()
+    img = tmp_path / "a.png"
+    Image.fromarray(np.zeros((SIZE, SIZE, 3), np.uint8)).save(img)
+    argv = ["plan", "--slsr", foreign_slsr, "--start", img, "--goal", img]
+    err = usage_error(capsys, *argv, "--out", tmp_path / out)
+    assert "argument --out: must name a .png file" in err
+
+
+def test_data_preview_must_be_a_png_file_and_nothing_is_written(capsys, tmp_path):
+    argv = ["data", "--task", "stacking", "--tuples", 4, "--holdout", 2, "--size", SIZE]
+    err = usage_error(capsys, *argv, "--out", tmp_path / "D", "--preview", tmp_path / "p.txt")
+    assert "argument --preview: must name a .png file" in err
+    assert not (tmp_path / "D").exists()
+
+
+def test_paths_the_command_cannot_write_are_named(capsys, tmp_path):
+    afile = tmp_path / "a.png"
+    afile.write_bytes(b"x")
+    argv = ["data", "--task", "stacking", "--tuples", 4, "--holdout", 2, "--size", SIZE]
+    err = fails(capsys, *argv, "--out", afile, "--quiet")
+    assert f"cannot create the folder {afile}: a file of that name exists" in err
+    err = fails(capsys, *argv, "--out", afile / "D", "--quiet")
+    assert str(afile) in err

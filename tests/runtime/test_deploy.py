@@ -1,6 +1,6 @@
 """``enslsr deploy up/status/add/remove/down`` and ``enslsr plan --connect`` end to end, and
-the deployment library's refusals (a running member, an unknown one, a taken port, a
-recycled PID)."""
+the deployment library's refusals (a running member, an unknown one, an S-LSR of another
+dataset, a worker that exits, a taken port, a recycled PID)."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ from PIL import Image
 from enslsr.cli import main as cli_main
 from enslsr.deploy.deployment import Deployment
 from enslsr.deploy.process import Process, start_time
-from enslsr.errors import ConfigError
+from enslsr.errors import ConfigError, EnslsrError
 
 
 def run(capsys, *argv) -> tuple[int, dict]:
@@ -31,7 +31,9 @@ def maps_torch(pid: int) -> bool:
         return any("libtorch" in line for line in f)
 
 
-def test_deploy_lifecycle_and_remote_plan(ensemble, tmp_path, capsys):
+def test_deploy_lifecycle_and_remote_plan(ensemble, tmp_path, capsys, monkeypatch):
+    from tests.runtime.conftest import foreign_slsr
+
     ds, folder = ensemble
     paths = sorted(folder.glob("*.slsr"))
     state = tmp_path / "state"
@@ -65,6 +67,25 @@ def test_deploy_lifecycle_and_remote_plan(ensemble, tmp_path, capsys):
         assert rc == 0 and added["live_members"] == [p.stem for p in paths[:3]]
         rc, twice = run(capsys, "deploy", "add", "--slsr", paths[2], *common)
         assert rc == 2 and f"member {paths[2].stem} already runs" in twice["stderr"]
+        # a file that is no S-LSR of this dataset is refused before a worker starts; a
+        # worker that exits fails the add at once and is not recorded
+        other = foreign_slsr(tmp_path)
+        capsys.readouterr()  # what making it printed
+        rc, foreign = run(capsys, "deploy", "add", "--slsr", other, *common)
+        assert rc == 2 and "was built on dataset" in foreign["stderr"], foreign
+        rc, png = run(capsys, "deploy", "add", "--slsr", start, *common)
+        assert rc == 2 and str(start) in png["stderr"], png
+        dep = Deployment.load(state)
+        assert len(dep.workers) == 3
+        spawn_worker = dep.start_worker
+        monkeypatch.setattr(  # the worker refuses --threads 0 and exits
+            dep, "start_worker", lambda p, m=None: spawn_worker(p, m, "--threads", "0")
+        )
+        with pytest.raises(EnslsrError, match="exited before its members joined"):
+            dep.add(paths[3], timeout=90)
+        assert Deployment.load(state).member_ids() == [p.stem for p in paths[:3]]
+        rc, st = run(capsys, "deploy", "status", *common)
+        assert rc == 0 and all(st["workers"].values())
         rc, removed = run(capsys, "deploy", "remove", "--member", paths[0].stem, *common)
         assert rc == 0 and removed["live_members"] == [p.stem for p in paths[1:3]]
         rc, unknown = run(capsys, "deploy", "remove", "--member", "nobody", *common)
