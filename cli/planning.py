@@ -40,14 +40,14 @@ def cmd_plan(args) -> int:
     if args.slsr:  # in this process: one S-LSR, or the in-process ensemble of several
         from enslsr.aggregator.ensemble import plan_ensemble
         from enslsr.worker.slsr import SLSR
-        from enslsr.worker.workspace import slsr_files
+        from enslsr.worker.workspace import name_of, slsr_files
 
         slsrs = [SLSR.load(p, device=args.device) for p in slsr_files(args.slsr)]
         selected = plan_ensemble(
             slsrs, start, goal, method=args.method, max_plans=args.max_plans, images=args.images
         )
         manifests = [slsrs[0].manifest]
-        extra: dict = {"answered": sorted({p.member for p in selected})}
+        extra: dict = {"answered": [name_of(s) for s in slsrs], "missing": []}
     else:
         from enslsr.client.api import Client
 
@@ -95,7 +95,7 @@ def cmd_evaluate(args) -> int:
     from enslsr.experiments.evaluate import evaluate_ensemble, evaluate_single, sample_pairs
     from enslsr.tasks import dataset as D
     from enslsr.worker.slsr import SLSR
-    from enslsr.worker.workspace import slsr_files
+    from enslsr.worker.workspace import name_of, slsr_files
 
     if args.method == "single" and args.similarity != "s":
         raise ConfigError("a similarity measure applies to the ensemble method only", "similarity")
@@ -133,6 +133,9 @@ def cmd_evaluate(args) -> int:
         SLSR.load(p, dataset_fingerprint=ds.fingerprint, device=args.device)
         for p in slsr_files(args.slsr)
     ]
+    names = [name_of(s) for s in slsrs]
+    if len(set(names)) != len(names):
+        raise ConfigError(f"two S-LSRs share a name: {names}", "slsr")
     if judge == "labels":
         results = evaluate_labels(slsrs, ds, pairs, method=args.method, measure=args.similarity)
     elif args.method == "single":

@@ -97,6 +97,13 @@ class Client:
         aggregator selects among the other candidates (a closed loop passes the
         pick-and-place it has just executed)."""
         avoid = avoided_actions(avoid_first)
+        ok = isinstance(deadline, (int, float)) and not isinstance(deadline, bool)
+        if not ok or not 1e-3 <= float(deadline) <= wire.MAX_DEADLINE_MS / 1e3:
+            raise ConfigError(
+                f"deadline must be in [0.001, {wire.MAX_DEADLINE_MS / 1e3:g}] seconds, "
+                f"got {deadline!r}",
+                "deadline",
+            )
         if isinstance(quorum, bool) or not isinstance(quorum, int) or quorum < 0:
             raise ConfigError(f"quorum must be an integer >= 0, got {quorum!r}", "quorum")
         if not 0.0 <= float(grace) <= float(deadline):

@@ -455,3 +455,35 @@ def test_paths_the_command_cannot_write_are_named(capsys, tmp_path):
     assert f"cannot create the folder {afile}: a file of that name exists" in err
     err = fails(capsys, *argv, "--out", afile / "D", "--quiet")
     assert str(afile) in err
+
+
+def _twin(path, tmp_path, *, member: int, fingerprint: str) -> str:
+    """A copy of the S-LSR at ``path`` as another member, recorded on ``fingerprint``."""
+    s = SLSR.load(path)
+    s.manifest.update(member=member, dataset_fingerprint=fingerprint)
+    return str(s.save(tmp_path / f"m{member:02d}-c1.slsr"))
+
+
+def test_plan_refuses_slsrs_of_two_datasets(capsys, tmp_path, foreign_slsr):
+    other = _twin(foreign_slsr, tmp_path, member=1, fingerprint="e" * 32)
+    img = png(tmp_path / "a.png", SIZE)
+    argv = ["plan", "--slsr", foreign_slsr, other, "--start", img, "--goal", img]
+    err = fails(capsys, *argv, "--out", tmp_path / "p.png")
+    assert "--slsr: m00-c1 was built on dataset ffff" in err and "m01-c1 on eeee" in err
+
+
+def test_plan_in_process_lists_every_member_that_answered(capsys, tmp_path, foreign_slsr):
+    twin = _twin(foreign_slsr, tmp_path, member=1, fingerprint="f" * 32)
+    img = png(tmp_path / "a.png", SIZE)
+    argv = ["plan", "--slsr", foreign_slsr, twin, "--start", img, "--goal", img]
+    assert main([str(a) for a in argv] + ["--out", str(tmp_path / "p.png"), "--json"]) == 0
+    res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert res["answered"] == ["m00-c1", "m01-c1"] and res["missing"] == []
+
+
+def test_evaluate_refuses_one_slsr_given_twice(capsys, data, models, tmp_path):
+    assert main(["build", "--models", str(models), "--data", str(data), "--cmax", "1"]) == 0
+    capsys.readouterr()
+    path = sorted((models / "slsr").glob("*.slsr"))[0]
+    err = fails(capsys, "evaluate", "--data", data, "--slsr", path, path, "--pairs", 5)
+    assert "--slsr: two S-LSRs share a name" in err

@@ -281,6 +281,10 @@ def test_quorum_not_met_is_an_error(up):
         ({"grace": -0.1}, "grace"),
         ({"grace": float("nan")}, "grace"),
         ({"grace": 9.0, "deadline": 2.0}, "grace"),
+        ({"deadline": -1.0}, "deadline"),
+        ({"deadline": 0.0}, "deadline"),
+        ({"deadline": 61.0}, "deadline"),
+        ({"deadline": "2"}, "deadline"),
     ],
 )
 def test_a_bad_gather_policy_is_refused_by_the_client_naming_it(up, kw, field):
