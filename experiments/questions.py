@@ -456,11 +456,11 @@ def table(res: dict) -> str:
                 "",
                 f"Optimal plans the training data allows at best: {cov['optimal_observed']:.1f} % "
                 f"of the pairs on its {cov['transitions']} observed transitions, "
-                f"{cov['optimal_composed']:.1f} % with two moves of one object composed, "
-                f"{_num(cov.get('optimal_chained'))} % with compositions repeated as the "
-                "roadmap repeats them, and "
+                f"{cov['optimal_composed']:.1f} % with any two moves that make one legal "
+                f"action composed, {_num(cov.get('optimal_chained'))} % with compositions "
+                "repeated as the roadmap repeats them, and "
                 f"{_num(cov.get('optimal_roadmap'))} % on a roadmap of one node per scene "
-                "that composes as the members' roadmaps do (moves of one object only): "
+                "that composes as the members' roadmaps do (two moves of one object only): "
                 "the most any member reaches.",
             ]
         return "\n".join(lines)
