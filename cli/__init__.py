@@ -53,6 +53,8 @@ def main(argv: list[str] | None = None) -> int:
     except EnslsrError as e:
         print(f"enslsr {args.command}: error: {_message(args, e)}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # whoever read the output stopped reading: nothing to say
+        return 1
     except OSError as e:  # a path the command cannot read or write
         print(f"enslsr {args.command}: error: {_os_message(e)}", file=sys.stderr)
         return 2

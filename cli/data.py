@@ -27,6 +27,17 @@ def add_device(p) -> None:
     p.add_argument("--device", choices=DEVICES, default="auto", help=DEVICE_HELP)
 
 
+def _trainable_size(size: int) -> None:
+    """Refuse, before rendering, an image size no mapping module takes (``train`` would)."""
+    from enslsr.errors import ConfigError
+    from enslsr.worker.model import model_for_size
+
+    try:
+        model_for_size(int(size))
+    except ConfigError as e:
+        raise ConfigError(f"size {size}: no mapping module takes it ({e})", "size") from None
+
+
 def cmd_data(args) -> int:
     from enslsr.errors import ConfigError
     from enslsr.tasks import dataset as D
@@ -38,6 +49,7 @@ def cmd_data(args) -> int:
     for name in ("task", "out"):
         if getattr(args, name) is None:
             raise ConfigError(f"{name} is required to render a dataset", name)
+    _trainable_size(args.size)
     ds = D.generate(
         args.task,
         args.tuples,

@@ -104,6 +104,12 @@ class Client:
                 f"got {deadline!r}",
                 "deadline",
             )
+        ok = isinstance(max_plans, int) and not isinstance(max_plans, bool)
+        if not ok or not 1 <= max_plans <= wire.MAX_PLANS:
+            raise ConfigError(
+                f"max_plans must be an integer in [1, {wire.MAX_PLANS}], got {max_plans!r}",
+                "max_plans",
+            )
         if isinstance(quorum, bool) or not isinstance(quorum, int) or quorum < 0:
             raise ConfigError(f"quorum must be an integer >= 0, got {quorum!r}", "quorum")
         if not 0.0 <= float(grace) <= float(deadline):

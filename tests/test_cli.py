@@ -487,3 +487,11 @@ def test_evaluate_refuses_one_slsr_given_twice(capsys, data, models, tmp_path):
     path = sorted((models / "slsr").glob("*.slsr"))[0]
     err = fails(capsys, "evaluate", "--data", data, "--slsr", path, path, "--pairs", 5)
     assert "--slsr: two S-LSRs share a name" in err
+
+
+@pytest.mark.parametrize("size", [20, 65])
+def test_data_refuses_a_size_no_mapping_module_takes(capsys, tmp_path, size):
+    argv = ["data", "--task", "stacking", "--tuples", 4, "--holdout", 2, "--size", size]
+    err = fails(capsys, *argv, "--out", tmp_path / "D", "--quiet")
+    assert f"--size {size}: no mapping module takes it" in err
+    assert not (tmp_path / "D").exists()

@@ -285,6 +285,9 @@ def test_quorum_not_met_is_an_error(up):
         ({"deadline": 0.0}, "deadline"),
         ({"deadline": 61.0}, "deadline"),
         ({"deadline": "2"}, "deadline"),
+        ({"max_plans": 2.5}, "max_plans"),
+        ({"max_plans": 0}, "max_plans"),
+        ({"max_plans": 101}, "max_plans"),
     ],
 )
 def test_a_bad_gather_policy_is_refused_by_the_client_naming_it(up, kw, field):
