@@ -386,12 +386,14 @@ class Aggregator:
             except (WireError, RemoteError) as e:
                 self._count("errors")
                 log.warning("query refused: %s %s", e.code, e.message)
-                query.reply_err(wire.error_reply(e.code, e.message))
+                qid = wire.request_query_id(payload)
+                query.reply_err(wire.error_reply(e.code, e.message, qid))
                 return
             except Exception as e:
                 self._count("errors")
                 log.exception("query failed")
-                query.reply_err(wire.error_reply(Code.INTERNAL, f"{type(e).__name__}: {e}"))
+                msg, qid = f"{type(e).__name__}: {e}", wire.request_query_id(payload)
+                query.reply_err(wire.error_reply(Code.INTERNAL, msg, qid))
                 return
             del payload
             query.reply(str(query.key_expr), body, express=True)

@@ -27,18 +27,35 @@ def _dataset(args, slsr_paths):
 
 
 def _env_and_judge(args, ds, size):
-    """The environment (rendering like the dataset, flags overriding) and the true states
-    that judge executed plans (None without a dataset)."""
+    """The environment (rendering like the dataset, flags overriding), the true states
+    that judge executed plans (None without a dataset) and where the render settings came
+    from. Without a dataset (``--connect`` and no ``--data``) the environment renders as
+    ``enslsr data`` does by default (the default preset), and says so on stderr."""
+    import sys
+
+    from enslsr.defaults import DEFAULT_PRESET, RENDER_KEYS, preset
     from enslsr.experiments import execute as X
 
-    render = dict(ds.task.render_params) if ds is not None else {}
-    render |= {
-        k: getattr(args, k) for k in ("lighting", "contrast") if getattr(args, k) is not None
-    }
+    if ds is not None:
+        render, source = dict(ds.task.render_params), str(ds.path)
+    else:
+        render = {k: v for k, v in preset(DEFAULT_PRESET, args.task).items() if k in RENDER_KEYS}
+        source = f"preset {DEFAULT_PRESET}"
+        if progress(args):
+            print(
+                f"execute: no --data: rendering as the {DEFAULT_PRESET!r} preset, which may "
+                "not be the members' dataset; give --data for its rendering and to judge plans",
+                file=sys.stderr,
+            )
+    given = {k: getattr(args, k) for k in ("lighting", "contrast") if getattr(args, k) is not None}
+    render |= given
+    if given:
+        source += " with " + ", ".join(f"--{k} {v}" for k, v in given.items())
     judge = None
     if ds is not None and (ds.path / "states.npz").is_file():
         judge = ds.states()[0]
-    return X.make_env(args.task, size, render=render), judge
+    env = X.make_env(args.task, size, render=render)
+    return env, judge, {"render": dict(env.task.render_params), "render_from": source}
 
 
 def cmd_execute(args) -> int:
@@ -63,7 +80,7 @@ def cmd_execute(args) -> int:
         if tasks != [args.task]:
             raise ConfigError(f"the S-LSRs are for {', '.join(tasks)}, not {args.task}", "task")
         planner = X.InProcessPlanner(slsrs, args.method, max_plans=args.max_plans)
-        env, judge = _env_and_judge(args, _dataset(args, paths), slsrs[0].cfg.image_size)
+        env, judge, rendering = _env_and_judge(args, _dataset(args, paths), slsrs[0].cfg.image_size)
         records = X.run_episodes(
             env, planner, episodes, seed=args.seed, cfg=cfg, progress=progress(args), judge=judge
         )
@@ -83,7 +100,7 @@ def cmd_execute(args) -> int:
             planner = X.RemotePlanner(
                 c, args.method, deadline=args.deadline, max_plans=args.max_plans
             )
-            env, judge = _env_and_judge(args, _dataset(args, []), sizes[0])
+            env, judge, rendering = _env_and_judge(args, _dataset(args, []), sizes[0])
             records = X.run_episodes(
                 env,
                 planner,
@@ -101,6 +118,7 @@ def cmd_execute(args) -> int:
         "seed": args.seed,
         "max_steps": args.max_steps,
         "min_agreement": args.min_agreement,
+        **rendering,
         **summary,
         "records": records,
     }

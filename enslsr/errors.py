@@ -72,11 +72,12 @@ class WireError(InputError):
 class RemoteError(EnslsrError):
     """An error reply from a service; ``member`` is set when a member sent it."""
 
-    def __init__(self, code: str, message: str, member: str = "") -> None:
+    def __init__(self, code: str, message: str, member: str = "", query_id: str = "") -> None:
         super().__init__(message)
         self.code = code
         self.message = message
         self.member = member
+        self.query_id = query_id  # the refused request's, where it named one
 
     def __str__(self) -> str:
         return f"{self.code}: {self.message}"

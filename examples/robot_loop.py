@@ -19,13 +19,20 @@ import numpy as np
 
 import enslsr.tasks.env  # noqa: F401  (registers enslsr/BoxStacking-v0, enslsr/GrapeHarvesting-v0)
 from enslsr.client.api import Client
+from enslsr.defaults import RENDER_KEYS, preset
 
 
 def main(
-    connect: str, env_id: str = "enslsr/BoxStacking-v0", size: int = 64, seed: int = 0
+    connect: str,
+    env_id: str = "enslsr/BoxStacking-v0",
+    size: int = 64,
+    seed: int = 0,
+    render: dict | None = None,
 ) -> bool:
-    """One episode; True when the true final state is the goal."""
-    env = gym.make(env_id, size=size)  # size: the members' image size
+    """One episode; True when the true final state is the goal. ``size`` is the members'
+    image size and ``render`` their dataset's render settings (a robot's camera needs
+    neither; a simulation should look like what the members were trained on)."""
+    env = gym.make(env_id, size=size, **(render or {}))
     obs, info = env.reset(seed=seed)
     goal, rng = info["goal_image"], np.random.default_rng(seed)
     with Client(connect) as client:
@@ -48,5 +55,11 @@ if __name__ == "__main__":
     p.add_argument("--env", default="enslsr/BoxStacking-v0")
     p.add_argument("--size", type=int, default=64, help="the members' image size")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--lighting", type=float, default=None, help="(default: the paper preset's)")
+    p.add_argument("--contrast", type=float, default=None, help="(default: the paper preset's)")
     a = p.parse_args()
-    print("goal reached" if main(a.connect, a.env, a.size, a.seed) else "goal not reached")
+    task = "harvesting" if "Grape" in a.env else "stacking"
+    render = {k: v for k, v in preset("paper", task).items() if k in RENDER_KEYS}  # enslsr data's
+    render |= {k: getattr(a, k) for k in ("lighting", "contrast") if getattr(a, k) is not None}
+    reached = main(a.connect, a.env, a.size, a.seed, render)
+    print("goal reached" if reached else "goal not reached")

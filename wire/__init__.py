@@ -48,6 +48,7 @@ from enslsr.wire.messages import (
     error_reply,
     plan_from_map,
     plan_to_map,
+    request_query_id,
 )
 
 __all__ = [
@@ -81,6 +82,7 @@ __all__ = [
     "encode_map",
     "ensemble_of",
     "error_reply",
+    "request_query_id",
     "key_chunk",
     "member_info_key",
     "member_of_reply",

@@ -12,6 +12,7 @@ import math
 from dataclasses import dataclass, field, fields
 from typing import Any
 
+import msgpack
 import numpy as np
 
 from enslsr.defaults import DEFAULT_METHOD, METHODS
@@ -351,6 +352,19 @@ class PlanReply:
         )
 
 
+def request_query_id(payload: bytes) -> str:
+    """The ``query_id`` a plan request names, for the error reply that refuses it: ``""``
+    when the payload is oversized, no msgpack map, or names none (or a bad one)."""
+    if len(payload) > MAX_REQUEST_BYTES:
+        return ""
+    try:
+        m = msgpack.unpackb(payload, raw=False, strict_map_key=True)
+    except Exception:  # garbage: the refusal says why, without an id
+        return ""
+    qid = m.get("query_id") if isinstance(m, dict) else None
+    return qid if isinstance(qid, str) and len(qid) <= MAX_QUERY_ID else ""
+
+
 def error_reply(code: str, message: str, query_id: str = "", member: str = "") -> bytes:
     """An error reply map; services send it with ``query.reply_err`` (members name
     themselves, since an error reply carries no key)."""
@@ -364,7 +378,12 @@ def decode_error(payload: bytes) -> RemoteError | TransportError:
     reply when it gave up on the query (its text, e.g. ``Timeout``)."""
     try:
         m = decode_map(payload, ("error",))
-        return RemoteError(get(m, "code", str), get(m, "message", str), get(m, "member", str, ""))
+        return RemoteError(
+            get(m, "code", str),
+            get(m, "message", str),
+            get(m, "member", str, ""),
+            get(m, "query_id", str, ""),
+        )
     except WireError:
         text = bytes(payload[:200]).decode("utf-8", "replace")
         return TransportError(Code.DEADLINE, f"the transport ended the query: {text}")

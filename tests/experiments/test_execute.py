@@ -232,6 +232,24 @@ def test_the_execute_command_prints_the_records(tiny, capsys):
     assert main(argv) == 0
     again = json.loads(capsys.readouterr().out)
     assert _strip_time(again["records"]) == _strip_time(res["records"])
+    assert res["render_from"] == str(tiny[0].path)  # the dataset the models folder records
+
+
+def test_execute_without_a_dataset_renders_as_the_default_preset_and_says_so(capsys):
+    from argparse import Namespace
+
+    from enslsr.cli.execute import _env_and_judge
+    from enslsr.defaults import DEFAULT_PRESET, preset
+
+    args = Namespace(task="stacking", lighting=None, contrast=None, quiet=False)
+    env, judge, how = _env_and_judge(args, None, 32)
+    assert judge is None and how["render_from"] == f"preset {DEFAULT_PRESET}"
+    assert how["render"]["lighting"] == preset(DEFAULT_PRESET, "stacking")["lighting"]
+    assert env.task.lighting == how["render"]["lighting"]
+    assert "no --data" in capsys.readouterr().err
+    args.lighting = 1.2
+    _, _, how = _env_and_judge(args, None, 32)
+    assert how["render"]["lighting"] == 1.2 and how["render_from"].endswith("--lighting 1.2")
 
 
 def test_the_execute_command_names_bad_flags(tiny, capsys):

@@ -274,6 +274,27 @@ def test_quorum_not_met_is_an_error(up):
 
 
 @pytest.mark.parametrize(
+    "change, code",
+    [
+        ({"min_members": 99}, Code.QUORUM),
+        ({"start": np.zeros((16, 32, 3), np.uint8)}, Code.BAD_IMAGE),
+        ({"deadline_ms": "soon"}, Code.BAD_MESSAGE),
+    ],
+    ids=["quorum", "bad-image", "bad-field"],
+)
+def test_an_error_reply_names_the_refused_query(up, change, code):
+    """The aggregator's error reply echoes the request's query_id (protocol section 4)."""
+    ds, _, _, client = up
+    s, g = pairs(ds, 1, seed=9)[0]
+    m = msgpack.unpackb(wire.PlanRequest(s, g, 5000, query_id="q-refused").encode())
+    for k, v in change.items():
+        m[k] = wire.pack_array(v) if isinstance(v, np.ndarray) else v
+    with pytest.raises(RemoteError) as e:
+        client.request(msgpack.packb(m), 5.0)
+    assert e.value.code == code and e.value.query_id == "q-refused"
+
+
+@pytest.mark.parametrize(
     ("kw", "field"),
     [
         ({"quorum": -1}, "quorum"),
