@@ -77,8 +77,10 @@ def cmd_execute(args) -> int:
         paths = slsr_files(args.slsr)
         slsrs = [SLSR.load(p) for p in paths]
         tasks = sorted({s.manifest["task"] for s in slsrs})
+        if len(tasks) > 1:
+            raise ConfigError(f"the S-LSRs are for several tasks ({', '.join(tasks)})", "slsr")
         if tasks != [args.task]:
-            raise ConfigError(f"the S-LSRs are for {', '.join(tasks)}, not {args.task}", "task")
+            raise ConfigError(f"the S-LSRs are for {tasks[0]}, not {args.task}", "task")
         planner = X.InProcessPlanner(slsrs, args.method, max_plans=args.max_plans)
         env, judge, rendering = _env_and_judge(args, _dataset(args, paths), slsrs[0].cfg.image_size)
         records = X.run_episodes(

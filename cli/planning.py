@@ -38,14 +38,15 @@ def cmd_plan(args) -> int:
 
     start, goal = read_png(args.start), read_png(args.goal)
     if args.slsr:  # in this process: one S-LSR, or the in-process ensemble of several
-        from enslsr.aggregator.ensemble import plan_ensemble
+        from enslsr.aggregator.ensemble import plan_choice
         from enslsr.worker.slsr import SLSR
         from enslsr.worker.workspace import name_of, slsr_files
 
         slsrs = [SLSR.load(p, device=args.device) for p in slsr_files(args.slsr)]
-        selected = plan_ensemble(
+        choice = plan_choice(
             slsrs, start, goal, method=args.method, max_plans=args.max_plans, images=args.images
         )
+        selected, agreement = choice.plans, choice.agreement
         manifests = [slsrs[0].manifest]
         extra: dict = {"answered": [name_of(s) for s in slsrs], "missing": []}
     else:
@@ -63,7 +64,7 @@ def cmd_plan(args) -> int:
                 grace=args.grace,
             )
             infos = {i.member: i for i in c.status().members}
-        selected = reply.plans
+        selected, agreement = reply.plans, reply.agreement
         members = [infos[p.member] for p in selected if p.member in infos] or list(infos.values())
         manifests = [{"task": i.task, "action": i.action or None} for i in members]
         extra = {"answered": reply.answered, "missing": reply.missing}
@@ -74,6 +75,9 @@ def cmd_plan(args) -> int:
         "out": str(args.out),
         "plans": len(selected),
         "members": [p.member for p in selected],
+        "indices": [int(p.index) for p in selected],
+        "scores": [None if p.score is None else round(float(p.score), 4) for p in selected],
+        "agreement": None if agreement is None else round(float(agreement), 4),
         "actions": [p.plan.actions.round(2).tolist() for p in selected],
         **extra,
     }

@@ -71,6 +71,11 @@ class Client:
 
     def close(self) -> None:
         self.session.close()
+        self._closed = True
+
+    def _open(self) -> None:
+        if getattr(self, "_closed", False):
+            raise ConfigError("this Client is closed; open a new one", "client")
 
     def plan(
         self,
@@ -110,8 +115,11 @@ class Client:
                 f"max_plans must be an integer in [1, {wire.MAX_PLANS}], got {max_plans!r}",
                 "max_plans",
             )
-        if isinstance(quorum, bool) or not isinstance(quorum, int) or quorum < 0:
-            raise ConfigError(f"quorum must be an integer >= 0, got {quorum!r}", "quorum")
+        for name, value in (("quorum", quorum), ("min_members", min_members)):
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                raise ConfigError(f"{name} must be an integer >= 0, got {value!r}", name)
+        if isinstance(grace, bool) or not isinstance(grace, (int, float)):
+            raise ConfigError(f"grace must be a number of seconds, got {grace!r}", "grace")
         if not 0.0 <= float(grace) <= float(deadline):
             raise ConfigError(
                 f"grace must be in [0, deadline {deadline}] seconds, got {grace!r}", "grace"
@@ -136,6 +144,7 @@ class Client:
 
         Public so tests and tools can send malformed requests on purpose.
         """
+        self._open()
         key = wire.plan_key(self.ensemble)
         errors: list[RemoteError | TransportError] = []
         replies = self.session.get(
@@ -170,6 +179,10 @@ class Client:
 
     def status(self, timeout: float = 2.0) -> Status:
         """The aggregator's roster, fingerprint and counters."""
+        self._open()
+        ok = isinstance(timeout, (int, float)) and not isinstance(timeout, bool)
+        if not ok or not 0 < timeout <= 600:
+            raise ConfigError(f"timeout must be in (0, 600] seconds, got {timeout!r}", "timeout")
         for r in self.session.get(wire.status_key(self.ensemble), timeout=timeout):
             if r.ok is not None:
                 return Status.decode(r.ok.payload.to_bytes())

@@ -62,9 +62,14 @@ def avoided_actions(value) -> np.ndarray:
     when it holds anything but finite actions of one width (nothing to avoid passes)."""
     from enslsr.errors import ConfigError
 
-    avoid = np.asarray(value, dtype=np.float64)
-    if avoid.size and (avoid.ndim != 2 or not np.isfinite(avoid).all()):
-        raise ConfigError(f"avoid_first must be finite actions (K, A), got {value!r}")
+    try:
+        avoid = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):  # ragged lists, strings, objects
+        avoid = None
+    if avoid is None or (avoid.size and (avoid.ndim != 2 or not np.isfinite(avoid).all())):
+        raise ConfigError(
+            f"avoid_first must be finite actions (K, A), got {value!r}", "avoid_first"
+        )
     return avoid
 
 

@@ -103,8 +103,15 @@ class Task(ABC):
             raise ConfigError(f"{state!r} is not a legal {self.name} state") from None
 
     def discretize(self, action: np.ndarray) -> Action:
-        """Round a (mean) action to grid cells, clipped to the grid, as the LSR code does."""
-        a = np.asarray(action, dtype=float).reshape(4)
+        """Round a (mean) action to grid cells, clipped to the grid, as the LSR code does
+        (a NaN value goes to cell 0, as there); an action of another size is refused."""
+        a = np.asarray(action, dtype=float)
+        if a.size != 4:
+            raise ConfigError(
+                f"a {self.name} action is 4 values (p_x, p_y, r_x, r_y), got shape {a.shape}",
+                "action",
+            )
+        a = a.reshape(4)
         cols, rows = self.grid_shape
         hi = np.array([cols - 1, rows - 1, cols - 1, rows - 1], dtype=float)
         r = np.clip(np.rint(np.nan_to_num(a, nan=-1.0)), 0, hi).astype(int)

@@ -479,6 +479,8 @@ def test_plan_in_process_lists_every_member_that_answered(capsys, tmp_path, fore
     assert main([str(a) for a in argv] + ["--out", str(tmp_path / "p.png"), "--json"]) == 0
     res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert res["answered"] == ["m00-c1", "m01-c1"] and res["missing"] == []
+    assert len(res["scores"]) == len(res["indices"]) == res["plans"]
+    assert res["agreement"] is None or 0.0 <= res["agreement"] <= 1.0
 
 
 def test_evaluate_refuses_one_slsr_given_twice(capsys, data, models, tmp_path):

@@ -95,6 +95,16 @@ class SLSR:
             raise InputError(f"{what} must have shape ({s}, {s}, 3), got {orig.shape}")
         return arr
 
+    def _one_image(self, image: np.ndarray, what: str) -> np.ndarray:
+        """One checked (S, S, 3) uint8 image; a batch of several is refused, not cut."""
+        arr = self.check_images(image, what)
+        if len(arr) != 1:
+            s = self.cfg.image_size
+            raise InputError(
+                f"{what} must be one image of shape ({s}, {s}, 3), got {np.shape(image)}"
+            )
+        return arr[0]
+
     @torch.no_grad()
     def encode(self, images: np.ndarray) -> np.ndarray:
         """Latent means (N, d) float32 of uint8 images (N, S, S, 3)."""
@@ -138,7 +148,7 @@ class SLSR:
         """All shortest visual action plans from ``start`` to ``goal`` ([] when there is
         none), with the images ``images`` asks for (see :meth:`render`). With ``codes``
         the two images are encoded once for every S-LSR sharing this one's mapping module."""
-        pair = np.stack([self.check_images(start, "start")[0], self.check_images(goal, "goal")[0]])
+        pair = np.stack([self._one_image(start, "start"), self._one_image(goal, "goal")])
         z = codes.encode(self, pair) if codes is not None else self.encode(pair)
         return self.render(self.plan_latent(z[0], z[1], max_plans=max_plans), images)
 

@@ -273,6 +273,22 @@ def test_quorum_not_met_is_an_error(up):
     assert len(client.plan(s, g, deadline=5.0, min_members=len(paths)).answered) == len(paths)
 
 
+def test_a_closed_client_and_a_bad_status_timeout_are_named(up):
+    from enslsr.client.api import Client
+    from enslsr.errors import ConfigError
+
+    ds, _, cluster, _ = up
+    s, g = pairs(ds, 1, seed=2)[0]
+    c = Client(cluster.endpoint, connect_timeout=30.0)
+    with pytest.raises(ConfigError, match="timeout must be in") as err:
+        c.status(timeout=-1)
+    assert err.value.field == "timeout"
+    c.close()
+    for call in (lambda: c.plan(s, g), c.status):
+        with pytest.raises(ConfigError, match="this Client is closed"):
+            call()
+
+
 @pytest.mark.parametrize(
     "change, code",
     [
@@ -309,6 +325,13 @@ def test_an_error_reply_names_the_refused_query(up, change, code):
         ({"max_plans": 2.5}, "max_plans"),
         ({"max_plans": 0}, "max_plans"),
         ({"max_plans": 101}, "max_plans"),
+        ({"min_members": 3.9}, "min_members"),
+        ({"min_members": "3"}, "min_members"),
+        ({"min_members": True}, "min_members"),
+        ({"grace": "x"}, "grace"),
+        ({"grace": None}, "grace"),
+        ({"avoid_first": [[0, 2, 2, 1], [1]]}, "avoid_first"),
+        ({"avoid_first": "abc"}, "avoid_first"),
     ],
 )
 def test_a_bad_gather_policy_is_refused_by_the_client_naming_it(up, kw, field):

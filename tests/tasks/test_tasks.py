@@ -101,6 +101,8 @@ def test_discretize_rounds_and_clips(name):
     cols, rows = t.grid_shape
     assert t.discretize([0.4, 0.6, cols + 3, -2]) == (0, 1, cols - 1, 0)
     assert t.discretize([np.nan, 0, 0, 0])[0] == 0
+    with pytest.raises(ConfigError, match=r"4 values .* got shape \(3,\)"):
+        t.discretize([0.2, 1.1, 2.0])
 
 
 @pytest.mark.parametrize("name", ALL)

@@ -132,6 +132,16 @@ def test_plan_names_the_shape_of_a_grey_image(member, ds):
         member.plan(np.zeros((32, 32), np.uint8), ds.holdout[0])
 
 
+@pytest.mark.parametrize("which", ["start", "goal"])
+def test_plan_refuses_a_batch_of_images_for_one(member, ds, which):
+    """A batch for the start (or goal) once planned from its first image, silently."""
+    batch, one = ds.holdout[:2], ds.holdout[2]
+    start, goal = (batch, one) if which == "start" else (one, batch)
+    with pytest.raises(InputError, match=re.escape(f"{which} must be one image")):
+        member.plan(start, goal)
+    assert member.plan(ds.holdout[:1], one) is not None  # a batch of one is one image
+
+
 def assert_visual_plan(vp: Plan, size: int) -> None:
     k = len(vp.nodes) - 1
     assert vp.images.shape == (k + 1, size, size, 3) and vp.images.dtype == np.uint8
