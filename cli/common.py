@@ -51,12 +51,14 @@ def add_output(p: argparse.ArgumentParser, *, progress: bool = True) -> None:
         p.add_argument("--quiet", action="store_true", help="no progress bars or messages")
 
 
-def add_transport(p: argparse.ArgumentParser, *, ensemble: bool = True) -> None:
+def add_transport(
+    p: argparse.ArgumentParser, *, ensemble: bool = True, connect_help: str | None = None
+) -> None:
     p.add_argument(
         "--connect",
         action="append",
         default=None,
-        help=f"router endpoint, repeatable (default {DEFAULT_ENDPOINT})",
+        help=connect_help or f"router endpoint, repeatable (default {DEFAULT_ENDPOINT})",
     )
     p.add_argument("--config", default=None, help="a Zenoh JSON5 config file (TLS, ACL, ...)")
     if ensemble:

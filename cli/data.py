@@ -82,6 +82,7 @@ def cmd_import(args) -> int:
         reverse=args.reverse,
         task=args.task,
         name=args.name,
+        render={k: v for k in ("lighting", "contrast") if (v := getattr(args, k)) is not None},
     )
     ds = import_data(args.format, args.source, opts)
     D.save(ds, args.out)
@@ -243,6 +244,14 @@ def _register_import(dsub) -> None:
         default=None,
         help="how a vector action is walked back on an undirected edge",
     )
+    for name in ("lighting", "contrast"):
+        im.add_argument(
+            f"--{name}",
+            type=float,
+            default=None,
+            help=f"the {name} the --task data was rendered with (a pickle does not say; "
+            "default: dataset.json's, else the task's own)",
+        )
     im.add_argument(
         "--task",
         choices=sorted(TASKS),

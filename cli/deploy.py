@@ -69,9 +69,12 @@ def cmd_remove(args) -> int:
     from enslsr.deploy.deployment import Deployment
 
     dep = Deployment.load(args.state)
-    dep.remove(args.member, timeout=args.timeout)
+    gone = dep.remove(args.member, timeout=args.timeout)
     st = dep.status()
-    emit(args, {"removed": args.member, **st}, _human(st))
+    note = ""
+    if gone != [args.member]:
+        note = f"removed {', '.join(gone)}: they shared {args.member}'s worker process\n"
+    emit(args, {"removed": gone, **st}, note + _human(st))
     return 0
 
 

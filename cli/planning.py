@@ -33,16 +33,40 @@ def _strip_kind(manifests: list[dict], width: int | None):
     return ActionSpec("vector", width or 1, reverse="negate")
 
 
+def _fit(image, size: int | None, what: str, resized: dict):
+    """``image`` at the members' ``size``: a square image of another size is resized as
+    ``data import --size`` resizes (Lanczos; noted in ``resized``); a non-square one is
+    refused, since squeezing it would distort the scene."""
+    import numpy as np
+
+    from enslsr.errors import InputError
+
+    h, w = image.shape[:2]
+    if size is None or (h, w) == (size, size):
+        return image
+    if h != w:
+        raise InputError(
+            f"{what} is {w}x{h} px, not square; the members take {size}x{size}: crop it first"
+        )
+    from PIL import Image
+
+    resized[what] = [int(w), int(h)]
+    return np.asarray(Image.fromarray(image).resize((size, size), Image.Resampling.LANCZOS))
+
+
 def cmd_plan(args) -> int:
     from enslsr.client.strip import plan_rows, render_plans
 
     start, goal = read_png(args.start), read_png(args.goal)
+    resized: dict = {}
     if args.slsr:  # in this process: one S-LSR, or the in-process ensemble of several
         from enslsr.aggregator.ensemble import plan_choice
         from enslsr.worker.slsr import SLSR
         from enslsr.worker.workspace import name_of, slsr_files
 
         slsrs = [SLSR.load(p, device=args.device) for p in slsr_files(args.slsr)]
+        size = slsrs[0].cfg.image_size
+        start, goal = _fit(start, size, "start", resized), _fit(goal, size, "goal", resized)
         choice = plan_choice(
             slsrs, start, goal, method=args.method, max_plans=args.max_plans, images=args.images
         )
@@ -53,6 +77,9 @@ def cmd_plan(args) -> int:
         from enslsr.client.api import Client
 
         with Client(endpoints(args), ensemble=args.ensemble, config_file=args.config) as c:
+            sizes = {i.image_size for i in c.status().members}
+            size = sizes.pop() if len(sizes) == 1 else None
+            start, goal = _fit(start, size, "start", resized), _fit(goal, size, "goal", resized)
             reply = c.plan(
                 start,
                 goal,
@@ -80,6 +107,7 @@ def cmd_plan(args) -> int:
         "agreement": None if agreement is None else round(float(agreement), 4),
         "actions": [p.plan.actions.round(2).tolist() for p in selected],
         **extra,
+        **({"resized_from": resized} if resized else {}),
     }
     emit(args, res, f"{len(selected)} plans from {', '.join(extra['answered'])}; wrote {args.out}")
     return 0

@@ -55,8 +55,8 @@ def cmd_router(args) -> int:
         return serve(cfg, stop)
 
 
-def _common(p, *, ensemble: bool = True) -> None:
-    add_transport(p, ensemble=ensemble)
+def _common(p, *, ensemble: bool = True, connect_help: str | None = None) -> None:
+    add_transport(p, ensemble=ensemble, connect_help=connect_help)
     p.add_argument("--log-level", default="info", choices=["debug", "info", "warning", "error"])
 
 
@@ -96,5 +96,9 @@ def register(sub) -> None:
     r.add_argument(
         "--listen", action="append", default=None, help=f"repeatable ({DEFAULT_ENDPOINT})"
     )
-    _common(r, ensemble=False)
+    _common(
+        r,
+        ensemble=False,
+        connect_help="another host's router to join, repeatable (default: none)",
+    )
     r.set_defaults(fn=cmd_router)

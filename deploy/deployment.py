@@ -285,9 +285,10 @@ class Deployment:
             raise
         return proc
 
-    def remove(self, member: str, *, timeout: float = READY_TIMEOUT_S) -> None:
-        """Stop the worker of ``member`` (with every member it hosts) and wait until the
-        aggregator no longer lists them."""
+    def remove(self, member: str, *, timeout: float = READY_TIMEOUT_S) -> list[str]:
+        """Stop the worker of ``member`` (with every member it hosts: a worker started with
+        several S-LSRs is one process) and wait until the aggregator no longer lists them;
+        the members removed."""
         name = self.worker_of(member)
         if name is None:
             raise ConfigError(f"no member {member}; running: {self.member_ids()}", "member")
@@ -296,6 +297,7 @@ class Deployment:
         self.members.pop(name), self.slsrs.pop(name)
         self.save()
         self.wait_members((), gone=gone, timeout=timeout)
+        return sorted(gone)
 
     def down(self) -> None:
         """Stop the workers, then the aggregator, then the router; forget the record."""
@@ -401,7 +403,8 @@ class Deployment:
     def healthy(self, status: dict | None = None) -> bool:
         s = status or self.status()
         procs = s["router"] and s["aggregator"] and all(s["workers"].values())
-        return bool(procs and set(s["live_members"]) == set(self.member_ids()))
+        # every recorded member live; members started by hand beside them are welcome
+        return bool(procs and set(self.member_ids()) <= set(s["live_members"]))
 
     def signal(self, name: str, sig: int = signal.SIGTERM) -> bool:
         """Send ``sig`` to one recorded process (router, aggregator or a worker)."""

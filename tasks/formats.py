@@ -146,6 +146,9 @@ class ImportOptions:
     reverse: str | None = None
     task: str | None = None
     name: str | None = None
+    # the simulated task's render settings the data was made with (lighting, contrast, ...;
+    # over dataset.json's "render"): the lsr-pickle format carries none
+    render: dict | None = None
 
     def __post_init__(self) -> None:
         s = self.size
@@ -463,11 +466,13 @@ def _assemble(
         "holdout_seed": int(opts.seed) if opts.holdout else None,
         "source": source,
     }
+    if opts.render and rules is None:
+        raise ConfigError("render settings belong to a simulated task's data; give --task", "task")
     if rules is not None:
         render = meta.render or {}
         if not isinstance(render, dict) or not set(render) <= set(D.OLD_RENDER):
             raise DatasetError(f"{source['file']}: unknown render settings {render!r}")
-        manifest["render"] = {**D.OLD_RENDER, **render}
+        manifest["render"] = {**D.OLD_RENDER, **render, **(opts.render or {})}
     manifest["fingerprint"] = D.fingerprint(D.content_key(manifest), obs, i, j, a, u, holdout)
     task = None
     if rules is not None:
@@ -669,6 +674,8 @@ def _inside(root: Path, rel: str, where: str) -> Path:
         raise DatasetError(f"{where}: image path {rel!r} must be relative, inside the folder")
     if p.suffix.lower() not in IMAGE_SUFFIXES:
         raise DatasetError(f"{where}: {rel!r} is not a PNG or JPEG file name")
+    if not (root / p).resolve().is_relative_to(root.resolve()):  # a link out of the folder
+        raise DatasetError(f"{where}: image path {rel!r} leads outside the folder (a link)")
     return root / p
 
 
@@ -754,6 +761,12 @@ def _folder_meta(root: Path) -> _Meta:
         raise DatasetError(f"{path}: unknown fields {sorted(unknown)}")
     if "directed" in d and not isinstance(d["directed"], bool):
         raise DatasetError(f"{path}: 'directed' must be true or false")
+    for key in ("name", "task"):
+        if d.get(key) is not None and not isinstance(d[key], str):
+            raise DatasetError(f"{path}: {key!r} must be a string, got {d[key]!r}")
+    for key in ("action", "render", "source"):
+        if d.get(key) is not None and not isinstance(d[key], dict):
+            raise DatasetError(f"{path}: {key!r} must be a map, got {d[key]!r}")
     return _Meta(d.get("name"), d.get("directed"), d.get("action"), d.get("task"), d.get("render"))
 
 

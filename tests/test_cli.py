@@ -112,21 +112,22 @@ def test_evaluate_with_more_pairs_than_the_holdout_has(capsys, data, foreign_sls
 
 
 @pytest.mark.parametrize("side", [16, 64])
-def test_plan_with_an_image_of_the_wrong_size(capsys, tmp_path, foreign_slsr, side):
+def test_plan_resizes_a_square_image_of_another_size(capsys, tmp_path, foreign_slsr, side):
+    """A square camera image of another size is resized as data import --size does."""
     start, goal = png(tmp_path / "a.png", side), png(tmp_path / "b.png", SIZE)
-    err = fails(
-        capsys,
-        "plan",
-        "--slsr",
-        foreign_slsr,
-        "--start",
-        start,
-        "--goal",
-        goal,
-        "--out",
-        tmp_path / "plan.png",
-    )
-    assert f"start must have shape ({SIZE}, {SIZE}, 3), got ({side}, {side}, 3)" in err
+    argv = ["plan", "--slsr", foreign_slsr, "--start", start, "--goal", goal]
+    assert main([str(a) for a in argv] + ["--out", str(tmp_path / "plan.png"), "--json"]) == 0
+    res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert res["resized_from"] == {"start": [side, side]}
+
+
+def test_plan_refuses_an_image_that_is_not_square(capsys, tmp_path, foreign_slsr):
+    start = tmp_path / "a.png"
+    Image.fromarray(np.zeros((SIZE, 2 * SIZE, 3), np.uint8)).save(start)
+    goal = png(tmp_path / "b.png", SIZE)
+    argv = ["plan", "--slsr", foreign_slsr, "--start", start, "--goal", goal]
+    err = fails(capsys, *argv, "--out", tmp_path / "plan.png")
+    assert f"start is {2 * SIZE}x{SIZE} px, not square" in err
     assert not (tmp_path / "plan.png").exists()
 
 

@@ -88,6 +88,7 @@ def test_deploy_lifecycle_and_remote_plan(ensemble, tmp_path, capsys, monkeypatc
         assert rc == 0 and all(st["workers"].values())
         rc, removed = run(capsys, "deploy", "remove", "--member", paths[0].stem, *common)
         assert rc == 0 and removed["live_members"] == [p.stem for p in paths[1:3]]
+        assert removed["removed"] == [paths[0].stem]
         rc, unknown = run(capsys, "deploy", "remove", "--member", "nobody", *common)
         assert rc == 2 and "--member: no member nobody" in unknown["stderr"]
         rc, planned = run(capsys, *argv, "--connect", up["endpoint"])
@@ -105,6 +106,18 @@ def test_deploy_lifecycle_and_remote_plan(ensemble, tmp_path, capsys, monkeypatc
     finally:  # whatever failed above, stop what the deployment started, by recorded PID
         if (state / "deploy.json").is_file():
             Deployment.load(state).down()
+
+
+def test_members_started_by_hand_beside_the_recorded_ones_are_healthy(tmp_path):
+    dep = Deployment(tmp_path / "state")
+    dep.members = {"worker-a": ["a"], "worker-b": ["b"]}
+    up = {"router": True, "aggregator": True, "workers": {"worker-a": True, "worker-b": True}}
+    assert dep.healthy({**up, "live_members": ["a", "b"]})
+    assert dep.healthy({**up, "live_members": ["a", "b", "by-hand"]})
+    assert not dep.healthy({**up, "live_members": ["a", "by-hand"]})
+    assert not dep.healthy(
+        {**up, "workers": {"worker-a": True, "worker-b": False}, "live_members": ["a", "b"]}
+    )
 
 
 def test_up_on_a_taken_port_is_refused(ensemble, tmp_path):

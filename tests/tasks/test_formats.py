@@ -3,14 +3,16 @@
 from __future__ import annotations
 
 import csv
+import json
 import os
 import pickle
+import re
 
 import numpy as np
 import pytest
 
 from enslsr.cli import main as cli_main
-from enslsr.errors import DatasetError
+from enslsr.errors import ConfigError, DatasetError
 from enslsr.tasks import dataset as D
 from enslsr.tasks.formats import (
     ImportOptions,
@@ -182,6 +184,51 @@ def test_folder_errors_name_the_line(stacking, tmp_path):
         csv.writer(f).writerows(rows)
     with pytest.raises(DatasetError, match=r"tuples.csv line 4 action column \w+ is not a number"):
         import_data("folder", out)
+
+
+@pytest.mark.parametrize(
+    "meta, shown",
+    [
+        ({"name": 123}, "'name' must be a string, got 123"),
+        ({"name": ["a"]}, "'name' must be a string"),
+        ({"task": ["stacking"]}, "'task' must be a string"),
+        ({"action": "grid"}, "'action' must be a map"),
+        ({"render": [1.6]}, "'render' must be a map"),
+    ],
+    ids=["name-int", "name-list", "task-list", "action-str", "render-list"],
+)
+def test_dataset_json_fields_of_the_wrong_type_are_named(stacking, tmp_path, meta, shown):
+    out = tmp_path / "f"
+    export_data("folder", stacking, out)
+    d = json.loads((out / "dataset.json").read_text())
+    (out / "dataset.json").write_text(json.dumps({**d, **meta}))
+    with pytest.raises(DatasetError, match=re.escape(shown)):
+        import_data("folder", out)
+
+
+def test_a_link_out_of_the_folder_is_refused(stacking, tmp_path):
+    out = tmp_path / "f"
+    export_data("folder", stacking, out)
+    elsewhere = tmp_path / "elsewhere.png"
+    (out / "images" / "h000000.png").rename(elsewhere)
+    (out / "images" / "h000000.png").symlink_to(elsewhere)
+    with pytest.raises(DatasetError, match="leads outside the folder"):
+        import_data("folder", out)
+
+
+def test_a_pickle_import_takes_the_render_settings_it_cannot_carry(stacking, tmp_path):
+    pkl = tmp_path / "st.pkl"
+    export_data("lsr-pickle", stacking, pkl)
+    hold = str(tmp_path / "st.holdout.pkl")
+    back = import_data(
+        "lsr-pickle",
+        pkl,
+        ImportOptions(holdout_from=hold, task="stacking", render={"lighting": 1.6}),
+    )
+    assert back.manifest["render"]["lighting"] == 1.6 and back.task.lighting == 1.6
+    assert back.fingerprint == stacking.fingerprint
+    with pytest.raises(ConfigError, match="give --task"):
+        import_data("lsr-pickle", pkl, ImportOptions(holdout_from=hold, render={"lighting": 1.6}))
 
 
 def test_unlabelled_folder(stacking, tmp_path):
