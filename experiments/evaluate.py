@@ -22,6 +22,7 @@ from enslsr.tasks import Task
 from enslsr.worker.workspace import name_of
 
 MAX_DRAWS = 200
+LARGER_HOLDOUT = "use a dataset with a larger holdout set (data --holdout, data import --holdout)"
 
 
 @dataclass(frozen=True)
@@ -52,7 +53,7 @@ def sample_pairs(task: Task, holdout_states: np.ndarray, n_pairs: int, *, seed: 
     if n_pairs > n * (n - 1):
         raise ConfigError(
             f"pairs must be at most {n * (n - 1)} (the ordered pairs of the {n} holdout "
-            f"observations), got {n_pairs}; render a dataset with a larger holdout set",
+            f"observations), got {n_pairs}; {LARGER_HOLDOUT}",
             "pairs",
         )
     reach = task.reachability
@@ -64,7 +65,7 @@ def sample_pairs(task: Task, holdout_states: np.ndarray, n_pairs: int, *, seed: 
         if ok.sum() < n_pairs:
             raise ConfigError(
                 f"the holdout set of {n} observations has {int(ok.sum())} usable start/goal "
-                f"pairs, fewer than {n_pairs}; render a dataset with a larger holdout set",
+                f"pairs, fewer than {n_pairs}; {LARGER_HOLDOUT}",
                 "pairs",
             )
         return np.stack([s[ok], g[ok]], axis=1)[:n_pairs].astype(np.int64)
@@ -80,7 +81,7 @@ def sample_pairs(task: Task, holdout_states: np.ndarray, n_pairs: int, *, seed: 
                 return np.array(list(chosen), dtype=np.int64)
     raise ConfigError(
         f"the holdout set of {n} observations has fewer than {n_pairs} usable "
-        "start/goal pairs; render a dataset with a larger holdout set",
+        f"start/goal pairs; {LARGER_HOLDOUT}",
         "pairs",
     )
 

@@ -480,6 +480,22 @@ def _assemble(
     return D.Dataset(task, obs, i, j, a, u, holdout, manifest, states)
 
 
+def _check_in_grid(acts: np.ndarray, grid: tuple[int, int]) -> None:
+    """Grid pick-and-places (pick x, y, place x, y per half of each row) within ``grid``
+    (columns, rows), cells 0..cols-1 and 0..rows-1 (after rounding)."""
+    h = acts.shape[1] // 2
+    cells = np.rint(np.concatenate([acts[:, :2], acts[:, h : h + 2]]))
+    hi = np.array(grid[:2]) - 1
+    bad = np.flatnonzero(((cells < 0) | (cells > hi)).any(axis=1))
+    if len(bad):
+        row = int(bad[0]) % len(acts)
+        raise ConfigError(
+            f"grid actions are cells of a {grid[0]}x{grid[1]} grid, but action tuple {row} "
+            f"holds {acts[row].tolist()}",
+            "grid",
+        )
+
+
 def _spec(
     opts: ImportOptions,
     meta: _Meta,
@@ -521,6 +537,8 @@ def _spec(
                 f"the {rules} task is {'directed' if task.directed else 'undirected'}",
                 "directed",
             )
+        if len(acts):
+            _check_in_grid(acts, tuple(task.grid_shape))
         return ActionSpec("grid", 4, grid=task.grid_shape, layout=rules), task.directed, rules
     directed = bool(directed) if directed is not None else False
     keep = {k: given[k] for k in ("grid", "image_size", "layout", "reverse") if k in given}
@@ -543,6 +561,8 @@ def _spec(
             keep["grid"] = (int(hi[0]) + 1, int(hi[1]) + 1)
     elif opts.grid is not None:
         raise ConfigError(f"grid describes grid actions, not {kind}", "grid")
+    if kind == "grid" and keep.get("grid") is not None and width % 2 == 0 and len(acts):
+        _check_in_grid(acts, tuple(keep["grid"]))
     if kind == "image" and keep.get("image_size") is None:
         keep["image_size"] = src
     spec = ActionSpec(kind, width, **keep)

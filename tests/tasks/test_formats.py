@@ -206,6 +206,21 @@ def test_dataset_json_fields_of_the_wrong_type_are_named(stacking, tmp_path, met
         import_data("folder", out)
 
 
+@pytest.mark.parametrize("labelled", [True, False])
+def test_a_grid_action_outside_the_grid_is_refused(stacking, tmp_path, labelled):
+    out = tmp_path / "f"
+    export_data("folder", stacking, out)
+    rows = list(csv.reader(open(out / "tuples.csv")))
+    k = next(n for n, r in enumerate(rows) if n and r[2] == "1")
+    rows[k][5] = "7"  # place_x on a 3 x 3 grid
+    with open(out / "tuples.csv", "w", newline="") as f:
+        csv.writer(f).writerows(rows)
+    if not labelled:
+        (out / "states.csv").unlink()
+    with pytest.raises(ConfigError, match="grid actions are cells of a 3x3 grid"):
+        import_data("folder", out)
+
+
 def test_a_link_out_of_the_folder_is_refused(stacking, tmp_path):
     out = tmp_path / "f"
     export_data("folder", stacking, out)
