@@ -53,6 +53,15 @@ class AggregatorConfig:
             wire.check_name(self.ensemble, "ensemble")
         except WireError as e:
             raise ConfigError(e.message, "ensemble") from None
+        fp = self.fingerprint
+        if fp is not None and not (
+            isinstance(fp, str) and len(fp) == 32 and all(c in "0123456789abcdef" for c in fp)
+        ):
+            raise ConfigError(
+                f"fingerprint must be a dataset fingerprint (32 lowercase hex digits, as "
+                f"`enslsr data` prints), got {fp!r}",
+                "fingerprint",
+            )
         for name in ("workers", "queue_size"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:

@@ -116,11 +116,16 @@ def cmd_train(args) -> int:
     import torch
 
     from enslsr.defaults import preset, preset_of
+    from enslsr.errors import ConfigError
     from enslsr.tasks import dataset as D
     from enslsr.worker.model import model_for_size
     from enslsr.worker.train import TrainConfig
     from enslsr.worker.workspace import train_members
 
+    if args.members < 1:
+        raise ConfigError(f"members must be >= 1, got {args.members}", "members")
+    if args.steps is not None and args.epochs is not None:
+        raise ConfigError("give --steps or --epochs, not both", "steps")
     torch.set_num_threads(args.threads)
     ds = D.load(args.data)
     steps = args.steps

@@ -498,3 +498,28 @@ def test_data_refuses_a_size_no_mapping_module_takes(capsys, tmp_path, size):
     err = fails(capsys, *argv, "--out", tmp_path / "D", "--quiet")
     assert f"--size {size}: no mapping module takes it" in err
     assert not (tmp_path / "D").exists()
+
+
+@pytest.mark.parametrize(
+    "argv, shown",
+    [
+        (["--seed", "-1"], "--seed must be an integer >= 0, got -1"),
+        (["--first-member", "-1"], "member numbers must be integers >= 0, got -1"),
+        (["--members", "0"], "--members must be >= 1, got 0"),
+        (["--steps", "5"], "give --steps or --epochs, not both"),
+    ],
+    ids=["seed", "first-member", "members", "steps-and-epochs"],
+)
+def test_train_refuses_bad_counts_in_one_line(capsys, tmp_path, data, argv, shown):
+    base = ["train", "--data", data, "--out", tmp_path / "M", "--epochs", 1, "--threads", 1]
+    err = fails(capsys, *base, "--quiet", *argv)
+    assert shown in err
+
+
+def test_a_refused_train_leaves_the_folders_record_alone(capsys, tmp_path, data, models):
+    """Training into a models folder of another seed is refused before train.json changes."""
+    before = (models / "train.json").read_text()
+    argv = ["train", "--data", data, "--out", models, "--epochs", 1, "--width", 4]
+    err = fails(capsys, *argv, "--threads", 1, "--seed", 5, "--quiet")
+    assert "--out" in err and "train into another folder" in err
+    assert (models / "train.json").read_text() == before

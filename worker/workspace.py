@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Iterable, Sequence
+from numbers import Integral
 from pathlib import Path
 
 from enslsr.defaults import DEFAULT_VOTE
@@ -120,6 +121,27 @@ def train_members(
     """Train (or resume, or reuse) the given members; their ``mapping.pt`` paths. With
     ``redo_stale`` a member trained with other settings is deleted with its S-LSRs and
     trained again (for caches that are the caller's own, like the demo's)."""
+    members = list(members)
+    if isinstance(seed, bool) or not isinstance(seed, Integral) or seed < 0:
+        raise ConfigError(f"seed must be an integer >= 0, got {seed!r}", "seed")
+    bad = [m for m in members if isinstance(m, bool) or not isinstance(m, Integral) or m < 0]
+    if bad:
+        raise ConfigError(f"member numbers must be integers >= 0, got {bad[0]!r}", "first_member")
+    info = Path(models) / TRAIN_INFO
+    if info.is_file() and not redo_stale:  # a folder holds the members of one data and seed
+        try:
+            old = json.loads(info.read_text())
+        except (OSError, json.JSONDecodeError):
+            old = {}
+        if old.get("dataset_fingerprint", ds.fingerprint) != ds.fingerprint or old.get(
+            "seed", seed
+        ) != int(seed):
+            raise ConfigError(
+                f"{models} holds members trained on dataset {old.get('dataset_fingerprint')} "
+                f"with seed {old.get('seed')} ({TRAIN_INFO}); train into another folder, or "
+                "give that dataset and seed",
+                "out",
+            )
     write_train_info(models, ds, seed)
     out = []
     kw = {"seed": seed, "cfg": cfg, "progress": progress, "device": device}

@@ -37,10 +37,12 @@ AGG_BAD = [
     ({"workers": True}, "workers", "got True"),
     ({"ensemble": "a b"}, "ensemble", "'a b'"),
     ({"lease_ms": 10}, "lease_ms", "got 10"),
+    ({"fingerprint": "nothex"}, "fingerprint", "got 'nothex'"),
+    ({"fingerprint": ""}, "fingerprint", "32 lowercase hex digits"),
 ]
 
 
-@pytest.mark.parametrize("kw, field, shown", AGG_BAD, ids=[f for _, f, _ in AGG_BAD])
+@pytest.mark.parametrize("kw, field, shown", AGG_BAD, ids=[str(k) for k, _, _ in AGG_BAD])
 def test_aggregator_config_refuses(kw, field, shown):
     with pytest.raises(ConfigError) as e:
         AggregatorConfig(**kw)
