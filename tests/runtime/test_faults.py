@@ -247,8 +247,12 @@ def test_plan_command_line_errors_are_one_line(up, tmp_path):
     ds, paths, c, client = up
     names = [p.stem for p in paths]
     s, g = pairs(ds, 1, seed=17)[0]
+    # a square image of another size is resized to the members' (plan's --json names it);
+    # one that is not square is refused before it is sent
+    rc, err = _cli_plan(c, tmp_path, np.zeros((16, 32, 3), np.uint8), g)
+    assert rc == 2 and err.count("\n") == 1 and "not square" in err, err
     rc, err = _cli_plan(c, tmp_path, np.zeros((16, 16, 3), np.uint8), g)
-    assert rc == 2 and err.count("\n") == 1 and "BAD_IMAGE" in err, err
+    assert rc == 0, err
     for name in names:
         c.kill(name, signal.SIGSTOP)
     try:
