@@ -141,19 +141,9 @@ def plan_choice(
     that share a mapping module encode the two images once (a worker hosting several does
     the same, :class:`~enslsr.worker.slsr.LatentCodes`)."""
     from enslsr.worker.slsr import LatentCodes
-    from enslsr.worker.workspace import name_of
+    from enslsr.worker.workspace import member_names
 
-    by_name = {name_of(s): s for s in slsrs}
-    if len(by_name) != len(slsrs):
-        raise ConfigError(f"two S-LSRs share a name: {[name_of(s) for s in slsrs]}")
-    datasets = {
-        str(s.manifest["dataset_fingerprint"]): name
-        for name, s in by_name.items()
-        if (s.manifest or {}).get("dataset_fingerprint")
-    }
-    if len(datasets) > 1:  # node similarity compares training-observation ids
-        (fa, a), (fb, b) = list(datasets.items())[:2]
-        raise ConfigError(f"{a} was built on dataset {fa} but {b} on {fb}", "slsr")
+    by_name = dict(zip(member_names(slsrs), slsrs, strict=True))
     codes = LatentCodes(size=1)
     sets = [s.plan(start, goal, images=False, max_plans=max_plans, codes=codes) for s in slsrs]
     choice = choose(list(by_name), sets, method=method, measure=measure)

@@ -35,11 +35,10 @@ def _strip_kind(manifests: list[dict], width: int | None):
 
 def _fit(image, size: int | None, what: str, resized: dict):
     """``image`` at the members' ``size``: a square image of another size is resized as
-    ``data import --size`` resizes (Lanczos; noted in ``resized``); a non-square one is
-    refused, since squeezing it would distort the scene."""
-    import numpy as np
-
+    ``data import --size`` resizes (noted in ``resized``); a non-square one is refused,
+    since squeezing it would distort the scene."""
     from enslsr.errors import InputError
+    from enslsr.tasks.formats import resize_image
 
     h, w = image.shape[:2]
     if size is None or (h, w) == (size, size):
@@ -48,10 +47,8 @@ def _fit(image, size: int | None, what: str, resized: dict):
         raise InputError(
             f"{what} is {w}x{h} px, not square; the members take {size}x{size}: crop it first"
         )
-    from PIL import Image
-
     resized[what] = [int(w), int(h)]
-    return np.asarray(Image.fromarray(image).resize((size, size), Image.Resampling.LANCZOS))
+    return resize_image(image, size)
 
 
 def cmd_plan(args) -> int:
@@ -127,7 +124,7 @@ def cmd_evaluate(args) -> int:
     from enslsr.experiments.evaluate import evaluate_ensemble, evaluate_single, sample_pairs
     from enslsr.tasks import dataset as D
     from enslsr.worker.slsr import SLSR
-    from enslsr.worker.workspace import name_of, slsr_files
+    from enslsr.worker.workspace import member_names, slsr_files
 
     if args.method == "single" and args.similarity != "s":
         raise ConfigError("a similarity measure applies to the ensemble method only", "similarity")
@@ -165,9 +162,7 @@ def cmd_evaluate(args) -> int:
         SLSR.load(p, dataset_fingerprint=ds.fingerprint, device=args.device)
         for p in slsr_files(args.slsr)
     ]
-    names = [name_of(s) for s in slsrs]
-    if len(set(names)) != len(names):
-        raise ConfigError(f"two S-LSRs share a name: {names}", "slsr")
+    member_names(slsrs)
     if judge == "labels":
         results = evaluate_labels(slsrs, ds, pairs, method=args.method, measure=args.similarity)
     elif args.method == "single":

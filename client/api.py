@@ -27,6 +27,11 @@ from enslsr.wire import PlanReply, PlanRequest, Status
 GRACE_S = 1.0  # how long past the deadline the client waits for the aggregator's reply
 
 
+def _number(value) -> bool:
+    """An int or float (a bool is neither here)."""
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
 class Client:
     """A context-managed Zenoh session that asks the aggregator of one ensemble."""
 
@@ -43,6 +48,7 @@ class Client:
         import zenoh
 
         self._z = zenoh
+        self._closed = False
         try:
             self.ensemble = wire.check_name(ensemble, "ensemble")
         except WireError as e:
@@ -74,7 +80,7 @@ class Client:
         self._closed = True
 
     def _open(self) -> None:
-        if getattr(self, "_closed", False):
+        if self._closed:
             raise ConfigError("this Client is closed; open a new one", "client")
 
     def plan(
@@ -102,8 +108,7 @@ class Client:
         aggregator selects among the other candidates (a closed loop passes the
         pick-and-place it has just executed)."""
         avoid = avoided_actions(avoid_first)
-        ok = isinstance(deadline, (int, float)) and not isinstance(deadline, bool)
-        if not ok or not 1e-3 <= float(deadline) <= wire.MAX_DEADLINE_MS / 1e3:
+        if not _number(deadline) or not 1e-3 <= deadline <= wire.MAX_DEADLINE_MS / 1e3:
             raise ConfigError(
                 f"deadline must be in [0.001, {wire.MAX_DEADLINE_MS / 1e3:g}] seconds, "
                 f"got {deadline!r}",
@@ -118,7 +123,7 @@ class Client:
         for name, value in (("quorum", quorum), ("min_members", min_members)):
             if isinstance(value, bool) or not isinstance(value, int) or value < 0:
                 raise ConfigError(f"{name} must be an integer >= 0, got {value!r}", name)
-        if isinstance(grace, bool) or not isinstance(grace, (int, float)):
+        if not _number(grace):
             raise ConfigError(f"grace must be a number of seconds, got {grace!r}", "grace")
         if not 0.0 <= float(grace) <= float(deadline):
             raise ConfigError(
@@ -180,8 +185,7 @@ class Client:
     def status(self, timeout: float = 2.0) -> Status:
         """The aggregator's roster, fingerprint and counters."""
         self._open()
-        ok = isinstance(timeout, (int, float)) and not isinstance(timeout, bool)
-        if not ok or not 0 < timeout <= 600:
+        if not _number(timeout) or not 0 < timeout <= 600:
             raise ConfigError(f"timeout must be in (0, 600] seconds, got {timeout!r}", "timeout")
         for r in self.session.get(wire.status_key(self.ensemble), timeout=timeout):
             if r.ok is not None:

@@ -40,14 +40,12 @@ READY_TIMEOUT_S = 120.0
 def dataset_fingerprint(slsrs: Sequence[Path]) -> str:
     """The one dataset fingerprint the S-LSRs share (a ConfigError naming both otherwise)."""
     from enslsr.worker.slsr import read_manifest
+    from enslsr.worker.workspace import one_dataset
 
-    seen: dict[str, Path] = {}
-    for p in slsrs:
-        seen.setdefault(str(read_manifest(p)["dataset_fingerprint"]), Path(p))
-    if len(seen) != 1:
-        (fa, pa), (fb, pb) = list(seen.items())[:2]
-        raise ConfigError(f"{pa} was built on dataset {fa} but {pb} on {fb}", "slsr")
-    return next(iter(seen))
+    fp = one_dataset((Path(p), read_manifest(p)) for p in slsrs)
+    if fp is None:
+        raise ConfigError(f"{slsrs[0]} records no dataset fingerprint", "slsr")
+    return fp
 
 
 def _last_line(log: str | Path) -> str:

@@ -84,7 +84,7 @@ class InProcessPlanner:
         max_plans: int = DEFAULT_MAX_PLANS,
         cache: int = 4096,
     ) -> None:
-        from enslsr.worker.workspace import name_of
+        from enslsr.worker.workspace import member_names, name_of
 
         if method not in LOOP_METHODS:
             raise ConfigError(f"unknown method {method!r}; choose one of {LOOP_METHODS}", "method")
@@ -95,9 +95,7 @@ class InProcessPlanner:
         # ordered by member id, as the aggregator orders them, so both draw the same plans
         self.slsrs = sorted(slsrs, key=name_of)
         self.method, self.max_plans = method, max_plans
-        self.names = [name_of(s) for s in self.slsrs]
-        if len(set(self.names)) != len(self.names):
-            raise ConfigError(f"two S-LSRs share a name: {self.names}", "slsr")
+        self.names = member_names(self.slsrs)
         self.name = self.names[0] if method == "single" else f"{method}-{len(self.slsrs)}"
         self._cache: OrderedDict[bytes, Answer] = OrderedDict()
         self._cache_size = cache

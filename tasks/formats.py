@@ -327,19 +327,20 @@ def _label_key(value) -> object:
         raise DatasetError(f"a state label {_short(value)} is neither a number nor text") from e
 
 
+def resize_image(image: np.ndarray, size: int) -> np.ndarray:
+    """A uint8 RGB image resized to ``size`` x ``size`` the way ``data import --size``
+    resizes (Lanczos)."""
+    from PIL import Image
+
+    return np.asarray(Image.fromarray(image).resize((size, size), Image.Resampling.LANCZOS))
+
+
 def _resize(arrays: list[np.ndarray], size: int | None) -> np.ndarray:
     if not arrays:
         return np.zeros((0, size or 1, size or 1, 3), np.uint8)
     if size is None or arrays[0].shape[:2] == (size, size):
         return np.stack(arrays)
-    from PIL import Image
-
-    return np.stack(
-        [
-            np.asarray(Image.fromarray(a).resize((size, size), Image.Resampling.LANCZOS))
-            for a in arrays
-        ]
-    )
+    return np.stack([resize_image(a, size) for a in arrays])
 
 
 @dataclass(frozen=True)

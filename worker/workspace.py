@@ -51,6 +51,31 @@ def name_of(slsr: SLSR) -> str:
     return slsr_name(slsr.manifest["member"], slsr.roadmap.cmax, rc.get("min_node_size", 1))
 
 
+def one_dataset(named: Iterable[tuple[object, dict]]) -> str | None:
+    """The dataset fingerprint every (name, manifest) pair records (None when none records
+    one); a ConfigError naming two that differ, since members of two datasets cannot be
+    compared (node similarity compares training-observation ids)."""
+    seen: dict[str, object] = {}
+    for name, manifest in named:
+        fp = (manifest or {}).get("dataset_fingerprint")
+        if fp:
+            seen.setdefault(str(fp), name)
+    if len(seen) > 1:
+        (fa, a), (fb, b) = list(seen.items())[:2]
+        raise ConfigError(f"{a} was built on dataset {fa} but {b} on {fb}", "slsr")
+    return next(iter(seen), None)
+
+
+def member_names(slsrs: Sequence[SLSR]) -> list[str]:
+    """The S-LSRs' ids, in order, for an ensemble of them: a ConfigError when two share an
+    id or they were built on two datasets."""
+    names = [name_of(s) for s in slsrs]
+    if len(set(names)) != len(names):
+        raise ConfigError(f"two S-LSRs share a name: {names}", "slsr")
+    one_dataset(zip(names, (s.manifest for s in slsrs), strict=True))
+    return names
+
+
 def slsr_path(
     models: Path, member: int, cmax: int, min_node_size: int = 1, folder: Path | None = None
 ) -> Path:
@@ -127,15 +152,15 @@ def train_members(
     bad = [m for m in members if isinstance(m, bool) or not isinstance(m, Integral) or m < 0]
     if bad:
         raise ConfigError(f"member numbers must be integers >= 0, got {bad[0]!r}", "first_member")
-    info = Path(models) / TRAIN_INFO
-    if info.is_file() and not redo_stale:  # a folder holds the members of one data and seed
+    if (Path(models) / TRAIN_INFO).is_file() and not redo_stale:
+        # a folder holds the members of one dataset and seed (an unreadable record is
+        # written anew, as before)
         try:
-            old = json.loads(info.read_text())
-        except (OSError, json.JSONDecodeError):
+            old = read_train_info(models)
+        except ConfigError:
             old = {}
-        if old.get("dataset_fingerprint", ds.fingerprint) != ds.fingerprint or old.get(
-            "seed", seed
-        ) != int(seed):
+        was = (old.get("dataset_fingerprint", ds.fingerprint), old.get("seed", seed))
+        if was != (ds.fingerprint, int(seed)):
             raise ConfigError(
                 f"{models} holds members trained on dataset {old.get('dataset_fingerprint')} "
                 f"with seed {old.get('seed')} ({TRAIN_INFO}); train into another folder, or "
