@@ -255,13 +255,18 @@ class Aggregator:
         # channel wakes to poll and competes for the interpreter with the threads that
         # select; these callbacks only update the roster, queue a query or answer at once.
         cb = zenoh.handlers.Callback
+        self._refuse_if_served()
         self.threads = [threading.Thread(target=self._info_loop, daemon=True)]
         for t in self.threads:
             t.start()
+        # the members live now, asked before the history subscriber is declared: in Zenoh
+        # 1.10 a liveliness get issued after such a subscriber in the same session returns
+        # no token at all
+        live_now = self._live_members()
         self.live_sub = session.liveliness().declare_subscriber(
             wire.member_token_pattern(self.ens), cb(self._on_token), history=True
         )
-        self._learn_members(INFO_WAIT_S)
+        self._await_infos(live_now, INFO_WAIT_S)
         self.plan_q = session.declare_queryable(wire.PLAN_KEY_ANY, cb(self._on_query))
         self.status_q = session.declare_queryable(wire.status_key(self.ens), cb(self._on_status))
         self.result_pub = session.declare_publisher(
@@ -288,19 +293,42 @@ class Aggregator:
         log.warning("reply on %s dropped: %s", key_expr, why)
 
     # -- roster ------------------------------------------------------------------------------
-    def _learn_members(self, wait_s: float) -> None:
-        """Before taking queries: wait (up to ``wait_s``) until the info of every member
-        live now is known, so the first query already sees the ensemble's data."""
-        pattern = wire.member_token_pattern(self.ens)
-        now = {
+    def _refuse_if_served(self) -> None:
+        """Refuse to start while another aggregator serves this ensemble: clients would get
+        two answers and take whichever came first. A predecessor that died without closing
+        its session is waited for until its lease ends."""
+        key = wire.aggregator_token_key(self.ens)
+        t_end = time.monotonic() + self.cfg.lease_ms / 1000 + 1.0
+        while any(r.ok is not None for r in self.session.liveliness().get(key, timeout=1.0)):
+            if time.monotonic() >= t_end:
+                raise ConfigError(
+                    f"another aggregator already serves ensemble {self.ens}; stop it first, "
+                    "or give this one another --ensemble",
+                    "ensemble",
+                )
+            time.sleep(0.1)
+
+    def _live_members(self) -> set[str]:
+        """The members whose liveliness token exists now."""
+        return {
             wire.member_of_token(str(r.ok.key_expr))
-            for r in self.session.liveliness().get(pattern, timeout=wait_s)
+            for r in self.session.liveliness().get(
+                wire.member_token_pattern(self.ens), timeout=INFO_WAIT_S
+            )
             if r.ok is not None
         }
+
+    def _await_infos(self, members: set[str], wait_s: float) -> None:
+        """Before taking queries: wait (up to ``wait_s``) until the info of every member
+        live at start is known, so the first query already sees the ensemble's data."""
         t_end = time.monotonic() + wait_s
-        while not all(self.roster.has_info(m) for m in now) and time.monotonic() < t_end:
+        while not all(self.roster.has_info(m) for m in members) and time.monotonic() < t_end:
             time.sleep(0.01)
-        log.info("%d members live at start, fingerprint %s", len(now), self.roster.fingerprint)
+        known = sum(self.roster.has_info(m) for m in members)
+        log.info(
+            "%d members live at start (%d with info), fingerprint %s",
+            len(members), known, self.roster.fingerprint,
+        )
 
     def _on_token(self, sample) -> None:
         member = wire.member_of_token(str(sample.key_expr))

@@ -9,8 +9,9 @@ admits each role only what docs/PROTOCOL.md gives it:
 - ``worker``: declare queryables and reply on ``enslsr/*/member/*/plan|info``, be queried
   there, hold and look up liveliness tokens under ``enslsr/*/alive/member/*``.
 - ``aggregator``: declare ``enslsr/*/plan`` and ``enslsr/*/status`` and answer there,
-  publish on ``enslsr/*/result``, query the members, follow member liveliness and hold
-  ``enslsr/*/alive/aggregator``.
+  publish on ``enslsr/*/result``, query the members, follow member liveliness, hold
+  ``enslsr/*/alive/aggregator`` and look it up (a second aggregator of an ensemble refuses
+  to start).
 - routers of other hosts (by certificate common name, over mutual TLS): every message on
   ``enslsr/**``; each router polices its own local processes.
 
@@ -101,7 +102,14 @@ def role_rules() -> dict[str, list[dict]]:
                 [MEMBER_TOKENS],
             ),
             _rule("aggregator-member-tokens", "egress", ["liveliness_token"], [MEMBER_TOKENS]),
-            _rule("aggregator-token", "ingress", ["liveliness_token"], [AGGREGATOR_TOKEN]),
+            # its own token, and a look for another aggregator's before it starts
+            _rule(
+                "aggregator-token",
+                "ingress",
+                ["liveliness_token", "liveliness_query"],
+                [AGGREGATOR_TOKEN],
+            ),
+            _rule("aggregator-tokens", "egress", ["liveliness_token"], [AGGREGATOR_TOKEN]),
         ],
         "routers": [
             {

@@ -173,6 +173,10 @@ def test_aggregator_killed_and_restarted(up):
     assert e.value.code == Code.NO_AGGREGATOR and "aggregator" in e.value.message
     c.aggregator()
     c.wait_members(client, {p.stem for p in paths})  # learnt again from liveliness history
+    # the new aggregator found every live member before it took queries (the start-up get
+    # is issued before the history subscriber, after which Zenoh's get finds nothing)
+    last = [ln for ln in c.log("aggregator").splitlines() if "live at start" in ln][-1]
+    assert f"{len(paths)} members live at start ({len(paths)} with info)" in last, last
     res = client.plan(s, g)
     assert res.answered == [p.stem for p in paths] and res.missing == []
     assert worker_pids == {p.stem: c.procs[p.stem].pid for p in paths}  # workers untouched

@@ -254,3 +254,21 @@ def test_the_aggregator_serves_plan_but_cannot_serve_a_member(secure):
         assert [i.member for i in user.status().members] == members
         assert tokens(user.session, wire.member_token_key("default", "agg-evil")) == []
         fake.undeclare(), token.undeclare(), probe.undeclare()
+
+
+def test_a_second_aggregator_sees_the_first_and_refuses(secure, tmp_path):
+    """The aggregator role may look up the aggregator token, so a second aggregator of the
+    ensemble refuses to start under access control too."""
+    from enslsr.deploy.process import spawn
+
+    ds, members, dep = secure
+    argv = ["aggregator", "--ensemble", "default", "--connect", dep.endpoint]
+    dup = spawn("agg-dup", [*argv, "--config", dep.config("aggregator")], tmp_path / "dup.log")
+    try:
+        assert dup.wait(60) == 2
+        log = (tmp_path / "dup.log").read_text()
+        assert "another aggregator already serves ensemble default" in log, log
+    finally:
+        dup.stop()
+    with client(dep) as c:
+        assert c.plan(*pairs(ds, 1, seed=3)[0], deadline=5.0).answered == members

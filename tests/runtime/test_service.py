@@ -222,6 +222,18 @@ def test_one_process_hosts_two_members_and_duplicates_are_refused(up):
     c.wait_members(client, names)
 
 
+def test_a_second_aggregator_for_the_ensemble_is_refused(up):
+    """Two aggregators of one ensemble would both answer every query; the second refuses
+    to start and the first keeps answering."""
+    ds, paths, c, client = up
+    dup = c.start("agg-dup", ["aggregator", "--ensemble", c.ensemble, "--connect", c.endpoint])
+    assert dup.wait(60) == 2
+    assert f"another aggregator already serves ensemble {c.ensemble}" in c.log("agg-dup")
+    c.procs.pop("agg-dup")
+    s, g = pairs(ds, 1, seed=8)[0]
+    assert client.plan(s, g, deadline=10.0).answered == [p.stem for p in paths]
+
+
 def test_selected_set_is_published_on_the_result_key(up):
     import zenoh
 
