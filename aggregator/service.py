@@ -28,7 +28,7 @@ from enslsr.defaults import DEFAULT_ENDPOINT, DEFAULT_ENSEMBLE, LEASE_MS
 from enslsr.errors import Code, ConfigError, RemoteError, WireError
 from enslsr.runtime.logs import Tally
 from enslsr.runtime.signals import StopSignal
-from enslsr.runtime.transport import limit_heap_growth, open_session, zenoh_config
+from enslsr.runtime.transport import limit_heap_growth, open_session, token_held, zenoh_config
 from enslsr.wire import MemberInfo, MemberReply, PlanReply, PlanRequest
 
 log = logging.getLogger("enslsr.aggregator")
@@ -298,15 +298,12 @@ class Aggregator:
         two answers and take whichever came first. A predecessor that died without closing
         its session is waited for until its lease ends."""
         key = wire.aggregator_token_key(self.ens)
-        t_end = time.monotonic() + self.cfg.lease_ms / 1000 + 1.0
-        while any(r.ok is not None for r in self.session.liveliness().get(key, timeout=1.0)):
-            if time.monotonic() >= t_end:
-                raise ConfigError(
-                    f"another aggregator already serves ensemble {self.ens}; stop it first, "
-                    "or give this one another --ensemble",
-                    "ensemble",
-                )
-            time.sleep(0.1)
+        if token_held(self.session, key, wait_s=self.cfg.lease_ms / 1000 + 1.0):
+            raise ConfigError(
+                f"another aggregator already serves ensemble {self.ens}; stop it first, "
+                "or give this one another --ensemble",
+                "ensemble",
+            )
 
     def _live_members(self) -> set[str]:
         """The members whose liveliness token exists now."""

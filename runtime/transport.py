@@ -149,7 +149,8 @@ def zenoh_config(
     try:
         cfg = zenoh.Config.from_file(config_file) if config_file else zenoh.Config()
     except zenoh.ZError as e:
-        raise ConfigError(f"cannot read Zenoh config {config_file}: {e}", "config") from e
+        why = zenoh_reason(e).replace("\n", " ")
+        raise ConfigError(f"cannot read Zenoh config {config_file}: {why}", "config") from e
     settings = transport_settings(
         mode,
         connect=connect,
@@ -164,7 +165,8 @@ def zenoh_config(
             cfg.insert_json5(key, json.dumps(value))
         except zenoh.ZError as e:
             if not key.endswith("/endpoints"):
-                raise ConfigError(f"Zenoh refused {key} = {value!r}: {e}", "config") from e
+                why = zenoh_reason(e)
+                raise ConfigError(f"Zenoh refused {key} = {value!r}: {why}", "config") from e
             field = key.split("/")[0]  # connect or listen
             raise ConfigError(
                 f"{field} endpoints {value!r}: each must be <protocol>/<address>, "
@@ -182,5 +184,23 @@ def open_session(config, what: str, code: str = Code.NO_AGGREGATOR):
     try:
         return zenoh.open(config)
     except zenoh.ZError as e:
-        why = str(e).split(" at /")[0]  # drop Zenoh's source location
-        raise TransportError(code, f"{what} ({why})") from e
+        raise TransportError(code, f"{what} ({zenoh_reason(e)})") from e
+
+
+def zenoh_reason(e: BaseException) -> str:
+    """A Zenoh error's text without the Rust source location Zenoh appends to it."""
+    return str(e).split(" at /")[0].strip()
+
+
+def token_held(session, key: str, wait_s: float = 0.0) -> bool:
+    """Whether a liveliness token on ``key`` is held by a live session, looking again for up
+    to ``wait_s`` while it is: a process that died without closing its session keeps its
+    token until its lease ends."""
+    import time
+
+    t_end = time.monotonic() + wait_s
+    while any(r.ok is not None for r in session.liveliness().get(key, timeout=1.0)):
+        if time.monotonic() >= t_end:
+            return True
+        time.sleep(0.1)
+    return False

@@ -32,6 +32,7 @@ from enslsr.runtime.transport import (
     WORKER_TRIM_THRESHOLD,
     limit_heap_growth,
     open_session,
+    token_held,
     zenoh_config,
 )
 from enslsr.wire import MemberInfo, MemberReply, PlanRequest
@@ -289,7 +290,7 @@ def serve(cfg: WorkerConfig, stop: StopSignal, ready: threading.Event | None = N
     with open_session(zcfg, f"worker cannot reach {cfg.connect}") as session:
         for name in names:
             key = wire.member_token_key(cfg.ensemble, name)
-            if any(r.ok is not None for r in session.liveliness().get(key, timeout=1.0)):
+            if token_held(session, key, wait_s=cfg.lease_ms / 1000 + 1.0):
                 raise ConfigError(f"member {name} already serves ensemble {cfg.ensemble}", "member")
         planner = Planner(slsrs, cfg.threads)
         planner.warm.wait()  # members join (tokens) once a first query costs what others do

@@ -81,3 +81,14 @@ def test_client_connect_timeout_is_checked_before_any_connection(bad):
 def test_client_connect_timeout_reaches_the_zenoh_settings():
     assert transport_settings("client")["connect/timeout_ms"] == 3000
     assert transport_settings("client", connect_timeout_ms=30_000)["connect/timeout_ms"] == 30_000
+
+
+@pytest.mark.parametrize("text", [None, "{ mode: 12, "], ids=["missing", "malformed"])
+def test_a_bad_zenoh_config_file_is_one_line_without_zenoh_source_paths(capsys, tmp_path, text):
+    path = tmp_path / "zenoh.json5"
+    if text is not None:
+        path.write_text(text)
+    assert main(["aggregator", "--config", str(path), "--connect", "tcp/127.0.0.1:9"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"cannot read Zenoh config {path}" in err, err
+    assert " at /" not in err and ".rs:" not in err, err
