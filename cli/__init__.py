@@ -47,9 +47,16 @@ def _message(args, e: EnslsrError) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    try:
+        args = build_parser().parse_args(argv)
+    except KeyboardInterrupt:  # Ctrl-C while the command's modules load
+        print("enslsr: interrupted", file=sys.stderr)
+        return 130
     try:
         return args.fn(args)
+    except KeyboardInterrupt:  # before a service installs its own handler, or any command
+        print(f"enslsr {args.command}: interrupted", file=sys.stderr)
+        return 130
     except EnslsrError as e:
         print(f"enslsr {args.command}: error: {_message(args, e)}", file=sys.stderr)
         return 2
