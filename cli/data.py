@@ -118,6 +118,7 @@ def cmd_train(args) -> int:
     from enslsr.defaults import preset, preset_of
     from enslsr.errors import ConfigError
     from enslsr.tasks import dataset as D
+    from enslsr.worker import artifact
     from enslsr.worker.model import model_for_size
     from enslsr.worker.train import TrainConfig
     from enslsr.worker.workspace import train_members
@@ -154,10 +155,20 @@ def cmd_train(args) -> int:
             progress=progress(args),
             device=args.device,
         )
+        digest = artifact.read(path, "mapping")["manifest"].get("weights_sha256")
         rows.append(
-            {"member": m, "mapping": str(path), "wall_s": round(time.perf_counter() - t0, 2)}
+            {
+                "member": m,
+                "mapping": str(path),
+                "weights_sha256": digest,
+                "wall_s": round(time.perf_counter() - t0, 2),
+            }
         )
-    emit(args, {"members": rows}, "\n".join(f"member {r['member']}: {r['mapping']}" for r in rows))
+    human = "\n".join(
+        f"member {r['member']}: {r['mapping']} (weights {(r['weights_sha256'] or '?')[:12]})"
+        for r in rows
+    )
+    emit(args, {"members": rows}, human)
     return 0
 
 
@@ -171,6 +182,14 @@ def cmd_build(args) -> int:
 
         raise ConfigError(f"no trained members (member-*/mapping.pt) under {models}", "models")
     ds = dataset_for(models, args.data)
+    if args.min_node_size > len(ds.observations):
+        from enslsr.errors import ConfigError
+
+        raise ConfigError(
+            f"--min-node-size {args.min_node_size} is more than the dataset's "
+            f"{len(ds.observations)} observations: every roadmap would have no node",
+            "min_node_size",
+        )
     rows = []
     for m in members:
         for c in args.cmax:
@@ -200,6 +219,15 @@ def cmd_build(args) -> int:
         for r in rows
     )
     emit(args, {"slsrs": rows}, human)
+    empty = [r["slsr"] for r in rows if r["nodes"] == 0]
+    if empty:  # written (and listed above) but of no use: say so, and fail the command
+        from enslsr.errors import ConfigError
+
+        raise ConfigError(
+            f"{', '.join(empty)} {'has' if len(empty) == 1 else 'have'} no node: no cluster "
+            f"at the cut holds {args.min_node_size} observations; lower --min-node-size",
+            "min_node_size",
+        )
     return 0
 
 
@@ -343,7 +371,12 @@ def register(sub) -> None:
         default=[DEFAULT_CMAX],
         help=f"one S-LSR per value (default {DEFAULT_CMAX}; the paper's q1: 20)",
     )
-    b.add_argument("--min-node-size", type=int, default=1)
+    b.add_argument(
+        "--min-node-size",
+        type=positive_int,
+        default=1,
+        help="observations a cluster needs to become a node (the paper's folding run: 4)",
+    )
     b.add_argument(
         "--merge-rounds",
         type=int,

@@ -126,8 +126,12 @@ def cmd_evaluate(args) -> int:
     from enslsr.worker.slsr import SLSR
     from enslsr.worker.workspace import member_names, slsr_files
 
-    if args.method == "single" and args.similarity != "s":
-        raise ConfigError("a similarity measure applies to the ensemble method only", "similarity")
+    if args.method != "ensemble" and args.similarity != "s":
+        raise ConfigError(
+            f"--similarity {args.similarity} applies to --method ensemble only "
+            f"(--method {args.method} uses no similarity)",
+            "similarity",
+        )
     torch.set_num_threads(args.threads)
     ds = D.load(args.data)
     if args.holdout_seed is not None:

@@ -523,3 +523,27 @@ def test_a_refused_train_leaves_the_folders_record_alone(capsys, tmp_path, data,
     err = fails(capsys, *argv, "--threads", 1, "--seed", 5, "--quiet")
     assert "--out" in err and "train into another folder" in err
     assert (models / "train.json").read_text() == before
+
+
+@pytest.mark.parametrize("method", ["single", "naive"])
+def test_evaluate_refuses_a_similarity_its_method_does_not_use(capsys, data, foreign_slsr, method):
+    err = fails(
+        capsys, "evaluate", "--data", data, "--slsr", foreign_slsr, "--method", method,
+        "--similarity", "sn",
+    )
+    assert f"--similarity sn applies to --method ensemble only (--method {method}" in err
+
+
+def test_build_refuses_a_min_node_size_no_roadmap_can_meet(capsys, data, models, tmp_path):
+    from enslsr.tasks import dataset as D
+
+    n = len(D.load(data).observations)
+    base = ["build", "--models", models, "--data", data, "--cmax", 1, "--out", tmp_path / "s"]
+    err = fails(capsys, *base, "--min-node-size", n + 1)
+    assert f"--min-node-size {n + 1} is more than the dataset's {n} observations" in err
+    assert not (tmp_path / "s").exists()  # refused before anything was built
+    # every observation in one node: no cut of a roadmap with edges has such a cluster
+    rc = main([str(a) for a in [*base, "--min-node-size", n, "--json"]])
+    out, err = capsys.readouterr()
+    assert rc == 2 and json.loads(out)["slsrs"][0]["nodes"] == 0
+    assert "has no node" in err and "lower --min-node-size" in err and err.count("\n") == 1
