@@ -70,6 +70,8 @@ def test_cli_end_to_end(tmp_path, capsys):
         "--quiet",
     )
     assert [t["member"] for t in trained["members"]] == [0, 1]
+    digests = [t["weights_sha256"] for t in trained["members"]]
+    assert all(len(d) == 64 for d in digests) and digests[0] != digests[1]
     for m in (0, 1):
         assert (models / f"member-{m:02d}" / "mapping.pt").is_file()
     info = json.loads((models / "train.json").read_text())

@@ -11,6 +11,7 @@ random ``subset`` of the tuples with its own seed; the rest is its validation sp
 
 from __future__ import annotations
 
+import hashlib
 import platform
 import time
 from dataclasses import asdict, dataclass, field, replace
@@ -259,7 +260,10 @@ def train_member(
         "config": cfg.to_dict(),
         "train_tuples": int(len(train_idx)),
         "validation_tuples": int(len(val_idx)),
+        # wall-clock time differs between two runs of one seed; the digest of the weights
+        # does not, so it is what shows a rerun reproduced a member
         "training_time_s": round(state["elapsed"], 2),
+        "weights_sha256": weights_digest(model.state_dict()),
         "trained_on": trained_on(dev),
         "final": state["history"][-1],
         "validation": validation_loss(model, ds, val_idx, state["dm"], cfg.contrast_on),
@@ -275,6 +279,17 @@ def train_member(
     )
     ckpt.unlink(missing_ok=True)
     return final
+
+
+def weights_digest(state_dict: dict) -> str:
+    """SHA-256 of a state dict's names, dtypes, shapes and bytes (in name order): equal
+    exactly when the weights are bit for bit the same."""
+    h = hashlib.sha256()
+    for name in sorted(state_dict):
+        t = state_dict[name].detach().cpu().contiguous()
+        h.update(f"{name}|{t.dtype}|{tuple(t.shape)}|".encode())
+        h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes())
+    return h.hexdigest()
 
 
 @torch.no_grad()

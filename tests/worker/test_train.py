@@ -12,7 +12,14 @@ from enslsr.errors import ArtifactError, ConfigError
 from enslsr.tasks import dataset as D
 from enslsr.worker import artifact
 from enslsr.worker.model import VAE, ModelConfig, to_tensor
-from enslsr.worker.train import TrainConfig, loss_terms, member_seed, split_tuples, train_member
+from enslsr.worker.train import (
+    TrainConfig,
+    loss_terms,
+    member_seed,
+    split_tuples,
+    train_member,
+    weights_digest,
+)
 
 SIZE = 32
 MODEL = ModelConfig(image_size=SIZE, width=4, hidden=32)
@@ -66,6 +73,22 @@ def test_same_seed_twice_gives_identical_weights_and_history(runs):
     assert [h["epoch"] for h in a["history"]] == [1, 2]
     strip = lambda m: {k: v for k, v in m.items() if k != "training_time_s"}  # noqa: E731
     assert strip(a["manifest"]) == strip(b["manifest"])
+    # the manifest's digest shows it without loading the weights; another member differs
+    assert a["manifest"]["weights_sha256"] == b["manifest"]["weights_sha256"]
+    assert a["manifest"]["weights_sha256"] != runs["m1"]["manifest"]["weights_sha256"]
+    assert a["manifest"]["weights_sha256"] == weights_digest(a["state_dict"])
+
+
+def test_the_weights_digest_sees_one_changed_value_a_dtype_and_a_name():
+    import torch
+
+    sd = {"a": torch.zeros(3), "b": torch.ones(2, 2)}
+    d = weights_digest(sd)
+    assert d == weights_digest({"b": torch.ones(2, 2), "a": torch.zeros(3)})  # order-free
+    changed = {**sd, "a": torch.tensor([0.0, 0.0, 1e-7])}
+    assert weights_digest(changed) != d
+    assert weights_digest({**sd, "a": torch.zeros(3, dtype=torch.float64)}) != d
+    assert weights_digest({"c": sd["a"], "b": sd["b"]}) != d
 
 
 def test_a_member_records_what_it_was_trained_with(runs):
