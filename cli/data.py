@@ -373,7 +373,7 @@ def register(sub) -> None:
     )
     b.add_argument(
         "--min-node-size",
-        type=positive_int,
+        type=int,  # checked by the roadmap's settings, in one line
         default=1,
         help="observations a cluster needs to become a node (the paper's folding run: 4)",
     )
