@@ -4,10 +4,14 @@ from __future__ import annotations
 
 from enslsr.cli.common import add_output, add_transport, emit, endpoints, positive_int, progress
 
+DEFAULT_DEADLINE_S = 2.0  # seconds per query over Zenoh
 
-def _dataset(args, slsr_paths):
+
+def _dataset(args, slsr_paths, fingerprint: str | None = None):
     """The members' dataset (for its render settings and true states): ``--data``, else
-    the dataset the S-LSRs' models folder records; None when neither is known."""
+    the dataset the S-LSRs' models folder records; None when neither is known. A dataset
+    whose fingerprint is not the members' (``fingerprint``, when known) is refused: it
+    would render other scenes and judge plans by other states."""
     from enslsr.errors import ConfigError
     from enslsr.tasks import dataset as D
     from enslsr.worker.workspace import read_train_info
@@ -23,7 +27,20 @@ def _dataset(args, slsr_paths):
     ds = D.load(data, verify=False)
     if ds.task is None or ds.task.name != args.task:
         raise ConfigError(f"{data} is a {ds.name} dataset, not {args.task}", "data")
+    if fingerprint and ds.fingerprint != fingerprint:
+        raise ConfigError(
+            f"{data} is dataset {ds.fingerprint}, but the members were built on {fingerprint}",
+            "data",
+        )
     return ds
+
+
+def _transport_given(args) -> list[str]:
+    """The transport options given on the command line (they mean nothing in-process)."""
+    from enslsr.defaults import DEFAULT_ENSEMBLE
+
+    given = [f for f in ("connect", "config", "deadline") if getattr(args, f) is not None]
+    return given + (["ensemble"] if args.ensemble != DEFAULT_ENSEMBLE else [])
 
 
 def _env_and_judge(args, ds, size):
@@ -72,8 +89,14 @@ def cmd_execute(args) -> int:
     episodes = X.random_episodes(get_task(args.task), args.episodes, args.seed)
     if args.slsr:
         from enslsr.worker.slsr import SLSR
-        from enslsr.worker.workspace import slsr_files
+        from enslsr.worker.workspace import one_dataset, slsr_files
 
+        if given := _transport_given(args):
+            flags = ", ".join(f"--{f}" for f in given)
+            raise ConfigError(
+                f"{flags} plan over Zenoh; --slsr plans in this process: give one or the other",
+                given[0],
+            )
         paths = slsr_files(args.slsr)
         slsrs = [SLSR.load(p) for p in paths]
         tasks = sorted({s.manifest["task"] for s in slsrs})
@@ -82,7 +105,9 @@ def cmd_execute(args) -> int:
         if tasks != [args.task]:
             raise ConfigError(f"the S-LSRs are for {tasks[0]}, not {args.task}", "task")
         planner = X.InProcessPlanner(slsrs, args.method, max_plans=args.max_plans)
-        env, judge, rendering = _env_and_judge(args, _dataset(args, paths), slsrs[0].cfg.image_size)
+        fingerprint = one_dataset(zip(paths, (s.manifest for s in slsrs), strict=True))
+        ds = _dataset(args, paths, fingerprint)
+        env, judge, rendering = _env_and_judge(args, ds, slsrs[0].cfg.image_size)
         records = X.run_episodes(
             env, planner, episodes, seed=args.seed, cfg=cfg, progress=progress(args), judge=judge
         )
@@ -92,17 +117,18 @@ def cmd_execute(args) -> int:
         if args.method == "single":
             raise ConfigError("method single plans in this process; give --slsr", "method")
         with Client(endpoints(args), ensemble=args.ensemble, config_file=args.config) as c:
-            members = c.status().members
+            st = c.status()
+            members = st.members
             tasks = sorted({i.task for i in members})
             if tasks and tasks != [args.task]:
                 raise ConfigError(f"the ensemble plans {', '.join(tasks)}, not {args.task}", "task")
             sizes = sorted({i.image_size for i in members})
             if len(sizes) != 1:
                 raise ConfigError(f"cannot tell the members' image size (seen {sizes})", "connect")
-            planner = X.RemotePlanner(
-                c, args.method, deadline=args.deadline, max_plans=args.max_plans
-            )
-            env, judge, rendering = _env_and_judge(args, _dataset(args, []), sizes[0])
+            deadline = DEFAULT_DEADLINE_S if args.deadline is None else args.deadline
+            planner = X.RemotePlanner(c, args.method, deadline=deadline, max_plans=args.max_plans)
+            ds = _dataset(args, [], st.fingerprint or None)
+            env, judge, rendering = _env_and_judge(args, ds, sizes[0])
             records = X.run_episodes(
                 env,
                 planner,
@@ -130,6 +156,11 @@ def cmd_execute(args) -> int:
         f"episodes reached the goal; mean {summary['mean_steps']} steps; stops "
         f"{summary['stops']}; {summary['illegal_actions']} illegal actions"
         + ("" if summary["wrong_plans"] is None else f", {summary['wrong_plans']} wrong plans")
+        + (
+            f"; {summary['false_stops']} false stops (the planner took the scene for the goal)"
+            if summary["false_stops"]
+            else ""
+        )
         + "; query p50 "
         f"{lat['p50']} ms"
     )
@@ -175,7 +206,12 @@ def register(sub) -> None:
     x.add_argument(
         "--max-plans", type=int, default=DEFAULT_MAX_PLANS, help="candidate plans per member"
     )
-    x.add_argument("--deadline", type=float, default=2.0, help="seconds per query (over Zenoh)")
+    x.add_argument(
+        "--deadline",
+        type=float,
+        default=None,
+        help=f"seconds per query (over Zenoh; default {DEFAULT_DEADLINE_S})",
+    )
     x.add_argument(
         "--data",
         default=None,

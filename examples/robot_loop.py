@@ -20,6 +20,7 @@ import numpy as np
 import enslsr.tasks.env  # noqa: F401  (registers enslsr/BoxStacking-v0, enslsr/GrapeHarvesting-v0)
 from enslsr.client.api import Client
 from enslsr.defaults import RENDER_KEYS, preset
+from enslsr.errors import ConfigError, EnslsrError
 
 
 def main(
@@ -36,6 +37,15 @@ def main(
     obs, info = env.reset(seed=seed)
     goal, rng = info["goal_image"], np.random.default_rng(seed)
     with Client(connect) as client:
+        # the members must plan this task at this image size, or every answer is noise
+        members = client.status().members
+        task = env.unwrapped.task.name
+        if any(i.task != task for i in members):
+            plans = sorted({i.task for i in members})
+            raise ConfigError(f"the ensemble plans {', '.join(plans)}, not {task}", "env")
+        if any(i.image_size != size for i in members):
+            sizes = sorted({i.image_size for i in members})
+            raise ConfigError(f"the members take {sizes} px images, not {size}", "size")
         for _ in range(20):  # a step limit, as every loop needs
             reply = client.plan(obs, goal, images=False)
             if not reply.plans:
@@ -61,5 +71,8 @@ if __name__ == "__main__":
     task = "harvesting" if "Grape" in a.env else "stacking"
     render = {k: v for k, v in preset("paper", task).items() if k in RENDER_KEYS}  # enslsr data's
     render |= {k: getattr(a, k) for k in ("lighting", "contrast") if getattr(a, k) is not None}
-    reached = main(a.connect, a.env, a.size, a.seed, render)
+    try:
+        reached = main(a.connect, a.env, a.size, a.seed, render)
+    except EnslsrError as e:  # no router or aggregator, another task: one line, exit 2
+        raise SystemExit(f"robot_loop: error: {e}") from None
     print("goal reached" if reached else "goal not reached")

@@ -10,7 +10,11 @@ Importing this module registers ``enslsr/BoxStacking-v0`` and ``enslsr/GrapeHarv
   (``info["legal"]`` is False); one outside the action space is refused (ValueError).
 * ``reset(seed=..., options={"start": s, "goal": g})``: a state (tuple of cells) or a state
   id for each; a missing one is drawn with the episode's generator (the goal among the
-  states reachable from the start, other than the start when there is one).
+  states reachable from the start, a start among the states that reach the goal, other
+  than the given one when there is one). Unknown keyword settings of the environment
+  are refused.
+* Stepping on after ``terminated`` is allowed (the scene simply goes on); a loop that
+  wants one episode stops at ``terminated``.
 * Reward 1 and ``terminated`` when the true state equals the goal state, else 0; never
   truncated by the environment itself (``gymnasium.make`` adds a time limit of
   ``MAX_EPISODE_STEPS``).
@@ -38,6 +42,7 @@ from enslsr.tasks.render import check_size
 ENV_IDS = {"stacking": "enslsr/BoxStacking-v0", "harvesting": "enslsr/GrapeHarvesting-v0"}
 MAX_EPISODE_STEPS = 100  # the time limit gymnasium.make adds
 OPTIONS = ("start", "goal")
+RENDER_SETTINGS = ("noise", "jitter", "harsh", "harsh_lighting")  # besides lighting, contrast
 
 
 class TaskEnv(gym.Env):
@@ -67,6 +72,13 @@ class TaskEnv(gym.Env):
                 raise ConfigError("pass render settings with a task name, not a Task")
             self.task = task
         else:
+            unknown = sorted(set(render) - set(RENDER_SETTINGS))
+            if unknown:
+                raise ConfigError(
+                    f"unknown environment settings {unknown}; the render settings are "
+                    f"{['lighting', 'contrast', *RENDER_SETTINGS]}",
+                    "render",
+                )
             self.task = get_task(task, lighting, contrast, **render)
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ConfigError(f"render_mode must be 'rgb_array' or None, got {render_mode!r}")
@@ -87,14 +99,23 @@ class TaskEnv(gym.Env):
     ) -> tuple[np.ndarray, dict]:
         """A new episode: start and goal from ``options`` or drawn; the start observation."""
         super().reset(seed=seed)
+        if options is not None and not isinstance(options, dict):
+            raise ConfigError(
+                f"options must be a dict (start, goal), got {type(options).__name__}", "options"
+            )
         options = dict(options or {})
         unknown = sorted(set(options) - set(OPTIONS))
         if unknown:
             raise ConfigError(f"unknown reset options {unknown}; use {list(OPTIONS)}", "options")
         start = self._state(options.get("start"), "start")
+        goal = self._state(options.get("goal"), "goal")
+        if start is None and goal is not None:  # a start the goal can be reached from
+            can = np.flatnonzero(self.task.reachability[:, goal])
+            others = can[can != goal]
+            pool = others if len(others) else can
+            start = int(pool[self.np_random.integers(len(pool))])
         if start is None:
             start = int(self.np_random.integers(self.task.n_states))
-        goal = self._state(options.get("goal"), "goal")
         if goal is None:
             reach = np.flatnonzero(self.task.reachability[start])
             others = reach[reach != start]
@@ -154,6 +175,8 @@ class TaskEnv(gym.Env):
     def _state(self, value, name: str) -> int | None:
         if value is None:
             return None
+        if isinstance(value, np.ndarray) and value.ndim == 0:  # a 0-d array is one id
+            value = value[()]
         if isinstance(value, (int, np.integer)) and not isinstance(value, bool):
             if not 0 <= value < self.task.n_states:
                 raise ConfigError(

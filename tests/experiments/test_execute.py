@@ -260,6 +260,10 @@ def test_the_execute_command_names_bad_flags(tiny, capsys):
         (["--max-steps", "0"], "--max-steps"),
         (["--method", "single"], "--slsr"),
         (["--episodes", "0"], "--episodes"),
+        (["--connect", "tcp/127.0.0.1:9"], "--connect"),  # Zenoh options mean nothing here
+        (["--config", "/nowhere.json5"], "--config"),
+        (["--deadline", "1"], "--deadline"),
+        (["--ensemble", "other"], "--ensemble"),
     ):
         assert main([*base, *extra]) == 2
         err = capsys.readouterr().err
@@ -321,3 +325,26 @@ def test_no_repeat_with_real_members_never_executes_a_recent_action_again(tiny, 
         assert all(a[i] not in a[max(i - k, 0) : i] for i in range(len(a))), a
     again = X.run_episodes(TaskEnv(ds.task, size=32), planner, eps, seed=1, cfg=cfg)
     assert _strip_time(again) == _strip_time(recs)
+
+
+def test_execute_refuses_a_dataset_the_members_were_not_built_on(tiny, capsys, tmp_path):
+    """Another stacking dataset would render other scenes and judge by other states."""
+    _, models, _ = tiny
+    other = tmp_path / "other"
+    assert main(["data", "--task", "stacking", "--out", str(other), "--tuples", "60",
+                 "--holdout", "10", "--size", "32", "--seed", "9", "--quiet"]) == 0
+    capsys.readouterr()
+    argv = ["execute", "--task", "stacking", "--slsr", str(Path(models) / "slsr")]
+    assert main([*argv, "--episodes", "1", "--data", str(other)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("enslsr execute: error: --data") and "the members were built on" in err
+
+
+def test_the_execute_summary_line_names_false_stops(tiny, capsys):
+    _, models, _ = tiny
+    argv = ["execute", "--task", "stacking", "--slsr", str(Path(models) / "slsr"), "--quiet"]
+    assert main([*argv, "--episodes", "6", "--max-steps", "3", "--json"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert main([*argv, "--episodes", "6", "--max-steps", "3"]) == 0
+    line = capsys.readouterr().out
+    assert (f"{res['false_stops']} false stops" in line) == (res["false_stops"] > 0), line

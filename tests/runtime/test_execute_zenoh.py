@@ -57,3 +57,32 @@ def test_the_robot_example_runs_an_episode(deployed):
     spec.loader.exec_module(example)
     _, _, dep = deployed
     assert example.main(dep.endpoint, "enslsr/BoxStacking-v0", size=32, seed=1) in (True, False)
+
+
+def test_the_robot_example_refuses_an_ensemble_of_another_task(deployed):
+    from enslsr.errors import ConfigError
+
+    spec = importlib.util.spec_from_file_location(
+        "robot_loop", Path(__file__).parents[2] / "examples" / "robot_loop.py"
+    )
+    example = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(example)
+    _, _, dep = deployed
+    with pytest.raises(ConfigError, match="the ensemble plans stacking, not harvesting"):
+        example.main(dep.endpoint, "enslsr/GrapeHarvesting-v0", size=32, seed=1)
+    with pytest.raises(ConfigError, match=r"the members take \[32\] px images, not 64"):
+        example.main(dep.endpoint, "enslsr/BoxStacking-v0", size=64, seed=1)
+
+
+def test_execute_over_zenoh_refuses_a_dataset_of_another_fingerprint(deployed, tmp_path, capsys):
+    from enslsr.cli import main
+
+    _, _, dep = deployed
+    other = tmp_path / "other"
+    assert main(["data", "--task", "stacking", "--out", str(other), "--tuples", "60",
+                 "--holdout", "10", "--size", "32", "--seed", "9", "--quiet"]) == 0
+    capsys.readouterr()
+    argv = ["execute", "--task", "stacking", "--connect", dep.endpoint, "--episodes", "1"]
+    assert main([*argv, "--data", str(other), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("enslsr execute: error: --data") and "the members were built on" in err

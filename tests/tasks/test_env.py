@@ -98,6 +98,34 @@ def test_drawn_goals_are_reachable(task):
         assert info["distance"] >= 1
 
 
+def test_a_given_goal_gets_a_start_that_can_reach_it():
+    """Harvesting has goals some states cannot reach: a drawn start is one that can."""
+    env = TaskEnv("harvesting", size=16)
+    reach = env.task.reachability
+    col = reach.sum(axis=0)  # how many states reach each one (itself included)
+    goal = next(j for j in range(env.task.n_states) if 1 < col[j] < env.task.n_states)
+    for seed in range(20):
+        _, info = env.reset(seed=seed, options={"goal": goal})
+        assert info["distance"] >= 1, seed
+
+
+def test_options_take_a_0d_array_and_must_be_a_dict():
+    env = TaskEnv("stacking", size=16)
+    _, info = env.reset(seed=0, options={"start": np.array(5), "goal": np.int64(7)})
+    assert info["state"] == env.task.states[5] and info["goal_state"] == env.task.states[7]
+    with pytest.raises(ConfigError, match="options must be a dict"):
+        env.reset(options=[("start", 0)])
+
+
+def test_an_unknown_environment_setting_is_named():
+    import gymnasium as gym
+
+    with pytest.raises(ConfigError, match=r"unknown environment settings \['foo'\]"):
+        TaskEnv("stacking", size=16, foo=1)
+    with pytest.raises(ConfigError, match="foo"):
+        gym.make("enslsr/BoxStacking-v0", size=16, foo=1)
+
+
 def test_bad_options_and_actions_are_named():
     env = TaskEnv("stacking", size=16)
     with pytest.raises(ConfigError, match="colour"):
