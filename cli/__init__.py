@@ -8,7 +8,9 @@ command's flag for the bad setting.
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
+import threading
 
 from enslsr.errors import ConfigError, EnslsrError
 
@@ -46,17 +48,49 @@ def _message(args, e: EnslsrError) -> str:
     return text
 
 
+class Interrupted(KeyboardInterrupt):
+    """SIGINT or SIGTERM, raised in the main thread so every ``with`` and ``finally`` on the
+    way out runs: a benchmark's deployment is brought down, the demo's trainers stopped."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+def _interrupt(signum: int, _frame) -> None:
+    raise Interrupted(signum)
+
+
+def _install_interrupts() -> dict:
+    """SIGINT and SIGTERM raise :class:`Interrupted` until a service installs its own stop
+    handler (SIGTERM's default action would end the process at once and leave what it
+    started running); the handlers before, to put back."""
+    if threading.current_thread() is not threading.main_thread():  # only there, in Python
+        return {}
+    return {sig: signal.signal(sig, _interrupt) for sig in (signal.SIGINT, signal.SIGTERM)}
+
+
 def main(argv: list[str] | None = None) -> int:
+    before = _install_interrupts()
+    try:
+        return _run(argv)
+    finally:
+        for sig, handler in before.items():
+            if signal.getsignal(sig) is _interrupt:  # a service's own handler stays
+                signal.signal(sig, handler)
+
+
+def _run(argv: list[str] | None) -> int:
     try:
         args = build_parser().parse_args(argv)
-    except KeyboardInterrupt:  # Ctrl-C while the command's modules load
+    except KeyboardInterrupt as e:  # Ctrl-C while the command's modules load
         print("enslsr: interrupted", file=sys.stderr)
-        return 130
+        return 128 + getattr(e, "signum", signal.SIGINT)
     try:
         return args.fn(args)
-    except KeyboardInterrupt:  # before a service installs its own handler, or any command
+    except KeyboardInterrupt as e:  # any command, or a service before its own handler
         print(f"enslsr {args.command}: interrupted", file=sys.stderr)
-        return 130
+        return 128 + getattr(e, "signum", signal.SIGINT)
     except EnslsrError as e:
         print(f"enslsr {args.command}: error: {_message(args, e)}", file=sys.stderr)
         return 2
