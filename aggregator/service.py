@@ -324,7 +324,9 @@ class Aggregator:
         known = sum(self.roster.has_info(m) for m in members)
         log.info(
             "%d members live at start (%d with info), fingerprint %s",
-            len(members), known, self.roster.fingerprint,
+            len(members),
+            known,
+            self.roster.fingerprint,
         )
 
     def _on_token(self, sample) -> None:

@@ -528,8 +528,16 @@ def test_a_refused_train_leaves_the_folders_record_alone(capsys, tmp_path, data,
 @pytest.mark.parametrize("method", ["single", "naive"])
 def test_evaluate_refuses_a_similarity_its_method_does_not_use(capsys, data, foreign_slsr, method):
     err = fails(
-        capsys, "evaluate", "--data", data, "--slsr", foreign_slsr, "--method", method,
-        "--similarity", "sn",
+        capsys,
+        "evaluate",
+        "--data",
+        data,
+        "--slsr",
+        foreign_slsr,
+        "--method",
+        method,
+        "--similarity",
+        "sn",
     )
     assert f"--similarity sn applies to --method ensemble only (--method {method}" in err
 

@@ -331,8 +331,27 @@ def test_execute_refuses_a_dataset_the_members_were_not_built_on(tiny, capsys, t
     """Another stacking dataset would render other scenes and judge by other states."""
     _, models, _ = tiny
     other = tmp_path / "other"
-    assert main(["data", "--task", "stacking", "--out", str(other), "--tuples", "60",
-                 "--holdout", "10", "--size", "32", "--seed", "9", "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "data",
+                "--task",
+                "stacking",
+                "--out",
+                str(other),
+                "--tuples",
+                "60",
+                "--holdout",
+                "10",
+                "--size",
+                "32",
+                "--seed",
+                "9",
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     capsys.readouterr()
     argv = ["execute", "--task", "stacking", "--slsr", str(Path(models) / "slsr")]
     assert main([*argv, "--episodes", "1", "--data", str(other)]) == 2

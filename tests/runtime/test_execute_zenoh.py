@@ -79,8 +79,27 @@ def test_execute_over_zenoh_refuses_a_dataset_of_another_fingerprint(deployed, t
 
     _, _, dep = deployed
     other = tmp_path / "other"
-    assert main(["data", "--task", "stacking", "--out", str(other), "--tuples", "60",
-                 "--holdout", "10", "--size", "32", "--seed", "9", "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "data",
+                "--task",
+                "stacking",
+                "--out",
+                str(other),
+                "--tuples",
+                "60",
+                "--holdout",
+                "10",
+                "--size",
+                "32",
+                "--seed",
+                "9",
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     capsys.readouterr()
     argv = ["execute", "--task", "stacking", "--connect", dep.endpoint, "--episodes", "1"]
     assert main([*argv, "--data", str(other), "--quiet"]) == 2
