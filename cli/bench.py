@@ -9,8 +9,11 @@ from enslsr.defaults import DEFAULT_CMAX
 
 def cmd_roadmap(args) -> int:
     from enslsr.errors import ConfigError
-    from enslsr.experiments.bench_roadmap import member_latent_map, run_bench
+    from enslsr.experiments.bench_roadmap import check_tuples, member_latent_map, run_bench
+    from enslsr.worker.roadmap import RoadmapConfig
 
+    check_tuples(args.tuples)  # refused even when a member's map makes it moot
+    RoadmapConfig(cmax=args.cmax)  # checks --cmax before a member's map is encoded
     latent_map = None if args.synthetic else member_latent_map(args.models)
     if latent_map is None and args.models:
         raise ConfigError(f"{args.models} holds no trained 2500-tuple stacking member", "models")
@@ -117,24 +120,43 @@ def register(sub) -> None:
     br.add_argument(
         "--synthetic", action="store_true", help="use the synthetic latent map even if cached"
     )
-    br.add_argument("--tuples", type=int, default=2500, help="size of the synthetic map")
+    br.add_argument(
+        "--tuples",
+        type=int,
+        default=2500,
+        help="size of the synthetic map, 1 to 10000 (time and memory grow with its square)",
+    )
     br.add_argument("--cmax", type=int, default=DEFAULT_CMAX)
     br.add_argument("--seed", type=int, default=0)
     add_output(br, progress=False)
     br.set_defaults(fn=cmd_roadmap)
 
     bs = bsub.add_parser("select", help="vectorised Algorithm 1 against a loop transcription")
-    bs.add_argument("--members", type=int, default=10)
-    bs.add_argument("--plans", type=int, default=50, help="candidate plans per member")
-    bs.add_argument("--repeats", type=int, default=5)
+    bs.add_argument("--members", type=int, default=10, help="ensemble members, 2 to 50")
+    bs.add_argument(
+        "--plans",
+        type=int,
+        default=50,
+        help="candidate plans per member, 1 to 100, and 2500 candidates in all at most "
+        "(the loop transcription's time grows with the square of members x plans)",
+    )
+    bs.add_argument(
+        "--repeats", type=int, default=5, help="timed runs of ours (the median), 1 to 100"
+    )
     bs.add_argument("--seed", type=int, default=0)
     add_output(bs, progress=False)
     bs.set_defaults(fn=cmd_select)
 
     sv = bsub.add_parser("serve", help="distributed vs in-process ensemble latency")
-    sv.add_argument("--members", type=int, default=10)
-    sv.add_argument("--queries", type=int, default=200, help="queries per concurrency level")
-    sv.add_argument("--concurrency", type=int, nargs="+", default=[1, 4])
+    sv.add_argument("--members", type=int, default=10, help="S-LSRs served (>= 1)")
+    sv.add_argument("--queries", type=int, default=200, help="queries per concurrency level (>= 1)")
+    sv.add_argument(
+        "--concurrency",
+        type=int,
+        nargs="+",
+        default=[1, 4],
+        help="queries in flight at once, each level in turn (each >= 1)",
+    )
     sv.add_argument(
         "--slsr", default=None, help="a folder of S-LSR files (default: the bench's own ensemble)"
     )
@@ -170,33 +192,55 @@ def register(sub) -> None:
     fp.set_defaults(fn=cmd_floor_peer)
 
     so = bsub.add_parser(
-        "soak", help="many default-settings client sessions, valid and bad requests, RSS"
+        "soak",
+        help="many default-settings client sessions, valid and bad requests, RSS",
+        description="rss_growth_mb: each process's RSS at the end minus after the first 1000 "
+        "queries (null in a run of fewer); rss_growth_from_start_mb: the end minus the start; "
+        "rss_peak_mb: the highest of every reading (the snapshots and one a second).",
     )
     so.add_argument("--queries", type=int, default=20000, help="requests in all")
     so.add_argument("--sessions", type=int, default=20, help="client sessions at once")
-    so.add_argument("--members", type=int, default=4)
+    so.add_argument("--members", type=int, default=4, help="S-LSRs served (>= 1)")
     so.add_argument(
         "--slsr", default=None, help="a folder of S-LSR files (default: the bench's own ensemble)"
     )
     so.add_argument(
-        "--cmax", type=int, default=DEFAULT_CMAX, help="serve the folder's S-LSRs of this c_max"
+        "--cmax",
+        type=int,
+        default=DEFAULT_CMAX,
+        help="serve the folder's S-LSRs of this c_max (the bench's own ensemble: built at it)",
     )
-    so.add_argument("--bad-every", type=int, default=5, help="one bad request in this many")
-    so.add_argument("--far-every", type=int, default=2000, help="one 48 MiB request in this many")
-    so.add_argument("--max-seconds", type=float, default=3600.0, help="no new request after this")
+    so.add_argument(
+        "--bad-every", type=int, default=5, help="one bad request in this many (0: none)"
+    )
+    so.add_argument(
+        "--far-every", type=int, default=2000, help="one 48 MiB request in this many (0: none)"
+    )
+    so.add_argument(
+        "--max-seconds",
+        type=float,
+        default=3600.0,
+        help="no new request after this many seconds (> 0)",
+    )
     so.add_argument("--secure", action="store_true", help="deploy with per-role credentials")
     add_output(so)
     so.set_defaults(fn=cmd_soak)
 
     bt = bsub.add_parser("train", help="training throughput (images per second) per image size")
-    bt.add_argument("--sizes", type=int, nargs="+", default=[64, 128, 256])
-    bt.add_argument("--steps", type=int, default=5, help="timed training steps per size")
-    bt.add_argument("--warmup", type=int, default=1, help="untimed steps first")
+    bt.add_argument(
+        "--sizes",
+        type=int,
+        nargs="+",
+        default=[64, 128, 256],
+        help="image sides in px, 16 to 512, that the mapping module takes (as data --size)",
+    )
+    bt.add_argument("--steps", type=int, default=5, help="timed training steps per size, 1 to 1000")
+    bt.add_argument("--warmup", type=int, default=1, help="untimed steps first, 0 to 1000")
     bt.add_argument(
         "--batch-size",
         type=int,
         default=None,
-        help="tuples per step, 2 images each (default 64 on a GPU, 4 on the CPU)",
+        help="tuples per step, 2 images each, 2 to 1024 (default 64 on a GPU, 4 on the CPU)",
     )
     bt.add_argument("--arch", choices=["auto", "conv", "resnet"], default="auto")
     bt.add_argument(

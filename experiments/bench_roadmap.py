@@ -15,7 +15,27 @@ from scipy.cluster.hierarchy import fcluster
 from scipy.optimize import minimize_scalar
 
 from enslsr.defaults import DEFAULT_CMAX
+from enslsr.errors import ConfigError
 from enslsr.worker.roadmap import RoadmapConfig, build_roadmap, compute_linkage, cut_graph
+
+# the synthetic map's tuples: two points each, and both builds hold the single linkage of
+# every point (n^2 / 2 distances; the published one recomputes it at each evaluation),
+# so time and memory grow with the square: 2500 (the default) take about half a minute
+MAX_TUPLES = 10_000
+
+
+def check_tuples(n_tuples) -> int:
+    """``n_tuples`` if it is a synthetic map's size, 1 to :data:`MAX_TUPLES`; else a
+    ConfigError naming ``tuples``."""
+    if isinstance(n_tuples, bool) or not isinstance(n_tuples, (int, np.integer)):
+        raise ConfigError(f"tuples must be an integer, got {n_tuples!r}", "tuples")
+    if not 1 <= n_tuples <= MAX_TUPLES:
+        raise ConfigError(
+            f"tuples must be in [1, {MAX_TUPLES}] (the linkage grows with the square), "
+            f"got {n_tuples}",
+            "tuples",
+        )
+    return int(n_tuples)
 
 
 def synthetic_latent_map(
@@ -36,8 +56,10 @@ def synthetic_latent_map(
     points of one state. Returns (latents, obs_ids, pairs, actions, directed=False), pairs
     and actions holding the action tuples only.
     """
-    if n_tuples < 1 or n_states < 2 or dim < 1 or not 0.0 <= action_fraction <= 1.0:
-        raise ValueError("need n_tuples >= 1, n_states >= 2, dim >= 1, action_fraction in [0, 1]")
+    if isinstance(n_tuples, bool) or not isinstance(n_tuples, (int, np.integer)) or n_tuples < 1:
+        raise ConfigError(f"tuples must be an integer >= 1, got {n_tuples!r}", "tuples")
+    if n_states < 2 or dim < 1 or not 0.0 <= action_fraction <= 1.0:
+        raise ValueError("need n_states >= 2, dim >= 1, action_fraction in [0, 1]")
     rng = np.random.default_rng(seed)
     centres = rng.uniform(0.0, 0.5, size=(n_states, dim))
     # random spanning tree plus extra random edges: a connected sparse state graph
@@ -134,7 +156,11 @@ def run_bench(
 ) -> dict:
     """Time our build and the published build on one map (synthetic unless latents given)."""
     source = "member"
+    config = RoadmapConfig(  # checks cmax and min_node_size before the map is made
+        cmax=cmax, min_node_size=min_node_size, compose=False, merge_evidence=False
+    )
     if latents is None:
+        check_tuples(n_tuples)
         latents, obs_ids, pairs, actions, directed = synthetic_latent_map(n_tuples, seed=seed)
         source = "synthetic"
     elif obs_ids is None or pairs is None or actions is None:
@@ -146,9 +172,7 @@ def run_bench(
         pairs,
         actions,
         directed=directed,
-        config=RoadmapConfig(
-            cmax=cmax, min_node_size=min_node_size, compose=False, merge_evidence=False
-        ),
+        config=config,
     )
     t1 = time.perf_counter()
     published = published_build(
@@ -178,7 +202,6 @@ def member_latent_map(models: str | Path | None = None):
 
     Returns (latents, obs_ids, pairs, actions, directed) like ``synthetic_latent_map``.
     """
-    from enslsr.errors import ConfigError
     from enslsr.worker import workspace
     from enslsr.worker.slsr import SLSR, load_mapping
 

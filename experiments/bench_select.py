@@ -5,6 +5,13 @@ plan lengths and node compositions drawn like those of trained stacking roadmaps
 member clusters the same observations of a hidden state chain differently, and a share of
 its plans take a wrong turn), runs both implementations on the same candidates in one run,
 and reports their times, ratio and whether they select the same plans.
+
+The loop transcription compares every candidate with every other member's, so its time
+grows with the square of members x plans (10 x 50: about 10 s on one core; 30 x 50:
+about 2 minutes): the bench refuses more than :data:`MAX_MEMBERS` members,
+:data:`MAX_PLANS` plans per member, :data:`MAX_CANDIDATES` candidates in all and
+:data:`MAX_REPEATS` repeats; it needs 2 members at least (Algorithm 1 scores a plan
+against the other members' plans: with one, every score is 0).
 """
 
 from __future__ import annotations
@@ -16,7 +23,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from enslsr.aggregator.selection import TIE_TOL, select
+from enslsr.errors import ConfigError
 from enslsr.seeding import make_rng
+
+MAX_MEMBERS = 50  # Algorithm 1 on tens of members (the paper's ensemble: 30)
+MAX_PLANS = 100
+MAX_CANDIDATES = 2500  # members x plans: the loop's time grows with its square
+MAX_REPEATS = 100
 
 
 def algorithm1_loop(plan_sets) -> list[tuple[int, int]]:
@@ -103,7 +116,26 @@ def synthetic_candidates(
     return out
 
 
+def check_settings(members: int, plans: int, repeats: int) -> None:
+    """Refuse counts the bench cannot use (see the module docstring): a ConfigError
+    naming the setting."""
+    for name, value, lo, hi in (
+        ("members", members, 2, MAX_MEMBERS),
+        ("plans", plans, 1, MAX_PLANS),
+        ("repeats", repeats, 1, MAX_REPEATS),
+    ):
+        if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+            raise ConfigError(f"{name} must be an integer in [{lo}, {hi}], got {value!r}", name)
+    if members * plans > MAX_CANDIDATES:
+        raise ConfigError(
+            f"plans {plans} with {members} members is {members * plans} candidates, over "
+            f"the bound of {MAX_CANDIDATES} (the loop's time grows with the square)",
+            "plans",
+        )
+
+
 def run_bench(*, members: int = 10, plans: int = 50, repeats: int = 5, seed: int = 0) -> dict:
+    check_settings(members, plans, repeats)
     cands = synthetic_candidates(members=members, plans=plans, seed=seed)
     ours = []
     for _ in range(repeats):

@@ -88,6 +88,17 @@ def pss_mb(pid: int) -> float:
     return _proc_mb(pid, "smaps_rollup", "Pss")
 
 
+def check_counts(**counts) -> None:
+    """Refuse a count below 1 (an integer, or each of a tuple of them: ``concurrency``,
+    ``cmax``): a ConfigError naming the setting."""
+    for name, value in counts.items():
+        for v in value if isinstance(value, (tuple, list)) else (value,):
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ConfigError(f"{name} must be an integer >= 1, got {v!r}", name)
+        if isinstance(value, (tuple, list)) and not value:
+            raise ConfigError(f"{name} needs at least one value", name)
+
+
 def _pct(xs: list[float], q: float) -> float:
     return round(float(np.percentile(xs, q)), 3) if xs else float("nan")
 
@@ -117,24 +128,25 @@ def run_bench(
     from enslsr.worker.slsr import SLSR, share_mappings
     from enslsr.worker.workspace import dataset_for, slsr_files
 
-    k = members_per_worker
-    if isinstance(k, bool) or not isinstance(k, int) or k < 1:
-        raise ConfigError(
-            f"members_per_worker must be an integer >= 1, got {k!r}", "members_per_worker"
-        )
+    cmaxes = (cmax,) if isinstance(cmax, int) else tuple(cmax)
+    # before the ensemble is trained or deployed
+    check_counts(members=members, queries=queries, concurrency=tuple(concurrency), cmax=cmaxes)
+    check_counts(members_per_worker=members_per_worker)
+    if isinstance(warmup, bool) or not isinstance(warmup, int) or warmup < 0:
+        raise ConfigError(f"warmup must be an integer >= 0, got {warmup!r}", "warmup")
     torch.set_num_threads(1)  # as each worker; tiny models gain nothing from more
     single_thread_blas()  # as the aggregator, so the baseline's BLAS does not spin either
     load_before = os.getloadavg()[0]  # other jobs on the machine, before ours start
-    cmaxes = (cmax,) if isinstance(cmax, int) else tuple(cmax)
     folder = Path(slsr) if slsr else ensure_ensemble(members, cmaxes=cmaxes, progress=progress)
-    pauses = machine_pauses()
     loaded = [(p, SLSR.load(p)) for p in slsr_files([folder])]
     chosen = [(p, s) for p, s in loaded if s.roadmap.cmax in cmaxes][:members]
     if len(chosen) < members:
         at = " or ".join(map(str, cmaxes))
-        raise ConfigError(
-            f"{folder} holds {len(chosen)} S-LSRs at c_max {at}, not {members}", "members"
+        raise ConfigError(  # none at all at the c_max asked for: the c_max is what is wrong
+            f"{folder} holds {len(chosen)} S-LSRs at c_max {at}, not {members}",
+            "members" if chosen else "cmax",
         )
+    pauses = machine_pauses()  # before anything is deployed (and once the folder is fine)
     paths, slsrs = [p for p, _ in chosen], [s for _, s in chosen]
     share_mappings(slsrs)  # one copy of each mapping module's weights, as in a worker
     ds = dataset_for(folder)

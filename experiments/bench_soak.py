@@ -15,12 +15,18 @@ sent from the shared sessions, one loaded run lost about 30 requests, 22 of them
 none of which reached the aggregator; that the offending session's link was the cause is
 likely but not confirmed: a quiet probe kept its link.)
 
-Every process's RSS is read at the start (before any query), after the first 1000
-queries, in the middle and at the end; ``rss_growth_mb`` is, per process, the end minus
-the value after the first 1000 queries (the first queries warm caches and allocator
-arenas up). ``unanswered`` counts valid queries without a ``plan_reply``; ``bad_unexpected``
-bad ones whose outcome was not the one the protocol names. The run is bounded in count
-(``queries``) and in time (``max_seconds``: no new query starts after it).
+Every process's RSS (``rss_mb``) is read at the start (before any query), after the
+first 1000 queries (``after_1000``: only in a run that completes 1000), in the middle
+(``middle``: once half the queries asked for are done) and at the end; a sampler reads it
+once a second as well. ``rss_peak_mb`` is, per process, the highest of all those
+readings. ``rss_growth_mb`` is, per process, the end minus ``after_1000`` (the first
+queries warm caches and allocator arenas up), and null in a run of fewer than 1000
+queries, which has no such baseline; ``rss_growth_from_start_mb``, the end minus the
+start, is there in every run. ``unanswered`` counts valid queries without a
+``plan_reply``; ``bad_unexpected`` bad ones whose outcome was not the one the protocol
+names. The run is bounded in count (``queries``) and in time (``max_seconds`` > 0: no new
+query starts after it). ``bad_every`` or ``far_every`` 0 sends no bad requests, or no
+48 MiB ones.
 """
 
 from __future__ import annotations
@@ -40,7 +46,7 @@ from enslsr.errors import Code, ConfigError, TransportError
 from enslsr.experiments.bench_serve import rss_mb
 
 FAR_BYTES = 48 * 1024 * 1024
-MILESTONE = 1000  # rss_growth_mb is measured from here
+MILESTONE = 1000  # rss_growth_mb is measured from here (the after_1000 snapshot)
 
 
 def _raw(req_map: dict, **over) -> bytes:
@@ -95,14 +101,30 @@ def run_soak(
     from enslsr.worker.slsr import read_manifest
     from enslsr.worker.workspace import dataset_for, slsr_files
 
-    for name, value, lo in (("queries", queries, 1), ("sessions", sessions, 1)):
-        if value < lo:
-            raise ConfigError(f"{name} must be >= {lo}, got {value}", name)
-    folder = Path(slsr) if slsr else ensure_ensemble(members, progress=progress)
+    # before the ensemble is trained or deployed
+    for name, value, lo in (
+        ("queries", queries, 1),
+        ("sessions", sessions, 1),
+        ("members", members, 1),
+        ("cmax", cmax, 1),
+        ("bad_every", bad_every, 0),
+        ("far_every", far_every, 0),
+    ):
+        if isinstance(value, bool) or not isinstance(value, int) or value < lo:
+            raise ConfigError(f"{name} must be an integer >= {lo}, got {value!r}", name)
+    if isinstance(max_seconds, bool) or not isinstance(max_seconds, (int, float)):
+        raise ConfigError(f"max_seconds must be a number, got {max_seconds!r}", "max_seconds")
+    if not max_seconds > 0:  # NaN too
+        raise ConfigError(f"max_seconds must be > 0, got {max_seconds!r}", "max_seconds")
+    if slsr:
+        folder = Path(slsr)
+    else:  # the bench's own ensemble, built at the c_max asked for
+        folder = ensure_ensemble(members, cmaxes=(cmax,), progress=progress)
     paths = [p for p in slsr_files([folder]) if read_manifest(p).get("cmax") == cmax][:members]
     if len(paths) < members:
-        raise ConfigError(
-            f"{folder} holds {len(paths)} S-LSRs at c_max {cmax}, not {members}", "members"
+        raise ConfigError(  # none at all at the c_max asked for: the c_max is what is wrong
+            f"{folder} holds {len(paths)} S-LSRs at c_max {cmax}, not {members}",
+            "members" if paths else "cmax",
         )
     ds = dataset_for(folder)
     side = int(ds.holdout.shape[1])
@@ -118,13 +140,13 @@ def run_soak(
             return {k: round(rss_mb(v), 1) for k, v in pids.items()}
 
         snapshots = {"start": rss()}
-        peak = dict(snapshots["start"])
+        sampled = dict(snapshots["start"])  # the sampler's highest readings
         lock = threading.Lock()
         counts = Counter()
         outcomes: dict[str, Counter] = {k: Counter() for k in ["valid", "far-over-size", *kinds]}
         next_query = [0]
         t_end = time.monotonic() + max_seconds
-        milestones = {min(MILESTONE, queries): "after_1000", max(queries // 2, 1): "middle"}
+        milestones = snapshot_points(queries)
 
         def take() -> int | None:
             with lock:
@@ -138,8 +160,8 @@ def run_soak(
             with lock:
                 outcomes[kind][outcome] += 1
                 counts["done"] += 1
-                name = milestones.get(counts["done"])
-            if name:
+                names = milestones.get(counts["done"], ())
+            for name in names:
                 snapshots[name] = rss()
 
         def config():
@@ -203,7 +225,7 @@ def run_soak(
         def sampler() -> None:
             while not sampler_stop.wait(1.0):
                 for k, v in rss().items():
-                    peak[k] = max(peak[k], v)
+                    sampled[k] = max(sampled[k], v)
                 if progress:
                     print(f"[bench soak] {counts['done']}/{queries} queries", flush=True)
 
@@ -226,7 +248,6 @@ def run_soak(
         dep.keep_state = bool(unanswered or bad_unexpected or not all(alive.values()))
         logs = str(dep.logs) if dep.keep_state else None
 
-    base = snapshots.get("after_1000", snapshots["start"])
     return {
         "queries": counts["done"],
         "sessions": sessions,
@@ -236,9 +257,7 @@ def run_soak(
         "bad_unexpected": bad_unexpected,
         "outcomes": {k: dict(v) for k, v in outcomes.items()},
         "expected_outcomes": {k: sorted(v) for k, v in expected.items()},
-        "rss_growth_mb": {k: round(snapshots["end"][k] - base[k], 1) for k in pids},
-        "rss_mb": snapshots,
-        "rss_peak_mb": peak,
+        **memory_figures(snapshots, sampled),
         "aggregator_counters": counters,
         "processes_alive_at_end": alive,
         "logs": logs,
@@ -252,6 +271,36 @@ def run_soak(
         "cpus": os.cpu_count(),
         "loadavg_1m_before": round(load_before, 2),
         "loadavg_1m_after": round(os.getloadavg()[0], 2),
+    }
+
+
+def snapshot_points(queries: int) -> dict[int, list[str]]:
+    """The snapshots taken as the count of finished queries reaches each key: the middle
+    of ``queries``, and ``after_1000`` only in a run of 1000 queries or more (a shorter
+    run has no such baseline); one count can take both (2000 queries)."""
+    points: dict[int, list[str]] = {max(queries // 2, 1): ["middle"]}
+    if queries >= MILESTONE:
+        points.setdefault(MILESTONE, []).insert(0, "after_1000")
+    return points
+
+
+SNAPSHOTS = ("start", "after_1000", "middle", "end")
+
+
+def memory_figures(snapshots: dict[str, dict], sampled: dict[str, float]) -> dict:
+    """The memory keys of the result from the RSS snapshots taken (``start`` and ``end``
+    always, the others where the run reached them) and the sampler's highest readings:
+    the peak is the highest of all of them; the growth from ``after_1000`` is None when
+    that snapshot was not taken (see the module docstring)."""
+    start, end, base = snapshots["start"], snapshots["end"], snapshots.get("after_1000")
+    taken = [snapshots[k] for k in SNAPSHOTS if k in snapshots]
+    return {
+        "rss_growth_mb": None if base is None else {k: round(end[k] - base[k], 1) for k in end},
+        "rss_growth_from_start_mb": {k: round(end[k] - start[k], 1) for k in end},
+        "rss_mb": {k: snapshots[k] for k in SNAPSHOTS if k in snapshots},
+        "rss_peak_mb": {
+            k: max([sampled.get(k, v), *(s[k] for s in taken)]) for k, v in end.items()
+        },
     }
 
 

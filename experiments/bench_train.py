@@ -6,6 +6,11 @@
 128), and times full training steps of :mod:`worker.train` (forward pass on both images of
 each tuple, the loss of the LSR papers, backward pass, Adam step) after ``warmup``
 untimed steps. Throughput is training images per second (two per tuple).
+
+Sizes are those a dataset renders (16 to 512 px, :func:`tasks.render.check_size`) and the
+chosen mapping module takes (as ``enslsr data --size`` is checked); ``steps`` and
+``warmup`` are at most :data:`MAX_STEPS` each and ``batch_size`` at most
+:data:`MAX_BATCH`: the bench times a few hundred steps, not a training run.
 """
 
 from __future__ import annotations
@@ -19,10 +24,22 @@ import torch
 
 from enslsr.errors import ConfigError
 from enslsr.tasks import dataset as D
+from enslsr.tasks.render import check_size
 from enslsr.worker.model import VAE, model_for_size, resolve_device
 from enslsr.worker.train import TrainConfig, batch_pair, loss_terms, shrunk_images
 
 SIZES = (64, 128, 256)
+MAX_STEPS = 1000  # timed steps, and untimed warmup steps, per size
+MAX_BATCH = 1024  # tuples per step (the dataset rendered holds as many)
+
+
+def check_sizes(sizes: Sequence[int], arch: str = "auto") -> None:
+    """Refuse, before anything is rendered, a size no dataset or mapping module takes."""
+    for s in sizes:
+        try:
+            model_for_size(check_size(s), arch)
+        except ConfigError as e:
+            raise ConfigError(f"sizes {s!r}: {e}", "sizes") from None
 
 
 def _sync(dev: torch.device) -> None:
@@ -92,16 +109,19 @@ def run_bench(
     """Training throughput at each size on ``device`` (auto: cuda when torch sees one).
     ``batch_size`` (tuples per step) defaults to 64 on a GPU and 4 on the CPU, where a
     step of 64 tuples at 256 px takes minutes (about 2 s per tuple on one core)."""
+    check_sizes(sizes, arch)
     dev = resolve_device(device)
     if batch_size is None:
         batch_size = 64 if dev.type == "cuda" else 4
-    for name, value, lo in (
-        ("steps", steps, 1),
-        ("warmup", warmup, 0),
-        ("batch_size", batch_size, 2),
+    for name, value, lo, hi in (
+        ("steps", steps, 1, MAX_STEPS),
+        ("warmup", warmup, 0, MAX_STEPS),
+        ("batch_size", batch_size, 2, MAX_BATCH),
     ):
         if isinstance(value, bool) or not isinstance(value, int) or value < lo:
             raise ConfigError(f"{name} must be an integer >= {lo}, got {value!r}", name)
+        if value > hi:
+            raise ConfigError(f"{name} must be at most {hi} (a benchmark), got {value}", name)
     name = torch.cuda.get_device_name(dev) if dev.type == "cuda" else platform.processor()
     rows = [
         time_size(s, dev, steps=steps, warmup=warmup, batch_size=batch_size, seed=seed, arch=arch)

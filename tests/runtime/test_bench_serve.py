@@ -64,7 +64,13 @@ def test_bench_serve_takes_the_members_at_one_cmax(ensemble, capsys):
     _, folder = ensemble
     argv = ["bench", "serve", "--members", "2", "--queries", "2", "--concurrency", "1"]
     assert cli_main([*argv, "--slsr", str(folder), "--cmax", "7", "--json"]) == 2
-    assert "0 S-LSRs at c_max 7, not 2" in capsys.readouterr().err
+    err = capsys.readouterr().err  # none at that c_max: --cmax is what is wrong
+    assert err.startswith("enslsr bench: error: --cmax: ") and err.count("\n") == 1, err
+    assert "0 S-LSRs at c_max 7, not 2" in err
+    argv[3] = "6"  # the folder holds 5 at c_max 20: too many members asked for
+    assert cli_main([*argv, "--slsr", str(folder), "--cmax", "20", "--json"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("enslsr bench: error: --members: ") and "5 S-LSRs" in err, err
 
 
 def test_bench_serve_packs_a_mapping_modules_members_in_one_worker(ensemble, capsys):
