@@ -16,7 +16,7 @@ def cmd_demo(args) -> int:
         tuples=args.tuples,
         members=args.members,
         seed=args.seed,
-        steps=args.steps or DEMO_STEPS,
+        steps=DEMO_STEPS if args.steps is None else args.steps,  # 0 is refused, not the default
         render=render_kwargs(args, args.task, own=DEMO_RENDER[args.task]),
         distributed=not args.in_process,
     )

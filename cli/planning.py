@@ -225,10 +225,67 @@ def parse_shard(text: str) -> tuple[int, int]:
     try:
         i, n = (int(v) for v in text.split("/"))
     except ValueError:
-        raise ConfigError(f"--shard must be I/N (e.g. 0/2), got {text!r}", "shard") from None
+        raise ConfigError(f"shard must be I/N (e.g. 0/2), got {text!r}", "shard") from None
     if not (n >= 1 and 0 <= i < n):
-        raise ConfigError(f"--shard must be I/N with 0 <= I < N, got {text!r}", "shard")
+        raise ConfigError(f"shard must be I/N with 0 <= I < N, got {text!r}", "shard")
     return i, n
+
+
+Q4_ZENOH_DEFAULTS = {"members_per_worker": 5, "deadline": 5.0}
+Q4_ONLY = ("episodes", "repetitions", "max_steps", "scarce_tuples", "shard")
+ZENOH_ONLY = ("members_per_worker", "deadline")
+
+
+def check_experiment(args) -> None:
+    """Refuse, before any work, values out of range and options the chosen experiment
+    would ignore; fill in the defaults left as None to tell "given" from "default"."""
+    from enslsr.errors import ConfigError
+    from enslsr.experiments.execute import DEFAULT_MAX_STEPS
+    from enslsr.experiments.q4 import CMAXES, EPISODES, REPETITIONS, SCARCE_TUPLES
+
+    for name, low in (("steps", 1), ("pairs", 1), ("seed", 0), ("holdout_seed", 0)):
+        v = getattr(args, name)
+        if v is not None and v < low:
+            raise ConfigError(f"{name} must be an integer >= {low}, got {v}", name)
+    exp = args.experiment
+    given = lambda names: [n for n in names if getattr(args, n) is not None]  # noqa: E731
+    if exp != "q4":
+        if bad := given(Q4_ONLY + ZENOH_ONLY) + (["zenoh"] if args.zenoh else []):
+            raise ConfigError(f"{bad[0]} is an option of q4, not {exp}", bad[0])
+        if exp in ("q2", "cmax") and args.cmax is not None:
+            raise ConfigError(f"cmax is swept by {exp} itself; leave --cmax out", "cmax")
+        args.pairs = 1000 if args.pairs is None else args.pairs
+        return
+    if bad := given(("pairs", "holdout_seed", "cmax")):
+        raise ConfigError(
+            f"{bad[0]} is not an option of q4 (it runs episodes, at c_max "
+            f"{', '.join(map(str, CMAXES))})",
+            bad[0],
+        )
+    if args.zenoh and (bad := given(("shard", "repetitions", "scarce_tuples"))):
+        raise ConfigError(
+            f"{bad[0]} does not apply to q4 --zenoh (the random episodes only, in one process)",
+            bad[0],
+        )
+    if not args.zenoh and (bad := given(ZENOH_ONLY)):
+        raise ConfigError(f"{bad[0]} applies to q4 --zenoh only", bad[0])
+    for name, value in (
+        ("episodes", EPISODES),
+        ("repetitions", REPETITIONS),
+        ("max_steps", DEFAULT_MAX_STEPS),
+        ("scarce_tuples", SCARCE_TUPLES),
+        *Q4_ZENOH_DEFAULTS.items(),
+    ):
+        if getattr(args, name) is None:
+            setattr(args, name, value)
+    if args.zenoh and args.members_per_worker >= 1:
+        workers = -(-args.members * len(CMAXES) // args.members_per_worker)
+        if workers < 3:  # the faults kill one worker and stop another: one must stay
+            raise ConfigError(
+                f"members_per_worker {args.members_per_worker} puts the {args.members} x "
+                f"{len(CMAXES)} S-LSRs in {workers} workers; the fault run needs 3 or more",
+                "members_per_worker",
+            )
 
 
 def cmd_experiment(args) -> int:
@@ -236,6 +293,7 @@ def cmd_experiment(args) -> int:
 
     from enslsr.experiments.questions import run, table
 
+    check_experiment(args)
     torch.set_num_threads(args.threads)
     if args.experiment == "q4":
         return cmd_q4(args)
@@ -365,20 +423,28 @@ def register(sub) -> None:
         help=f"c_max of q1, q3 and quality (default {DEFAULT_CMAX}; the paper's q1: 20)",
     )
     x.add_argument("--members", type=int, default=10)
-    x.add_argument("--pairs", type=int, default=1000)
+    x.add_argument("--pairs", type=int, default=None, help="holdout pairs (default 1000)")
     x.add_argument("--seed", type=int, default=0)
     x.add_argument("--threads", type=positive_int, default=2)
     q = x.add_argument_group("q4 (closed loop)")
-    q.add_argument("--episodes", type=int, default=EPISODES, help="random start/goal episodes")
-    q.add_argument("--repetitions", type=int, default=REPETITIONS, help="runs of each fixed goal")
     q.add_argument(
-        "--max-steps", type=int, default=DEFAULT_MAX_STEPS, help="actions per episode at most"
+        "--episodes", type=int, default=None, help=f"random start/goal episodes ({EPISODES})"
+    )
+    q.add_argument(
+        "--repetitions", type=int, default=None, help=f"runs of each fixed goal ({REPETITIONS})"
+    )
+    q.add_argument(
+        "--max-steps",
+        type=int,
+        default=None,
+        help=f"actions per episode at most ({DEFAULT_MAX_STEPS})",
     )
     q.add_argument(
         "--scarce-tuples",
         type=int,
-        default=SCARCE_TUPLES,
-        help="training tuples of the scarce-data run (its own runs folder; 0: skip it)",
+        default=None,
+        help=f"training tuples of the scarce-data run (its own runs folder; 0: skip it; "
+        f"{SCARCE_TUPLES})",
     )
     q.add_argument(
         "--zenoh",
@@ -392,7 +458,17 @@ def register(sub) -> None:
         help="one of N processes sharing q4's episodes (0/2 and 1/2 on two cores); each "
         "fills the cache and writes no results; a run without --shard then writes them",
     )
-    q.add_argument("--members-per-worker", type=int, default=5, help="S-LSRs per worker")
-    q.add_argument("--deadline", type=float, default=5.0, help="seconds per query (--zenoh)")
+    q.add_argument(
+        "--members-per-worker",
+        type=int,
+        default=None,
+        help=f"S-LSRs per worker (--zenoh; {Q4_ZENOH_DEFAULTS['members_per_worker']})",
+    )
+    q.add_argument(
+        "--deadline",
+        type=float,
+        default=None,
+        help=f"seconds per query (--zenoh; {Q4_ZENOH_DEFAULTS['deadline']})",
+    )
     add_output(x)
     x.set_defaults(fn=cmd_experiment)

@@ -151,6 +151,13 @@ def run(
 ) -> dict:
     """``render``: the dataset's render settings (see :func:`tasks.dataset.generate`; None
     or a missing key: the task's own). ``holdout``: holdout images of a new dataset."""
+    for name, value, low in (("tuples", tuples, 1), ("members", members, 1), ("steps", steps, 1)):
+        if isinstance(value, bool) or not isinstance(value, int) or value < low:
+            raise ConfigError(f"{name} must be an integer >= {low}, got {value!r}", name)
+    if render:  # the range checks of the settings come before any comparison with a cache
+        from enslsr.tasks import get_task
+
+        get_task(task, **{k: v for k, v in render.items() if v is not None})
     torch.set_num_threads(2)
     t0 = time.perf_counter()
     phases: dict[str, float] = {}  # seconds per step of this run (a cached step: about 0)
@@ -171,6 +178,11 @@ def run(
                     "use another --out folder",
                     "out",
                 )
+        if ds.n_tuples != tuples:
+            raise ConfigError(
+                f"{data_dir} holds {ds.n_tuples} tuples, not {tuples}; use another --out folder",
+                "out",
+            )
     else:
         print(f"[demo] rendering {tuples} {task} tuples -> {data_dir}", flush=True)
         ds = D.generate(task, tuples, holdout, seed=seed, progress=True, **render)

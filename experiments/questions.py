@@ -86,18 +86,23 @@ def prepare(task: str, runs: Path, members: int, seed: int, progress: bool = Tru
 
     data = runs / task / "data"
     if (data / "manifest.json").is_file():
+        from enslsr.tasks import get_task
+
         ds = D.load(data)
+        own = get_task(task)  # what a setting left out means: the task's own rendering
         for name in RENDER_KEYS:
             made = float(getattr(ds.task, name))
-            if sc[name] is not None and made != sc[name]:
+            want = float(sc[name] if sc[name] is not None else getattr(own, name))
+            if made != want:
                 raise ConfigError(
-                    f"{data} was rendered with {name} {made}, not {sc[name]}; "
+                    f"{data} was rendered with {name} {made}, not {want} (these settings); "
                     "use another runs folder",
                     "runs",
                 )
         if sc["tuples"] is not None and ds.n_tuples != sc["tuples"]:
             raise ConfigError(
-                f"{data} holds {ds.n_tuples} tuples, not {sc['tuples']}; use another --runs folder"
+                f"{data} holds {ds.n_tuples} tuples, not {sc['tuples']}; use another runs folder",
+                "runs",
             )
     else:
         ds = D.generate(
@@ -116,7 +121,14 @@ def prepare(task: str, runs: Path, members: int, seed: int, progress: bool = Tru
         **({"steps": sc["steps"]} if sc["steps"] else {}),
     )
     models = runs / task / "ens"
-    train_members(ds, models, range(members), seed=seed, cfg=cfg, progress=progress)
+    try:
+        train_members(ds, models, range(members), seed=seed, cfg=cfg, progress=progress)
+    except ConfigError as e:  # the members' folder is part of the runs folder here
+        if e.field != "out":
+            raise
+        raise ConfigError(
+            str(e).replace("train into another folder", "use another runs folder"), "runs"
+        ) from None
     if sc["holdout_seed"] is not None:
         ds = fresh_holdout(ds, runs / task / f"holdout-{int(sc['holdout_seed'])}.npz", sc)
     return ds, models

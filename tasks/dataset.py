@@ -36,6 +36,7 @@ from enslsr.errors import ConfigError, DatasetError
 from enslsr.seeding import make_rng
 from enslsr.tasks import Task, get_task
 from enslsr.tasks.actions import ActionSpec, spec_of_task
+from enslsr.tasks.render import check_size
 
 FORMAT = "enslsr.dataset"
 VERSION = 1
@@ -185,6 +186,7 @@ def generate(
         raise ConfigError(
             f"action_fraction must be in [0, 1], got {action_fraction!r}", "action_fraction"
         )
+    size = check_size(size)  # before the image arrays are allocated
     rng = make_rng(seed)
     n_act = int(round(n_tuples * action_fraction))
     flags = rng.permutation(np.r_[np.ones(n_act, np.uint8), np.zeros(n_tuples - n_act, np.uint8)])

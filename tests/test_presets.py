@@ -96,3 +96,31 @@ def test_the_demo_renders_its_own_setting_unless_a_preset_or_a_value_is_given(
         main(["demo", "--out", "x", *argv])
     assert {k: v for k, v in seen["render"].items() if v is not None} == render
     assert seen["steps"] == demo.DEMO_STEPS == 900
+
+
+@pytest.mark.parametrize(
+    "argv, shown",
+    [
+        (["--steps", "0"], "--steps must be an integer >= 1, got 0"),
+        (["--members", "0"], "--members must be an integer >= 1, got 0"),
+        (["--tuples", "0"], "--tuples must be an integer >= 1, got 0"),
+        (["--lighting", "-1"], "--lighting must be"),
+    ],
+)
+def test_the_demo_refuses_bad_values_before_any_work(capsys, tmp_path, argv, shown):
+    out = tmp_path / "d"
+    assert main(["demo", "--out", str(out), "--in-process", *argv]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and shown in err, err
+    assert not out.exists()
+
+
+def test_the_demo_refuses_a_cache_of_another_size(capsys, tmp_path):
+    from enslsr.tasks import dataset as D
+
+    out = tmp_path / "d"
+    ds = D.generate("stacking", 40, 10, seed=0, size=32, progress=False, lighting=1.4)
+    D.save(ds, out / "data-stacking")  # the demo's own rendering, another size
+    assert main(["demo", "--out", str(out), "--in-process", "--tuples", "50"]) == 2
+    err = capsys.readouterr().err
+    assert "holds 40 tuples, not 50" in err and err.count("\n") == 1, err

@@ -137,3 +137,50 @@ def test_the_command_names_bad_flags(extra, flag, capsys, tmp_path):
     err = capsys.readouterr().err
     assert err.startswith("enslsr experiment: error: ") and flag in err, err
     assert not any(tmp_path.iterdir())  # refused before anything was rendered or trained
+
+
+@pytest.mark.parametrize(
+    "experiment, extra, shown",
+    [
+        ("q1", ["--steps", "0"], "--steps must be an integer >= 1, got 0"),
+        ("q1", ["--pairs", "0"], "--pairs must be an integer >= 1, got 0"),
+        ("q1", ["--seed", "-1"], "--seed must be an integer >= 0, got -1"),
+        ("q1", ["--holdout-seed", "-1"], "--holdout-seed must be an integer >= 0, got -1"),
+        ("q1", ["--episodes", "5"], "--episodes is an option of q4, not q1"),
+        ("q3", ["--zenoh"], "--zenoh is an option of q4, not q3"),
+        ("q2", ["--cmax", "5"], "--cmax is swept by q2 itself"),
+        ("cmax", ["--cmax", "5"], "--cmax is swept by cmax itself"),
+        ("q4", ["--pairs", "10"], "--pairs is not an option of q4"),
+        ("q4", ["--holdout-seed", "3"], "--holdout-seed is not an option of q4"),
+        ("q4", ["--zenoh", "--shard", "0/2"], "--shard does not apply to q4 --zenoh"),
+        ("q4", ["--deadline", "3"], "--deadline applies to q4 --zenoh only"),
+        ("q4", ["--zenoh", "--members", "3", "--members-per-worker", "5"], "needs 3 or more"),
+        ("q4", ["--shard", "2/2"], "--shard must be I/N with 0 <= I < N, got '2/2'"),
+    ],
+)
+def test_experiment_refuses_what_it_would_ignore_before_any_work(
+    experiment, extra, shown, capsys, tmp_path
+):
+    argv = ["experiment", experiment, "--task", "stacking", "--runs", str(tmp_path), "--quiet"]
+    assert main([*argv, "--out", str(tmp_path), *extra]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("enslsr experiment: error: ") and shown in err, err
+    flag = extra[0] if extra[0] != "--zenoh" or len(extra) == 1 else extra[-2]
+    assert err.count(f"{flag} ") + err.count(f"{flag}:") <= 2 and err.count("\n") == 1, err
+    assert f"{flag}: {flag}" not in err, err
+    assert not any(tmp_path.iterdir())  # refused before anything was rendered or trained
+
+
+def test_a_runs_folder_of_another_preset_is_refused(tmp_path):
+    """Data rendered with the paper preset's lighting is not reused for the easy preset
+    (which leaves lighting to the task: 1.0)."""
+    from enslsr.experiments.questions import prepare
+
+    tiny = {"tuples": 40, "holdout": 10, "size": 32, "epochs": 1, "width": 4}
+    prepare("stacking", tmp_path, 1, 0, progress=False, scale={**tiny, "lighting": 1.6})
+    with pytest.raises(ConfigError, match=r"rendered with lighting 1.6, not 1.0") as e:
+        prepare("stacking", tmp_path, 1, 0, progress=False, scale=tiny)
+    assert e.value.field == "runs"
+    with pytest.raises(ConfigError, match="use another runs folder") as e:
+        prepare("stacking", tmp_path, 1, 1, progress=False, scale={**tiny, "lighting": 1.6})
+    assert e.value.field == "runs"  # another seed: named as the runs folder, not --out

@@ -273,6 +273,11 @@ def test_bad_sizes_are_config_errors_naming_the_value(kw, shown):
         small(**kw)
 
 
+def test_an_image_size_is_checked_before_the_images_are_allocated():
+    with pytest.raises(ConfigError, match="got 65536"):  # 96 GiB of images otherwise
+        D.generate("stacking", 250_000, 5, seed=0, size=65536)
+
+
 def test_unknown_task_is_a_config_error():
     with pytest.raises(ConfigError, match="'juggling'"):
         D.generate("juggling", 10, 5, seed=0, size=SIZE)
