@@ -239,14 +239,13 @@ ZENOH_ONLY = ("members_per_worker", "deadline")
 def check_experiment(args) -> None:
     """Refuse, before any work, values out of range and options the chosen experiment
     would ignore; fill in the defaults left as None to tell "given" from "default"."""
-    from enslsr.errors import ConfigError
+    from enslsr.errors import ConfigError, check_int
     from enslsr.experiments.execute import DEFAULT_MAX_STEPS
     from enslsr.experiments.q4 import CMAXES, EPISODES, REPETITIONS, SCARCE_TUPLES
 
     for name, low in (("steps", 1), ("pairs", 1), ("seed", 0), ("holdout_seed", 0)):
-        v = getattr(args, name)
-        if v is not None and v < low:
-            raise ConfigError(f"{name} must be an integer >= {low}, got {v}", name)
+        if getattr(args, name) is not None:
+            check_int(name, getattr(args, name), low)
     exp = args.experiment
     given = lambda names: [n for n in names if getattr(args, n) is not None]  # noqa: E731
     if exp != "q4":

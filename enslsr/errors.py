@@ -94,3 +94,16 @@ class TransportError(EnslsrError):
 
     def __str__(self) -> str:
         return f"{self.code}: {self.message}"
+
+
+def check_int(name: str, value, low: int, high: int | None = None, why: str = "") -> int:
+    """``value`` as an int when it is an integer (not a bool) in ``[low, high]`` (no upper
+    bound when ``high`` is None); else a ConfigError naming ``name`` and the value, with
+    ``why`` (e.g. " (the time grows with its square)") after the range."""
+    import numbers
+
+    ok = isinstance(value, numbers.Integral) and not isinstance(value, bool)
+    if ok and low <= value and (high is None or value <= high):
+        return int(value)
+    span = f">= {low}" if high is None else f"in [{low}, {high}]"
+    raise ConfigError(f"{name} must be an integer {span}{why}, got {value!r}", name)

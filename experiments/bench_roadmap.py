@@ -15,7 +15,7 @@ from scipy.cluster.hierarchy import fcluster
 from scipy.optimize import minimize_scalar
 
 from enslsr.defaults import DEFAULT_CMAX
-from enslsr.errors import ConfigError
+from enslsr.errors import ConfigError, check_int
 from enslsr.worker.roadmap import RoadmapConfig, build_roadmap, compute_linkage, cut_graph
 
 # the synthetic map's tuples: two points each, and both builds hold the single linkage of
@@ -27,15 +27,7 @@ MAX_TUPLES = 10_000
 def check_tuples(n_tuples) -> int:
     """``n_tuples`` if it is a synthetic map's size, 1 to :data:`MAX_TUPLES`; else a
     ConfigError naming ``tuples``."""
-    if isinstance(n_tuples, bool) or not isinstance(n_tuples, (int, np.integer)):
-        raise ConfigError(f"tuples must be an integer, got {n_tuples!r}", "tuples")
-    if not 1 <= n_tuples <= MAX_TUPLES:
-        raise ConfigError(
-            f"tuples must be in [1, {MAX_TUPLES}] (the linkage grows with the square), "
-            f"got {n_tuples}",
-            "tuples",
-        )
-    return int(n_tuples)
+    return check_int("tuples", n_tuples, 1, MAX_TUPLES, " (the linkage grows with the square)")
 
 
 def synthetic_latent_map(
@@ -56,8 +48,7 @@ def synthetic_latent_map(
     points of one state. Returns (latents, obs_ids, pairs, actions, directed=False), pairs
     and actions holding the action tuples only.
     """
-    if isinstance(n_tuples, bool) or not isinstance(n_tuples, (int, np.integer)) or n_tuples < 1:
-        raise ConfigError(f"tuples must be an integer >= 1, got {n_tuples!r}", "tuples")
+    check_int("tuples", n_tuples, 1)
     if n_states < 2 or dim < 1 or not 0.0 <= action_fraction <= 1.0:
         raise ValueError("need n_states >= 2, dim >= 1, action_fraction in [0, 1]")
     rng = np.random.default_rng(seed)

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from enslsr.aggregator.selection import TIE_TOL, select
-from enslsr.errors import ConfigError
+from enslsr.errors import ConfigError, check_int
 from enslsr.seeding import make_rng
 
 MAX_MEMBERS = 50  # Algorithm 1 on tens of members (the paper's ensemble: 30)
@@ -119,13 +119,9 @@ def synthetic_candidates(
 def check_settings(members: int, plans: int, repeats: int) -> None:
     """Refuse counts the bench cannot use (see the module docstring): a ConfigError
     naming the setting."""
-    for name, value, lo, hi in (
-        ("members", members, 2, MAX_MEMBERS),
-        ("plans", plans, 1, MAX_PLANS),
-        ("repeats", repeats, 1, MAX_REPEATS),
-    ):
-        if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
-            raise ConfigError(f"{name} must be an integer in [{lo}, {hi}], got {value!r}", name)
+    check_int("members", members, 2, MAX_MEMBERS)
+    check_int("plans", plans, 1, MAX_PLANS)
+    check_int("repeats", repeats, 1, MAX_REPEATS)
     if members * plans > MAX_CANDIDATES:
         raise ConfigError(
             f"plans {plans} with {members} members is {members * plans} candidates, over "

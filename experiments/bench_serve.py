@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from enslsr.defaults import DEFAULT_CMAX
-from enslsr.errors import ConfigError
+from enslsr.errors import ConfigError, check_int
 
 CACHE = Path("runs/bench-serve")
 
@@ -93,8 +93,7 @@ def check_counts(**counts) -> None:
     ``cmax``): a ConfigError naming the setting."""
     for name, value in counts.items():
         for v in value if isinstance(value, (tuple, list)) else (value,):
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise ConfigError(f"{name} must be an integer >= 1, got {v!r}", name)
+            check_int(name, v, 1)
         if isinstance(value, (tuple, list)) and not value:
             raise ConfigError(f"{name} needs at least one value", name)
 
@@ -132,8 +131,7 @@ def run_bench(
     # before the ensemble is trained or deployed
     check_counts(members=members, queries=queries, concurrency=tuple(concurrency), cmax=cmaxes)
     check_counts(members_per_worker=members_per_worker)
-    if isinstance(warmup, bool) or not isinstance(warmup, int) or warmup < 0:
-        raise ConfigError(f"warmup must be an integer >= 0, got {warmup!r}", "warmup")
+    check_int("warmup", warmup, 0)
     torch.set_num_threads(1)  # as each worker; tiny models gain nothing from more
     single_thread_blas()  # as the aggregator, so the baseline's BLAS does not spin either
     load_before = os.getloadavg()[0]  # other jobs on the machine, before ours start

@@ -42,7 +42,7 @@ import msgpack
 import numpy as np
 
 from enslsr.defaults import DEFAULT_CMAX
-from enslsr.errors import Code, ConfigError, TransportError
+from enslsr.errors import Code, ConfigError, TransportError, check_int
 from enslsr.experiments.bench_serve import rss_mb
 
 FAR_BYTES = 48 * 1024 * 1024
@@ -110,8 +110,7 @@ def run_soak(
         ("bad_every", bad_every, 0),
         ("far_every", far_every, 0),
     ):
-        if isinstance(value, bool) or not isinstance(value, int) or value < lo:
-            raise ConfigError(f"{name} must be an integer >= {lo}, got {value!r}", name)
+        check_int(name, value, lo)
     if isinstance(max_seconds, bool) or not isinstance(max_seconds, (int, float)):
         raise ConfigError(f"max_seconds must be a number, got {max_seconds!r}", "max_seconds")
     if not max_seconds > 0:  # NaN too

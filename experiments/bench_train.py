@@ -22,7 +22,7 @@ from collections.abc import Sequence
 import numpy as np
 import torch
 
-from enslsr.errors import ConfigError
+from enslsr.errors import ConfigError, check_int
 from enslsr.tasks import dataset as D
 from enslsr.tasks.render import check_size
 from enslsr.worker.model import VAE, model_for_size, resolve_device
@@ -118,10 +118,7 @@ def run_bench(
         ("warmup", warmup, 0, MAX_STEPS),
         ("batch_size", batch_size, 2, MAX_BATCH),
     ):
-        if isinstance(value, bool) or not isinstance(value, int) or value < lo:
-            raise ConfigError(f"{name} must be an integer >= {lo}, got {value!r}", name)
-        if value > hi:
-            raise ConfigError(f"{name} must be at most {hi} (a benchmark), got {value}", name)
+        check_int(name, value, lo, hi, " (a benchmark)")
     name = torch.cuda.get_device_name(dev) if dev.type == "cuda" else platform.processor()
     rows = [
         time_size(s, dev, steps=steps, warmup=warmup, batch_size=batch_size, seed=seed, arch=arch)

@@ -17,7 +17,7 @@ from pathlib import Path
 import torch
 
 from enslsr.defaults import DEFAULT_CMAX, preset
-from enslsr.errors import ConfigError
+from enslsr.errors import ConfigError, check_int
 from enslsr.experiments.evaluate import evaluate_ensemble, evaluate_single, sample_pairs
 from enslsr.tasks import dataset as D
 from enslsr.worker.train import TrainConfig, is_trained
@@ -151,9 +151,8 @@ def run(
 ) -> dict:
     """``render``: the dataset's render settings (see :func:`tasks.dataset.generate`; None
     or a missing key: the task's own). ``holdout``: holdout images of a new dataset."""
-    for name, value, low in (("tuples", tuples, 1), ("members", members, 1), ("steps", steps, 1)):
-        if isinstance(value, bool) or not isinstance(value, int) or value < low:
-            raise ConfigError(f"{name} must be an integer >= {low}, got {value!r}", name)
+    for name, value in (("tuples", tuples), ("members", members), ("steps", steps)):
+        check_int(name, value, 1)
     if render:  # the range checks of the settings come before any comparison with a cache
         from enslsr.tasks import get_task
 

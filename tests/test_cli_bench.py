@@ -58,9 +58,9 @@ def nothing_expensive(monkeypatch):
 
 
 BAD = [
-    ("roadmap --synthetic --tuples 0", "--tuples must be in [1, 10000]", "got 0"),
-    ("roadmap --synthetic --tuples -5", "--tuples must be in [1, 10000]", "got -5"),
-    ("roadmap --tuples 10001", "--tuples must be in [1, 10000]", "got 10001"),
+    ("roadmap --synthetic --tuples 0", "--tuples must be an integer in [1, 10000]", "got 0"),
+    ("roadmap --synthetic --tuples -5", "--tuples must be an integer in [1, 10000]", "got -5"),
+    ("roadmap --tuples 10001", "--tuples must be an integer in [1, 10000]", "got 10001"),
     ("roadmap --synthetic --cmax 0", "--cmax must be an integer >= 1", "got 0"),
     ("select --repeats 0", "--repeats must be an integer in [1, 100]", "got 0"),
     ("select --repeats -2", "--repeats must be an integer in [1, 100]", "got -2"),
@@ -92,12 +92,12 @@ BAD = [
     ("train --sizes 8", "--sizes 8:", "[16, 512]"),
     ("train --sizes 64 100", "--sizes 100:", "multiple of input_size 32"),
     ("train --sizes 96 --arch resnet", "--sizes 96:", "power of two"),
-    ("train --steps 0", "--steps must be an integer >= 1", "got 0"),
-    ("train --steps 100000000", "--steps must be at most 1000", "got 100000000"),
-    ("train --warmup -1", "--warmup must be an integer >= 0", "got -1"),
-    ("train --warmup 1001", "--warmup must be at most 1000", "got 1001"),
-    ("train --batch-size 1", "--batch-size must be an integer >= 2", "got 1"),
-    ("train --batch-size 1025", "--batch-size must be at most 1024", "got 1025"),
+    ("train --steps 0", "--steps must be an integer in [1, 1000]", "got 0"),
+    ("train --steps 100000000", "--steps must be an integer in [1, 1000]", "got 100000000"),
+    ("train --warmup -1", "--warmup must be an integer in [0, 1000]", "got -1"),
+    ("train --warmup 1001", "--warmup must be an integer in [0, 1000]", "got 1001"),
+    ("train --batch-size 1", "--batch-size must be an integer in [2, 1024]", "got 1"),
+    ("train --batch-size 1025", "--batch-size must be an integer in [2, 1024]", "got 1025"),
 ]
 
 
