@@ -17,6 +17,7 @@ from enslsr.experiments.questions import prepare
 from enslsr.plan import Plan, SelectedPlan
 from enslsr.tasks.env import TaskEnv
 from enslsr.worker.workspace import load_or_build, name_of
+from tests.conftest import another_stacking_dataset
 
 TINY = {"tuples": 80, "holdout": 40, "size": 32, "epochs": 1, "width": 4}
 
@@ -330,28 +331,7 @@ def test_no_repeat_with_real_members_never_executes_a_recent_action_again(tiny, 
 def test_execute_refuses_a_dataset_the_members_were_not_built_on(tiny, capsys, tmp_path):
     """Another stacking dataset would render other scenes and judge by other states."""
     _, models, _ = tiny
-    other = tmp_path / "other"
-    assert (
-        main(
-            [
-                "data",
-                "--task",
-                "stacking",
-                "--out",
-                str(other),
-                "--tuples",
-                "60",
-                "--holdout",
-                "10",
-                "--size",
-                "32",
-                "--seed",
-                "9",
-                "--quiet",
-            ]
-        )
-        == 0
-    )
+    other = another_stacking_dataset(tmp_path / "other")
     capsys.readouterr()
     argv = ["execute", "--task", "stacking", "--slsr", str(Path(models) / "slsr")]
     assert main([*argv, "--episodes", "1", "--data", str(other)]) == 2

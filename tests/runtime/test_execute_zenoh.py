@@ -12,6 +12,7 @@ from enslsr.deploy.deployment import Deployment
 from enslsr.experiments import execute as X
 from enslsr.tasks.env import TaskEnv
 from enslsr.worker.slsr import SLSR
+from tests.conftest import another_stacking_dataset
 
 
 @pytest.fixture(scope="module")
@@ -49,12 +50,18 @@ def test_episodes_over_zenoh_equal_the_in_process_ones(deployed, method, no_repe
         assert len(r["latency_ms"]) == r["queries"] >= 1
 
 
-def test_the_robot_example_runs_an_episode(deployed):
+def robot_example():
+    """examples/robot_loop.py as a module."""
     spec = importlib.util.spec_from_file_location(
         "robot_loop", Path(__file__).parents[2] / "examples" / "robot_loop.py"
     )
     example = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(example)
+    return example
+
+
+def test_the_robot_example_runs_an_episode(deployed):
+    example = robot_example()
     _, _, dep = deployed
     assert example.main(dep.endpoint, "enslsr/BoxStacking-v0", size=32, seed=1) in (True, False)
 
@@ -62,11 +69,7 @@ def test_the_robot_example_runs_an_episode(deployed):
 def test_the_robot_example_refuses_an_ensemble_of_another_task(deployed):
     from enslsr.errors import ConfigError
 
-    spec = importlib.util.spec_from_file_location(
-        "robot_loop", Path(__file__).parents[2] / "examples" / "robot_loop.py"
-    )
-    example = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(example)
+    example = robot_example()
     _, _, dep = deployed
     with pytest.raises(ConfigError, match="the ensemble plans stacking, not harvesting"):
         example.main(dep.endpoint, "enslsr/GrapeHarvesting-v0", size=32, seed=1)
@@ -78,28 +81,7 @@ def test_execute_over_zenoh_refuses_a_dataset_of_another_fingerprint(deployed, t
     from enslsr.cli import main
 
     _, _, dep = deployed
-    other = tmp_path / "other"
-    assert (
-        main(
-            [
-                "data",
-                "--task",
-                "stacking",
-                "--out",
-                str(other),
-                "--tuples",
-                "60",
-                "--holdout",
-                "10",
-                "--size",
-                "32",
-                "--seed",
-                "9",
-                "--quiet",
-            ]
-        )
-        == 0
-    )
+    other = another_stacking_dataset(tmp_path / "other")
     capsys.readouterr()
     argv = ["execute", "--task", "stacking", "--connect", dep.endpoint, "--episodes", "1"]
     assert main([*argv, "--data", str(other), "--quiet"]) == 2

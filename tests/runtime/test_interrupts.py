@@ -66,18 +66,23 @@ def interrupt_when(proc: subprocess.Popen, want: int, sig: int) -> set[int]:
             proc.wait()
 
 
-@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
-def test_bench_serve_brings_its_deployment_down_when_interrupted(ensemble, tmp_path, sig):
-    _, folder = ensemble
-    argv = ["bench", "serve", "--members", "2", "--cmax", "20", "--slsr", str(folder)]
-    proc = start([*argv, "--queries", "5000", "--concurrency", "1", "--quiet"], tmp_path)
-    kids = interrupt_when(proc, 4, sig)  # a router, the aggregator and two workers
+def gone(kids: set[int]) -> None:
+    """All of ``kids`` end (the test kills any left, then fails)."""
     try:
         assert wait_until(lambda: not any(alive(k) for k in kids), 60, 0.2), "left running"
     finally:
         for k in kids:
             if alive(k):
                 os.kill(k, signal.SIGKILL)
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_bench_serve_brings_its_deployment_down_when_interrupted(ensemble, tmp_path, sig):
+    _, folder = ensemble
+    argv = ["bench", "serve", "--members", "2", "--cmax", "20", "--slsr", str(folder)]
+    proc = start([*argv, "--queries", "5000", "--concurrency", "1", "--quiet"], tmp_path)
+    kids = interrupt_when(proc, 4, sig)  # a router, the aggregator and two workers
+    gone(kids)
     err = proc.stderr.read()
     assert proc.returncode == 128 + sig and "enslsr bench: interrupted" in err, err
     assert "Traceback" not in err, err
@@ -87,11 +92,6 @@ def test_the_demo_stops_its_trainers_when_terminated(tmp_path):
     argv = ["demo", "--out", str(tmp_path / "d"), "--in-process", "--tuples", "300"]
     proc = start([*argv, "--steps", "100000", "--members", "3"], tmp_path)
     kids = interrupt_when(proc, 3, signal.SIGTERM)  # three trainers (and spawn's tracker)
-    try:
-        assert wait_until(lambda: not any(alive(k) for k in kids), 60, 0.2), "left running"
-    finally:
-        for k in kids:
-            if alive(k):
-                os.kill(k, signal.SIGKILL)
+    gone(kids)
     err = proc.stderr.read()
     assert proc.returncode == 128 + signal.SIGTERM and "interrupted" in err, err
