@@ -69,7 +69,7 @@ def register(sub) -> None:
         required=True,
         help="S-LSR files or folders; one member per S-LSR",
     )
-    w.add_argument("--member", default=None, help="member id (default: the S-LSR's, m00-c20)")
+    w.add_argument("--member", default=None, help="member id (default: the S-LSR's, e.g. m00-c10)")
     w.add_argument(
         "--lease-ms", type=int, default=LEASE_MS, help="declared gone after this if hung"
     )

@@ -7,13 +7,14 @@
 #  2. `enslsr bench train` at 64, 128 and 256 px on this machine's device
 #     -> results/bench-train-<cpu|cuda>.json.
 # Resumable: finished steps are skipped. About 3 x (one member's training) on 2 cores.
-# STEPS=N trains each of the three members for N optimizer steps instead of the preset's
-# budget (the claim is equality, which holds at any budget; the committed result says
-# which budget it used).
+# STEPS=N trains each of the three members for N optimizer steps instead of the paper
+# preset's 3000 (the claim is equality, which holds at any budget; the committed result
+# says which budget it used). The budget is passed to all three explicitly: an import that
+# does not record the render settings would otherwise get the default 2400.
 set -euo pipefail
 bin=.venv/bin/enslsr
 run=runs/own-data${STEPS:+-$STEPS}
-steps=${STEPS:-}
+steps=${STEPS:-3000}
 [ -f "$run/orig/manifest.json" ] || $bin data --task stacking --seed 1 --out "$run/orig" --quiet
 [ -f "$run/folder/tuples.csv" ] || $bin data export --format folder --data "$run/orig" \
     --out "$run/folder"
