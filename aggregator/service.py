@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 from enslsr import wire
 from enslsr.aggregator.ensemble import choose
 from enslsr.defaults import DEFAULT_ENDPOINT, DEFAULT_ENSEMBLE, LEASE_MS
-from enslsr.errors import Code, ConfigError, RemoteError, WireError
+from enslsr.errors import Code, ConfigError, RemoteError, WireError, check_int
 from enslsr.runtime.logs import Tally
 from enslsr.runtime.signals import StopSignal
 from enslsr.runtime.transport import limit_heap_growth, open_session, token_held, zenoh_config
@@ -63,9 +63,7 @@ class AggregatorConfig:
                 "fingerprint",
             )
         for name in ("workers", "queue_size"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ConfigError(f"{name} must be an integer >= 1, got {value!r}", name)
+            check_int(name, getattr(self, name), 1)
         if self.lease_ms < 100:
             raise ConfigError(f"lease_ms must be >= 100, got {self.lease_ms}", "lease_ms")
 

@@ -61,6 +61,7 @@ def train_side_by_side(data_dir: Path, ds, models: Path, members: int, *, seed: 
     two threads (the small network scales poorly across threads). Members already trained
     with these settings are reused without starting a process; a single member left to
     train is trained here."""
+    from concurrent.futures import ProcessPoolExecutor, as_completed
     from multiprocessing import get_context
 
     cfg = TrainConfig(steps=steps)
@@ -77,29 +78,38 @@ def train_side_by_side(data_dir: Path, ds, models: Path, members: int, *, seed: 
         print(f"[demo] member {todo[0]} trained", flush=True)
         return
     jobs = [(str(data_dir), str(models), m, seed, steps) for m in todo]
-    # a multiprocessing pool, whose exit terminates its trainers: on an interrupt (SIGINT,
-    # SIGTERM) they stop with the demo instead of training on unowned; checkpoints let the
-    # next run resume them
-    with get_context("spawn").Pool(len(jobs), initializer=_trainer_init) as pool:
-        for m in pool.imap_unordered(_train_one, jobs):
-            print(f"[demo] member {m} trained", flush=True)
+    # a process pool that fails loudly when a trainer dies (a multiprocessing.Pool waits
+    # for ever); on an interrupt (SIGINT, SIGTERM) or an error its trainers are terminated
+    # instead of training on unowned, and checkpoints let the next run resume them
+    pool = ProcessPoolExecutor(len(jobs), get_context("spawn"), initializer=_trainer_init)
+    try:
+        for done in as_completed([pool.submit(_train_one, j) for j in jobs]):
+            print(f"[demo] member {done.result()} trained", flush=True)
+    except BaseException:
+        _terminate(pool)
+        raise
+    pool.shutdown()
+
+
+def _terminate(pool) -> None:
+    """Stop a process pool's workers now (``terminate_workers`` from Python 3.14 on; before
+    it, the pool's own process table)."""
+    if hasattr(pool, "terminate_workers"):
+        pool.terminate_workers()
+        return
+    procs = list(getattr(pool, "_processes", {}).values())
+    for p in procs:
+        p.terminate()
+    pool.shutdown(wait=False, cancel_futures=True)
+    for p in procs:
+        p.join(10)
 
 
 def _trainer_init() -> None:
-    """In each trainer process: leave Ctrl-C to the demo (which stops the pool), and on
-    Linux end with the demo even when it is killed outright."""
+    """In each trainer process: leave Ctrl-C to the demo, which stops the pool."""
     import signal
-    import sys
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    if sys.platform.startswith("linux"):
-        import ctypes
-
-        PR_SET_PDEATHSIG = 1
-        try:
-            ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
-        except (OSError, AttributeError):  # best effort: the pool's exit still stops them
-            pass
 
 
 def evaluation(out: Path, ds, slsrs: list, *, pairs: int, seed: int) -> dict:

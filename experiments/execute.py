@@ -38,7 +38,7 @@ from typing import Protocol
 
 import numpy as np
 
-from enslsr.errors import ConfigError, RemoteError, TransportError
+from enslsr.errors import ConfigError, RemoteError, TransportError, check_int
 from enslsr.plan import SelectedPlan
 from enslsr.seeding import make_rng
 from enslsr.wire.limits import DEFAULT_MAX_PLANS, MAX_AVOID
@@ -187,9 +187,7 @@ class LoopConfig:
             v = getattr(self, name)
             lo = 1 if name == "max_steps" else 0
             hi = MAX_AVOID if name == "no_repeat" else None
-            if isinstance(v, bool) or not isinstance(v, int) or v < lo or (hi and v > hi):
-                span = f">= {lo}" if hi is None else f"in [{lo}, {hi}]"
-                raise ConfigError(f"{name} must be an integer {span}, got {v!r}", name)
+            check_int(name, v, lo, hi)
         a = self.min_agreement
         if isinstance(a, bool) or not isinstance(a, (int, float)) or not 0.0 <= a <= 1.0:
             raise ConfigError(f"min_agreement must be in [0, 1], got {a!r}", "min_agreement")
@@ -413,8 +411,7 @@ def make_env(task: str, size: int, *, render: dict | None = None):
 def random_episodes(task, n: int, seed: int) -> list[tuple[int, int]]:
     """n (start id, goal id) pairs: the start uniform over the task's states, the goal
     uniform over the states reachable from it other than itself."""
-    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-        raise ConfigError(f"episodes must be an integer >= 1, got {n!r}", "episodes")
+    check_int("episodes", n, 1)
     rng = make_rng(seed)
     out = []
     while len(out) < n:  # bounded: every stacking state and most harvesting ones qualify

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from enslsr.errors import ConfigError
+from enslsr.errors import ConfigError, check_int
 from enslsr.experiments import execute as X
 
 CMAXES = (1, 5, 10)
@@ -343,8 +343,7 @@ def run(
     if scarce is not None:
         checks += (("scarce_tuples", scarce, 1),)
     for name, v, lo in checks:
-        if isinstance(v, bool) or not isinstance(v, int) or v < lo:
-            raise ConfigError(f"{name} must be an integer >= {lo}, got {v!r}", name)
+        check_int(name, v, lo)
     cfg = X.LoopConfig(max_steps=max_steps)
     t0 = time.perf_counter()
     kw = dict(seed=seed, episodes=episodes, repetitions=repetitions, cfg=cfg, progress=progress)

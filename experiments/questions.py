@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from enslsr.defaults import DEFAULT_CMAX, DEFAULT_VOTE
-from enslsr.errors import ConfigError
+from enslsr.errors import ConfigError, check_int
 from enslsr.worker.workspace import name_of
 
 CMAX = DEFAULT_CMAX  # q1, q3 and quality (q2 sweeps its own; the cmax experiment CMAX_SWEEP)
@@ -66,9 +66,7 @@ def _cmax(scale) -> int:
     c = (scale or {}).get("cmax")
     if c is None:
         return CMAX
-    if isinstance(c, bool) or not isinstance(c, (int, np.integer)) or c < 1:
-        raise ConfigError(f"cmax must be an integer >= 1, got {c!r}", "cmax")
-    return int(c)
+    return check_int("cmax", c, 1)
 
 
 def prepare(task: str, runs: Path, members: int, seed: int, progress: bool = True, scale=None):

@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from enslsr.errors import ConfigError, DatasetError
+from enslsr.errors import ConfigError, DatasetError, check_int
 from enslsr.seeding import make_rng
 from enslsr.tasks import Task, get_task
 from enslsr.tasks.actions import ActionSpec, spec_of_task
@@ -180,8 +180,7 @@ def generate(
         raise ConfigError("pass lighting and contrast with a task name, not with a Task object")
     n_tuples = DEFAULT_TUPLES[task.name] if n_tuples is None else n_tuples
     for name, value, lo in (("tuples", n_tuples, 1), ("holdout", n_holdout, 2)):
-        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < lo:
-            raise ConfigError(f"{name} must be an integer >= {lo}, got {value!r}", name)
+        check_int(name, value, lo)
     if not 0.0 <= action_fraction <= 1.0:
         raise ConfigError(
             f"action_fraction must be in [0, 1], got {action_fraction!r}", "action_fraction"

@@ -38,7 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
-from enslsr.errors import ConfigError, DatasetError
+from enslsr.errors import ConfigError, DatasetError, check_int
 from enslsr.seeding import make_rng
 from enslsr.tasks import TASKS, get_task
 from enslsr.tasks import dataset as D
@@ -152,11 +152,9 @@ class ImportOptions:
 
     def __post_init__(self) -> None:
         s = self.size
-        if s is not None and (isinstance(s, bool) or not isinstance(s, int) or s < MIN_SIZE):
-            raise ConfigError(f"size must be an integer >= {MIN_SIZE}, got {s!r}", "size")
-        h = self.holdout
-        if isinstance(h, bool) or not isinstance(h, int) or h < 0:
-            raise ConfigError(f"holdout must be an integer >= 0, got {h!r}", "holdout")
+        if s is not None:
+            check_int("size", s, MIN_SIZE)
+        h = check_int("holdout", self.holdout, 0)
         if h and self.holdout_from is not None:
             raise ConfigError(
                 "holdout draws a holdout set; holdout_from names one: not both", "holdout"

@@ -16,7 +16,7 @@ from collections.abc import Iterator
 
 import numpy as np
 
-from enslsr.errors import ConfigError, InputError
+from enslsr.errors import InputError, check_int
 from enslsr.plan import SAME_ACTION_TOL, Plan
 from enslsr.worker.roadmap import UNREACHABLE, Roadmap
 
@@ -100,8 +100,7 @@ def plan_paths(
     """The shortest plans between the nodes z_start and z_goal snap to (:func:`snap_node`;
     at most max_plans, deterministic order); an empty list when there is no path or no node.
     ``cells``: the actions are grid cells (see :func:`plan_between_nodes`)."""
-    if isinstance(max_plans, bool) or not isinstance(max_plans, (int, np.integer)) or max_plans < 1:
-        raise ConfigError(f"max_plans must be an integer >= 1, got {max_plans!r}", "max_plans")
+    check_int("max_plans", max_plans, 1)
     z_start = _check_z(roadmap, z_start, "z_start")
     z_goal = _check_z(roadmap, z_goal, "z_goal")
     if len(roadmap.centroids) == 0:

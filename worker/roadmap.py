@@ -20,7 +20,7 @@ from scipy.spatial import cKDTree
 from scipy.spatial.distance import cdist, pdist
 
 from enslsr.defaults import DEFAULT_CMAX, DEFAULT_VOTE
-from enslsr.errors import ConfigError
+from enslsr.errors import ConfigError, check_int
 from enslsr.plan import SAME_ACTION_TOL
 
 _FLIP = (0, 2, 1, 3)  # edge mask seen from the other end: bit0 X->Y, bit1 Y->X
@@ -66,9 +66,7 @@ class RoadmapConfig:
 
     def __post_init__(self) -> None:
         for name in ("cmax", "min_node_size", "merge_rounds"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-                raise ConfigError(f"{name} must be an integer >= 1, got {value!r}", name)
+            check_int(name, getattr(self, name), 1)
         v = self.vote
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
             raise ConfigError(

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 
 from enslsr import wire
 from enslsr.defaults import DEFAULT_ENDPOINT, DEFAULT_ENSEMBLE, LEASE_MS
-from enslsr.errors import Code, ConfigError, InputError, RemoteError, WireError
+from enslsr.errors import Code, ConfigError, InputError, RemoteError, WireError, check_int
 from enslsr.runtime.logs import Tally
 from enslsr.runtime.signals import StopSignal
 from enslsr.runtime.transport import (
@@ -72,9 +72,7 @@ class WorkerConfig:
                 except WireError as e:
                     raise ConfigError(e.message, what) from None
         for name, lo in (("queue_size", 1), ("lease_ms", 100), ("threads", 1)):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < lo:
-                raise ConfigError(f"{name} must be an integer >= {lo}, got {value!r}", name)
+            check_int(name, getattr(self, name), lo)
 
 
 def _action_of(manifest: dict) -> dict:

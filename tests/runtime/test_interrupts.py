@@ -11,12 +11,13 @@ from pathlib import Path
 
 import pytest
 
-from enslsr.deploy.process import wait_until
+from enslsr.deploy.process import start_time, wait_until
 
 
-def children(pid: int) -> set[int]:
-    """The live child processes of ``pid`` (from /proc)."""
-    out = set()
+def children(pid: int) -> dict[int, str]:
+    """The live child processes of ``pid``, each with its kernel start time (from /proc):
+    a PID alone may be reused by another process once its own has ended."""
+    out = {}
     for d in Path("/proc").iterdir():
         if d.name.isdigit():
             try:
@@ -24,16 +25,13 @@ def children(pid: int) -> set[int]:
             except OSError:
                 continue
             if int(fields[1]) == pid and fields[0] not in "ZX":
-                out.add(int(d.name))
+                out[int(d.name)] = fields[19]
     return out
 
 
-def alive(pid: int) -> bool:
-    try:
-        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    except OSError:
-        return False
-    return fields[0] not in "ZX"
+def alive(pid: int, started: str) -> bool:
+    """Whether the process ``pid`` that started at ``started`` still runs."""
+    return start_time(pid) == started
 
 
 def start(argv: list[str], cwd: Path) -> subprocess.Popen:
@@ -47,7 +45,7 @@ def start(argv: list[str], cwd: Path) -> subprocess.Popen:
     )
 
 
-def interrupt_when(proc: subprocess.Popen, want: int, sig: int) -> set[int]:
+def interrupt_when(proc: subprocess.Popen, want: int, sig: int) -> dict[int, str]:
     """Once ``proc`` has ``want`` children, send it ``sig``; its children at that moment."""
     try:
 
@@ -66,14 +64,14 @@ def interrupt_when(proc: subprocess.Popen, want: int, sig: int) -> set[int]:
             proc.wait()
 
 
-def gone(kids: set[int]) -> None:
-    """All of ``kids`` end (the test kills any left, then fails)."""
+def gone(kids: dict[int, str]) -> None:
+    """All of ``kids`` end (the test kills any left, by PID and start time, then fails)."""
     try:
-        assert wait_until(lambda: not any(alive(k) for k in kids), 60, 0.2), "left running"
+        assert wait_until(lambda: not any(alive(*k) for k in kids.items()), 60, 0.2), "left"
     finally:
-        for k in kids:
-            if alive(k):
-                os.kill(k, signal.SIGKILL)
+        for k in kids.items():
+            if alive(*k):
+                os.kill(k[0], signal.SIGKILL)
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
