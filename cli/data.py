@@ -173,18 +173,15 @@ def cmd_train(args) -> int:
 
 
 def cmd_build(args) -> int:
+    from enslsr.errors import ConfigError
     from enslsr.worker.workspace import dataset_for, load_or_build, name_of, trained_members
 
     models = Path(args.models)
     members = trained_members(models)
     if not members:
-        from enslsr.errors import ConfigError
-
         raise ConfigError(f"no trained members (member-*/mapping.pt) under {models}", "models")
     ds = dataset_for(models, args.data)
     if args.min_node_size > len(ds.observations):
-        from enslsr.errors import ConfigError
-
         raise ConfigError(
             f"--min-node-size {args.min_node_size} is more than the dataset's "
             f"{len(ds.observations)} observations: every roadmap would have no node",
@@ -221,8 +218,6 @@ def cmd_build(args) -> int:
     emit(args, {"slsrs": rows}, human)
     empty = [r["slsr"] for r in rows if r["nodes"] == 0]
     if empty:  # written (and listed above) but of no use: say so, and fail the command
-        from enslsr.errors import ConfigError
-
         raise ConfigError(
             f"{', '.join(empty)} {'has' if len(empty) == 1 else 'have'} no node: no cluster "
             f"at the cut holds {args.min_node_size} observations; lower --min-node-size",

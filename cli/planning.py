@@ -74,7 +74,8 @@ def cmd_plan(args) -> int:
         from enslsr.client.api import Client
 
         with Client(endpoints(args), ensemble=args.ensemble, config_file=args.config) as c:
-            sizes = {i.image_size for i in c.status().members}
+            infos = {i.member: i for i in c.status().members}  # one look, before and after
+            sizes = {i.image_size for i in infos.values()}
             size = sizes.pop() if len(sizes) == 1 else None
             start, goal = _fit(start, size, "start", resized), _fit(goal, size, "goal", resized)
             reply = c.plan(
@@ -87,7 +88,6 @@ def cmd_plan(args) -> int:
                 quorum=args.quorum,
                 grace=args.grace,
             )
-            infos = {i.member: i for i in c.status().members}
         selected, agreement = reply.plans, reply.agreement
         members = [infos[p.member] for p in selected if p.member in infos] or list(infos.values())
         manifests = [{"task": i.task, "action": i.action or None} for i in members]

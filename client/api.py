@@ -19,7 +19,7 @@ import numpy as np
 
 from enslsr import wire
 from enslsr.defaults import DEFAULT_ENDPOINT, DEFAULT_ENSEMBLE, DEFAULT_METHOD
-from enslsr.errors import Code, ConfigError, RemoteError, TransportError, WireError
+from enslsr.errors import Code, ConfigError, RemoteError, TransportError, WireError, check_int
 from enslsr.plan import avoided_actions, image_kind
 from enslsr.runtime.transport import CONNECT_TIMEOUT_MS, open_session, zenoh_config
 from enslsr.wire import PlanReply, PlanRequest, Status
@@ -120,9 +120,8 @@ class Client:
                 f"max_plans must be an integer in [1, {wire.MAX_PLANS}], got {max_plans!r}",
                 "max_plans",
             )
-        for name, value in (("quorum", quorum), ("min_members", min_members)):
-            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-                raise ConfigError(f"{name} must be an integer >= 0, got {value!r}", name)
+        check_int("quorum", quorum, 0)
+        check_int("min_members", min_members, 0)
         if not _number(grace):
             raise ConfigError(f"grace must be a number of seconds, got {grace!r}", "grace")
         if not 0.0 <= float(grace) <= float(deadline):
