@@ -8,6 +8,7 @@ command's flag for the bad setting.
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
 import threading
@@ -57,7 +58,15 @@ class Interrupted(KeyboardInterrupt):
         self.signum = signum
 
 
-def _interrupt(signum: int, _frame) -> None:
+def _interrupt(signum: int, frame) -> None:
+    """Raise :class:`Interrupted`, except inside an import: an exception raised while a C
+    extension initialises (torch's, through pybind11) aborts the process. There the signal
+    is sent again 50 ms later, until the import is done."""
+    while frame is not None:
+        if frame.f_code.co_filename.startswith("<frozen importlib"):
+            threading.Timer(0.05, os.kill, (os.getpid(), signum)).start()
+            return
+        frame = frame.f_back
     raise Interrupted(signum)
 
 
