@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from enslsr.cli.common import add_output, emit, port_number
 from enslsr.defaults import DEFAULT_ENSEMBLE, DEFAULT_PORT
 
@@ -79,8 +81,12 @@ def cmd_remove(args) -> int:
 
 
 def cmd_down(args) -> int:
-    from enslsr.deploy.deployment import Deployment
+    from enslsr.deploy.deployment import STATE_FILE, Deployment
 
+    record = Path(args.state) / STATE_FILE
+    if not record.is_file():  # already down: a clean-up script may run it twice
+        emit(args, {"stopped": []}, f"nothing to stop: no deployment recorded in {record}")
+        return 0
     dep = Deployment.load(args.state)
     names = sorted(dep.processes())
     dep.down()

@@ -476,21 +476,25 @@ def table(res: dict) -> str:
         return "\n".join(lines)
     if exp == "cmax":
         m = res["members"]
+        small = m == 3  # m = 3 is the ensemble itself: no second m = 3 column
         head = (
-            f"| c_max | ENS-LSR % all (m = {m}) | ENS-LSR optimal % | ENS-LSR % all (m = 3) "
-            f"| naive % all (m = 3 / {m}) | single mean % all | best single % all "
-            "| members with wrong plans | some member optimal % | nodes |"
+            f"| c_max | ENS-LSR % all (m = {m}) | ENS-LSR optimal % "
+            + ("" if small else "| ENS-LSR % all (m = 3) ")
+            + f"| naive % all (m = {m if small else f'3 / {m}'}) | single mean % all "
+            "| best single % all | members with wrong plans | some member optimal % | nodes |"
         )
         rows = [
             f"| {r['cmax']}{' (default)' if r['cmax'] == res['default_cmax'] else ''} "
             f"| {r['ensemble_all']:.1f} | {_num(r['ensemble_optimal'])} "
-            f"| {r['ensemble_all_m3']:.1f} | {r['naive_all_m3']:.1f} / {r['naive_all']:.1f} "
-            f"| {r['single_mean_all']:.1f} | {r['single_best_all']:.1f} "
+            + ("" if small else f"| {r['ensemble_all_m3']:.1f} ")
+            + "| "
+            + ("" if small else f"{r['naive_all_m3']:.1f} / ")
+            + f"{r['naive_all']:.1f} | {r['single_mean_all']:.1f} | {r['single_best_all']:.1f} "
             f"| {r['members_with_wrong_plans']} of {m} | {_num(r['naive_any_optimal'])} "
             f"| {r['nodes_mean']:.0f} |"
             for r in res["rows"]
         ]
-        return "\n".join([head, "|---" * 10 + "|", *rows])
+        return "\n".join([head, "|---" * (9 if small else 10) + "|", *rows])
     if exp == "q1":
         head = (
             "| m | ENS-LSR % all | naive % all | single mean | single min | single max "

@@ -85,6 +85,9 @@ def test_cmax_sweeps_the_q1_ensemble_and_its_default_row_is_q1(ran):
     assert row["single_all"] == [r["all"] for r in q1["single"]]
     md = (out / "cmax-stacking.md").read_text()
     assert md.startswith("| c_max |") and f"| {Q.CMAX} (default) |" in md
+    head = md.splitlines()[0]  # three members: m = 3 is the ensemble, one column for it
+    assert head.count("(m = 3)") == 2 and "3 / 3" not in head  # ENS-LSR's and naive's
+    assert all(line.count("|") == head.count("|") for line in md.splitlines())
     assert (out / "cmax-stacking.png").read_bytes()[:4] == b"\x89PNG"
 
 

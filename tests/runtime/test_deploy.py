@@ -101,6 +101,8 @@ def test_deploy_lifecycle_and_remote_plan(ensemble, tmp_path, capsys, monkeypatc
         assert not any(p.alive() for p in procs)
         rc, gone = run(capsys, "deploy", "status", *common)
         assert rc == 2 and "bring one up first" in gone["stderr"]
+        rc, again = run(capsys, "deploy", "down", *common)  # down twice: nothing to stop
+        assert rc == 0 and again["stopped"] == []
         rc, planned = run(capsys, *argv, "--connect", up["endpoint"], "--deadline", 1)
         assert rc == 2 and "NO_AGGREGATOR: cannot reach a Zenoh router" in planned["stderr"]
     finally:  # whatever failed above, stop what the deployment started, by recorded PID
