@@ -237,7 +237,10 @@ COUNTERS = (
 class Aggregator:
     """The running service on an open session (see :func:`serve`)."""
 
-    def __init__(self, session, cfg: AggregatorConfig) -> None:
+    def __init__(self, session, cfg: AggregatorConfig, stop: StopSignal | None = None) -> None:
+        """``stop`` is set when this aggregator must stop serving: another one of the
+        ensemble started in the same instant and has the lower session id
+        (:attr:`superseded` names it)."""
         import zenoh
 
         self.z, self.session, self.cfg = zenoh, session, cfg
@@ -254,6 +257,13 @@ class Aggregator:
         # select; these callbacks only update the roster, queue a query or answer at once.
         cb = zenoh.handlers.Callback
         self._refuse_if_served()
+        # Two aggregators started in the same instant both pass that look. Each holds a
+        # claim from here on and follows the others' claims: of two, the one with the
+        # higher session id stops (before or soon after it starts to answer).
+        self.zid, self.superseded, self._stop = str(session.zid()), None, stop
+        self.claim = session.liveliness().declare_token(
+            wire.aggregator_claim_key(self.ens, self.zid)
+        )
         self.threads = [threading.Thread(target=self._info_loop, daemon=True)]
         for t in self.threads:
             t.start()
@@ -261,6 +271,9 @@ class Aggregator:
         # 1.10 a liveliness get issued after such a subscriber in the same session returns
         # no token at all
         live_now = self._live_members()
+        self.claim_sub = session.liveliness().declare_subscriber(
+            wire.aggregator_claim_pattern(self.ens), cb(self._on_claim), history=True
+        )
         self.live_sub = session.liveliness().declare_subscriber(
             wire.member_token_pattern(self.ens), cb(self._on_token), history=True
         )
@@ -292,16 +305,33 @@ class Aggregator:
 
     # -- roster ------------------------------------------------------------------------------
     def _refuse_if_served(self) -> None:
-        """Refuse to start while another aggregator serves this ensemble: clients would get
-        two answers and take whichever came first. A predecessor that died without closing
-        its session is waited for until its lease ends."""
-        key = wire.aggregator_token_key(self.ens)
-        if token_held(self.session, key, wait_s=self.cfg.lease_ms / 1000 + 1.0):
+        """Refuse to start while another aggregator serves this ensemble, or is starting
+        (holds a claim): clients would get two answers and take whichever came first. A
+        predecessor that died without closing its session is waited for until its lease
+        ends."""
+        wait_s = self.cfg.lease_ms / 1000 + 1.0
+        keys = (wire.aggregator_token_key(self.ens), wire.aggregator_claim_pattern(self.ens))
+        if any(token_held(self.session, key, wait_s=wait_s) for key in keys):
             raise ConfigError(
                 f"another aggregator already serves ensemble {self.ens}; stop it first, "
                 "or give this one another --ensemble",
                 "ensemble",
             )
+
+    def _on_claim(self, sample) -> None:
+        zid = wire.key_chunk(str(sample.key_expr), 4)
+        if sample.kind != self.z.SampleKind.PUT or zid >= self.zid or self.superseded:
+            return  # a claim gone, ours, or one that will stop for ours
+        self.superseded = zid
+        log.error(
+            "another aggregator of ensemble %s (session %s) started in the same instant as "
+            "this one (session %s); the lower session id serves, so this one stops",
+            self.ens,
+            zid,
+            self.zid,
+        )
+        if self._stop is not None:
+            self._stop.set()
 
     def _live_members(self) -> set[str]:
         """The members whose liveliness token exists now."""
@@ -573,6 +603,7 @@ class Aggregator:
         self.token.undeclare()
         for q in (self.plan_q, self.status_q, self.live_sub, self._result_listener):
             q.undeclare()
+        self.claim_sub.undeclare(), self.claim.undeclare()
         self.info_todo.put(None)  # the threads end once what is queued is done
         for _ in range(self.cfg.workers):
             self.work.put(None)
@@ -591,11 +622,18 @@ def serve(cfg: AggregatorConfig, stop: StopSignal) -> int:
         "client", connect=cfg.connect, config_file=cfg.config_file, lease_ms=cfg.lease_ms
     )
     with open_session(zcfg, f"aggregator cannot reach {cfg.connect}") as session:
-        agg = Aggregator(session, cfg)
-        print(f"aggregator ready: ensemble={cfg.ensemble}", flush=True)
+        agg = Aggregator(session, cfg, stop)
+        if not agg.superseded:
+            print(f"aggregator ready: ensemble={cfg.ensemble}", flush=True)
         stop.wait()
         agg.close()
         log.info("stopped: %s", agg.counters)
+    if agg.superseded:
+        raise ConfigError(
+            f"another aggregator of ensemble {cfg.ensemble} started in the same instant "
+            f"(session {agg.superseded}) and serves it; this one stopped",
+            "ensemble",
+        )
     return 0
 
 

@@ -10,8 +10,9 @@ admits each role only what docs/PROTOCOL.md gives it:
   there, hold and look up liveliness tokens under ``enslsr/*/alive/member/*``.
 - ``aggregator``: declare ``enslsr/*/plan`` and ``enslsr/*/status`` and answer there,
   publish on ``enslsr/*/result``, query the members, follow member liveliness, hold
-  ``enslsr/*/alive/aggregator`` and look it up (a second aggregator of an ensemble refuses
-  to start).
+  ``enslsr/*/alive/aggregator`` and ``enslsr/*/alive/aggregator-claim/*`` and look them
+  up (a second aggregator of an ensemble refuses to start, or stops when both started in
+  the same instant).
 - routers of other hosts (by certificate common name, over mutual TLS): every message on
   ``enslsr/**``; each router polices its own local processes.
 
@@ -39,6 +40,7 @@ PLAN, STATUS, RESULT = "enslsr/*/plan", "enslsr/*/status", "enslsr/*/result"
 MEMBER_KEYS = ["enslsr/*/member/*/plan", "enslsr/*/member/*/info"]
 MEMBER_TOKENS = "enslsr/*/alive/member/*"
 AGGREGATOR_TOKEN = "enslsr/*/alive/aggregator"
+AGGREGATOR_CLAIMS = "enslsr/*/alive/aggregator-claim/*"
 ALIVE = "enslsr/*/alive/**"
 
 ALL_MESSAGES = [
@@ -102,14 +104,20 @@ def role_rules() -> dict[str, list[dict]]:
                 [MEMBER_TOKENS],
             ),
             _rule("aggregator-member-tokens", "egress", ["liveliness_token"], [MEMBER_TOKENS]),
-            # its own token, and a look for another aggregator's before it starts
+            # its own token and claim, a look for another aggregator's before it starts, and
+            # the claims of others that started in the same instant
             _rule(
                 "aggregator-token",
                 "ingress",
-                ["liveliness_token", "liveliness_query"],
-                [AGGREGATOR_TOKEN],
+                ["liveliness_token", "liveliness_query", "declare_liveliness_subscriber"],
+                [AGGREGATOR_TOKEN, AGGREGATOR_CLAIMS],
             ),
-            _rule("aggregator-tokens", "egress", ["liveliness_token"], [AGGREGATOR_TOKEN]),
+            _rule(
+                "aggregator-tokens",
+                "egress",
+                ["liveliness_token"],
+                [AGGREGATOR_TOKEN, AGGREGATOR_CLAIMS],
+            ),
         ],
         "routers": [
             {

@@ -10,6 +10,8 @@ from enslsr.errors import ALL_CODES, Code, RemoteError, TransportError, WireErro
 from enslsr.wire.codec import check_image, decode_map, encode_map, pack_array, unpack_array
 from enslsr.wire.keys import (
     PLAN_KEY_ANY,
+    aggregator_claim_key,
+    aggregator_claim_pattern,
     aggregator_token_key,
     check_name,
     ensemble_of,
@@ -74,6 +76,8 @@ __all__ = [
     "Status",
     "TransportError",
     "WireError",
+    "aggregator_claim_key",
+    "aggregator_claim_pattern",
     "aggregator_token_key",
     "check_image",
     "check_name",

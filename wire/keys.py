@@ -6,6 +6,8 @@
     enslsr/ENS/status                    aggregator queryable
     enslsr/ENS/result                    aggregator publisher (every selected set)
     enslsr/ENS/alive/aggregator          aggregator liveliness token
+    enslsr/ENS/alive/aggregator-claim/Z  token of an aggregator starting or serving (Z: its
+                                         Zenoh session id; of two at once, the lower serves)
     enslsr/ENS/member/MEMBER/plan        member queryable (candidate plans)
     enslsr/ENS/member/MEMBER/info        member queryable (its member_info)
     enslsr/ENS/alive/member/MEMBER       member liveliness token
@@ -75,6 +77,17 @@ def member_token_pattern(ensemble: str) -> str:
 
 def aggregator_token_key(ensemble: str) -> str:
     return f"{_ens(ensemble)}/alive/aggregator"
+
+
+def aggregator_claim_key(ensemble: str, zid: str) -> str:
+    """The token an aggregator holds from its start: two that started in the same instant
+    both passed the look for ``aggregator_token_key``; the one with the higher session id
+    stops when it sees the other's claim."""
+    return f"{_ens(ensemble)}/alive/aggregator-claim/{check_name(zid, 'zid')}"
+
+
+def aggregator_claim_pattern(ensemble: str) -> str:
+    return f"{_ens(ensemble)}/alive/aggregator-claim/*"
 
 
 def key_chunk(key: str, index: int) -> str:

@@ -150,3 +150,51 @@ def pairs(ds, n: int, seed: int = 0) -> list[tuple[np.ndarray, np.ndarray]]:
     rng = np.random.default_rng(seed)
     idx = rng.integers(0, len(ds.holdout), size=(n, 2))
     return [(ds.holdout[a], ds.holdout[b]) for a, b in idx]
+
+
+def race_two_aggregators(
+    monkeypatch, connect: list[str], config_file: str | None, client_file: str | None = None
+) -> None:
+    """Start two aggregators of ensemble ``race`` at once with the look for a serving one
+    skipped (the race made certain): the one with the higher session id must stop for the
+    other's claim, the other keep serving alone (a client with ``client_file`` sees one
+    status reply), and a third started with the look refuse.
+    """
+    import time
+    from concurrent.futures import ThreadPoolExecutor
+
+    from enslsr import wire
+    from enslsr.aggregator.service import Aggregator, AggregatorConfig
+    from enslsr.errors import ConfigError
+    from enslsr.runtime.signals import StopSignal
+    from enslsr.runtime.transport import open_session, zenoh_config
+
+    monkeypatch.setattr(Aggregator, "_refuse_if_served", lambda self: None)
+    cfg = AggregatorConfig(ensemble="race", connect=connect, config_file=config_file)
+    zcfg = zenoh_config("client", connect=connect, config_file=config_file)
+    sessions = [open_session(zcfg, "race") for _ in "ab"]
+    stops = [StopSignal(), StopSignal()]
+    aggs: list = []
+    try:
+        with ThreadPoolExecutor(2) as pool:  # both start at once
+            aggs += pool.map(lambda i: Aggregator(sessions[i], cfg, stops[i]), (0, 1))
+        assert wait_until(lambda: any(s.is_set() for s in stops), 10, interval=0.05)
+        time.sleep(0.5)  # the winner must not stop for the loser's claim
+        low, high = sorted(aggs, key=lambda a: a.zid)
+        assert high.superseded == low.zid and stops[aggs.index(high)].is_set()
+        assert low.superseded is None and not stops[aggs.index(low)].is_set()
+        aggs.remove(high)
+        high.close()
+        ccfg = zenoh_config("client", connect=connect, config_file=client_file)
+        with open_session(ccfg, "race client") as user:
+            replies = list(user.get(wire.status_key("race"), timeout=2.0))
+        assert [r.ok is not None for r in replies] == [True]  # one aggregator answers
+        assert wire.Status.decode(replies[0].ok.payload.to_bytes()).ensemble == "race"
+        monkeypatch.undo()  # a third, started with the look, sees the claim and refuses
+        with pytest.raises(ConfigError, match="another aggregator already serves"):
+            Aggregator(sessions[1], cfg)
+    finally:
+        for a in aggs:
+            a.close()
+        for s in sessions:
+            s.close()

@@ -26,7 +26,7 @@ from enslsr.deploy.roles import ROLES
 from enslsr.errors import Code, TransportError
 from enslsr.runtime.transport import zenoh_config
 from enslsr.wire import PlanReply, PlanRequest
-from tests.runtime.conftest import UP_S, pairs
+from tests.runtime.conftest import UP_S, pairs, race_two_aggregators
 
 FORGED = b"forged"
 
@@ -254,6 +254,19 @@ def test_the_aggregator_serves_plan_but_cannot_serve_a_member(secure):
         assert [i.member for i in user.status().members] == members
         assert tokens(user.session, wire.member_token_key("default", "agg-evil")) == []
         fake.undeclare(), token.undeclare(), probe.undeclare()
+
+
+def test_aggregators_started_at_once_see_each_others_claims(secure, monkeypatch):
+    """Under access control too, the aggregator role may hold a claim and follow the
+    others' (another ensemble than the deployment's, which keeps serving)."""
+    ds, members, dep = secure
+    race_two_aggregators(
+        monkeypatch, [dep.endpoint], dep.config("aggregator"), dep.config("client")
+    )
+    with client(dep) as c:
+        claims = tokens(c.session, "enslsr/default/alive/aggregator-claim/*")
+        assert len(claims) == 1, claims  # the deployment's aggregator holds its claim
+        assert c.plan(*pairs(ds, 1, seed=4)[0], deadline=5.0).answered == members
 
 
 def test_a_second_aggregator_sees_the_first_and_refuses(secure, tmp_path):

@@ -24,7 +24,7 @@ from enslsr.errors import Code, RemoteError
 from enslsr.wire import PlanRequest
 from enslsr.worker.slsr import SLSR
 from enslsr.worker.workspace import name_of
-from tests.runtime.conftest import UP_S, pairs
+from tests.runtime.conftest import UP_S, pairs, race_two_aggregators
 
 LOAD_QUERIES = int(os.environ.get("ENSLSR_LOAD_QUERIES", "400"))
 LOAD_LIMIT_S = float(os.environ.get("ENSLSR_LOAD_LIMIT_S", "240"))
@@ -232,6 +232,31 @@ def test_a_second_aggregator_for_the_ensemble_is_refused(up):
     c.procs.pop("agg-dup")
     s, g = pairs(ds, 1, seed=8)[0]
     assert client.plan(s, g, deadline=10.0).answered == [p.stem for p in paths]
+
+
+def test_two_aggregators_that_pass_the_look_at_once_leave_one_serving(cluster, monkeypatch):
+    """Two aggregators started in the same instant both find no token; each holds a claim,
+    and the one with the higher session id stops when it sees the other's (the look itself
+    is skipped here, so the race is certain)."""
+    race_two_aggregators(monkeypatch, [cluster.endpoint], None)
+
+
+def test_two_aggregator_processes_started_together_leave_one(cluster):
+    """The same with real processes: whichever way the race goes (the look or the claims),
+    one aggregator keeps serving and the other exits with status 2."""
+    argv = ["aggregator", "--ensemble", "race2", "--connect", cluster.endpoint]
+    procs = [cluster.start(f"agg-{i}", argv) for i in (0, 1)]
+    assert wait_until(lambda: any(not p.alive() for p in procs), 60, interval=0.1)
+    time.sleep(1.0)
+    gone = [i for i, p in enumerate(procs) if not p.alive()]
+    assert len(gone) == 1, [cluster.log(f"agg-{i}") for i in (0, 1)]
+    loser = gone[0]
+    assert procs[loser].wait(5) == 2
+    log = cluster.log(f"agg-{loser}")
+    assert "another aggregator" in log and "race2" in log, log
+    cluster.procs.pop(f"agg-{loser}")
+    with Client(cluster.endpoint, ensemble="race2", connect_timeout=UP_S) as c:
+        assert c.status(timeout=5.0).ensemble == "race2"
 
 
 def test_selected_set_is_published_on_the_result_key(up):
