@@ -25,6 +25,10 @@ def test_the_wheel_installs_everything_under_enslsr(tmp_path):
         assert f"enslsr/{sub}/__init__.py" in names, sub
     assert "enslsr/deploy/hosts/router-a.json5" in names  # configs travel with the library
     assert "enslsr/deploy/local/router.json5" in names
+    info = next(n.split("/")[0] for n in names if n.endswith(".dist-info/METADATA"))
+    assert f"{info}/licenses/LICENSE" in names  # the license text travels too
+    meta = zipfile.ZipFile(wheel).read(f"{info}/METADATA").decode()
+    assert "License-Expression: Apache-2.0" in meta
 
 
 def test_the_package_imports_from_outside_the_checkout(tmp_path):
