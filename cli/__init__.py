@@ -16,12 +16,22 @@ import threading
 from enslsr.errors import ConfigError, EnslsrError
 
 
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("enslsr")
+    except PackageNotFoundError:  # run from a checkout that was never installed
+        return "unknown (not installed)"
+
+
 def build_parser() -> argparse.ArgumentParser:
     from enslsr.cli import bench, data, demo, deploy, execute, planning, services
 
     p = argparse.ArgumentParser(
         prog="enslsr", description="ENS-LSR visual action planning over Eclipse Zenoh"
     )
+    p.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     sub = p.add_subparsers(dest="command", required=True)
     for group in (data, planning, execute, services, deploy, bench, demo):
         group.register(sub)

@@ -94,6 +94,30 @@ def cmd_down(args) -> int:
     return 0
 
 
+def cmd_configs(args) -> int:
+    """Copy the multi-host config templates (deploy/README.md) out of the installed package."""
+    import shutil
+
+    import enslsr.deploy
+    from enslsr.errors import ConfigError
+
+    src = Path(enslsr.deploy.__file__).parent / "hosts"
+    files = sorted(
+        f for f in src.iterdir() if f.is_file() and f.suffix in {".json5", ".sh", ".example"}
+    )
+    out = Path(args.out)
+    taken = [f.name for f in files if (out / f.name).exists()]
+    if taken and not args.force:
+        raise ConfigError(f"{out} already holds {', '.join(taken)}; --force overwrites", "out")
+    out.mkdir(parents=True, exist_ok=True)
+    for f in files:
+        shutil.copyfile(f, out / f.name)
+        (out / f.name).chmod(0o755 if f.suffix == ".sh" else 0o644)
+    names = [f.name for f in files]
+    emit(args, {"out": str(out), "files": names}, f"wrote {', '.join(names)} to {out}")
+    return 0
+
+
 def register(sub) -> None:
     d = sub.add_parser("deploy", help="run a router, the aggregator and workers on this machine")
     dsub = d.add_subparsers(dest="deploy", required=True)
@@ -122,10 +146,26 @@ def register(sub) -> None:
     ad.add_argument("--slsr", required=True, help="an S-LSR file")
     ad.add_argument("--member", default=None, help="member id (default: the file's name)")
     ad.set_defaults(fn=cmd_add)
-    rm = dsub.add_parser("remove", help="stop one member")
+    rm = dsub.add_parser(
+        "remove",
+        help="stop one member (with the others its worker hosts, under --members-per-worker)",
+    )
     rm.add_argument("--member", required=True)
     rm.set_defaults(fn=cmd_remove)
     for p in (up, st, dn, ad, rm):
-        p.add_argument("--state", default="runs/deploy", help="folder of the state file and logs")
+        p.add_argument(
+            "--state",
+            default="runs/deploy",
+            help="folder of the state file and logs (default runs/deploy, under the current "
+            "folder)",
+        )
         p.add_argument("--timeout", type=float, default=120.0, help="health check limit (s)")
         add_output(p, progress=False)
+    cf = dsub.add_parser(
+        "configs",
+        help="copy the multi-host config templates (routers over TLS, role users) to --out",
+    )
+    cf.add_argument("--out", required=True, help="folder to write them to")
+    cf.add_argument("--force", action="store_true", help="overwrite files already there")
+    cf.set_defaults(fn=cmd_configs)
+    add_output(cf, progress=False)

@@ -555,3 +555,32 @@ def test_build_refuses_a_min_node_size_no_roadmap_can_meet(capsys, data, models,
     out, err = capsys.readouterr()
     assert rc == 2 and json.loads(out)["slsrs"][0]["nodes"] == 0
     assert "has no node" in err and "lower --min-node-size" in err and err.count("\n") == 1
+
+
+def test_version_is_the_installed_distributions(capsys):
+    from importlib.metadata import version
+
+    with pytest.raises(SystemExit) as e:
+        main(["--version"])
+    assert e.value.code == 0 and capsys.readouterr().out.strip() == f"enslsr {version('enslsr')}"
+
+
+def test_deploy_configs_copies_the_host_templates_and_keeps_edited_ones(tmp_path, capsys):
+    from pathlib import Path
+
+    import enslsr.deploy
+
+    src = Path(enslsr.deploy.__file__).parent / "hosts"
+    out = tmp_path / "hosts"
+    assert main(["deploy", "configs", "--out", str(out), "--json"]) == 0
+    names = json.loads(capsys.readouterr().out)["files"]
+    assert {"router-a.json5", "router-b.json5", "client.json5", "make-certs.sh"} <= set(names)
+    for n in names:
+        assert (out / n).read_bytes() == (src / n).read_bytes()
+    assert (out / "make-certs.sh").stat().st_mode & 0o111  # runnable as the README says
+    (out / "client.json5").write_text("edited")
+    err = fails(capsys, "deploy", "configs", "--out", str(out))
+    assert "--out:" in err and "client.json5" in err and "--force" in err
+    assert (out / "client.json5").read_text() == "edited"  # nothing overwritten
+    assert main(["deploy", "configs", "--out", str(out), "--force"]) == 0
+    assert (out / "client.json5").read_bytes() == (src / "client.json5").read_bytes()
