@@ -21,7 +21,12 @@ from enslsr import wire
 from enslsr.defaults import DEFAULT_ENDPOINT, DEFAULT_ENSEMBLE, DEFAULT_METHOD
 from enslsr.errors import Code, ConfigError, RemoteError, TransportError, WireError, check_int
 from enslsr.plan import avoided_actions, image_kind
-from enslsr.runtime.transport import CONNECT_TIMEOUT_MS, open_session, zenoh_config
+from enslsr.runtime.transport import (
+    CONNECT_TIMEOUT_MS,
+    open_session,
+    tcp_listening,
+    zenoh_config,
+)
 from enslsr.wire import PlanReply, PlanRequest, Status
 
 GRACE_S = 1.0  # how long past the deadline the client waits for the aggregator's reply
@@ -67,7 +72,17 @@ class Client:
             connect_timeout_ms=round(connect_timeout * 1000),
         )
         where = ", ".join(endpoints) or config_file
-        self.session = open_session(cfg, f"cannot reach a Zenoh router at {where}")
+        try:
+            self.session = open_session(cfg, f"cannot reach a Zenoh router at {where}")
+        except TransportError as e:
+            if not any(tcp_listening(ep) for ep in endpoints):
+                raise
+            raise TransportError(  # something listens there, but no session came of it
+                e.code,
+                f"{e.message}; something listens there but refused the session: a router "
+                "with access control (deploy up --secure) admits only clients with its "
+                "credentials, so pass its client config (--config, config_file=)",
+            ) from None
 
     def __enter__(self) -> Client:
         return self

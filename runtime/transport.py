@@ -187,6 +187,22 @@ def open_session(config, what: str, code: str = Code.NO_AGGREGATOR):
         raise TransportError(code, f"{what} ({zenoh_reason(e)})") from e
 
 
+def tcp_listening(endpoint: str, timeout: float = 0.5) -> bool:
+    """Whether a TCP connection to a ``tcp/HOST:PORT`` endpoint opens (other kinds: False):
+    tells "nothing there" from "something there refused the Zenoh session"."""
+    import socket
+
+    proto, _, addr = str(endpoint).partition("/")
+    host, _, port = addr.rpartition(":")
+    if proto != "tcp" or not host or not port.isdigit():
+        return False
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout):
+            return True
+    except OSError:
+        return False
+
+
 def zenoh_reason(e: BaseException) -> str:
     """A Zenoh error's text without the Rust source location Zenoh appends to it."""
     return str(e).split(" at /")[0].strip()

@@ -105,6 +105,7 @@ def test_deploy_lifecycle_and_remote_plan(ensemble, tmp_path, capsys, monkeypatc
         assert rc == 0 and again["stopped"] == []
         rc, planned = run(capsys, *argv, "--connect", up["endpoint"], "--deadline", 1)
         assert rc == 2 and "NO_AGGREGATOR: cannot reach a Zenoh router" in planned["stderr"]
+        assert "refused the session" not in planned["stderr"]  # nothing listens there now
     finally:  # whatever failed above, stop what the deployment started, by recorded PID
         if (state / "deploy.json").is_file():
             Deployment.load(state).down()

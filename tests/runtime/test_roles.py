@@ -143,6 +143,7 @@ def test_a_wrong_password_or_none_gets_no_session(secure, tmp_path):
         with pytest.raises(TransportError) as e:
             Client(dep.endpoint, config_file=config_file)
         assert e.value.code == Code.NO_AGGREGATOR
+        assert "refused the session" in str(e.value) and "--config" in str(e.value)
 
 
 def test_a_client_asks_but_cannot_serve_a_member_the_plan_key_or_publish_results(secure):
