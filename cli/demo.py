@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from enslsr.cli.common import add_output, add_render, emit, render_kwargs
+from enslsr.cli.common import add_output, add_render, emit, progress, render_kwargs
 
 
 def cmd_demo(args) -> int:
@@ -19,6 +19,7 @@ def cmd_demo(args) -> int:
         steps=DEMO_STEPS if args.steps is None else args.steps,  # 0 is refused, not the default
         render=render_kwargs(args, args.task, own=DEMO_RENDER[args.task]),
         distributed=not args.in_process,
+        progress=progress(args) and not args.json,  # --json: the one JSON line only
     )
     emit(args, summary, report(summary))
     return 0
@@ -34,5 +35,5 @@ def register(sub) -> None:
     d.add_argument("--seed", type=int, default=0)
     add_render(d, own="the demo's own: stacking lighting x1.4, harvesting as paper")
     d.add_argument("--in-process", action="store_true", help="skip the Zenoh deployment")
-    add_output(d, progress=False)
+    add_output(d)
     d.set_defaults(fn=cmd_demo)

@@ -75,7 +75,7 @@ class Deployment:
             wire.check_name(ensemble, "ensemble")
         except WireError as e:
             raise ConfigError(e.message, "ensemble") from None
-        self.state = Path(state)
+        self.state = Path(state).absolute()  # the record and the processes work from any folder
         self.ensemble = ensemble
         self.port = free_port() if port == 0 else int(port)
         self.endpoint = f"tcp/127.0.0.1:{self.port}"

@@ -8,11 +8,15 @@ matches the goal) or when no plan comes back. ``enslsr execute`` runs the same l
 records, retries and a minimum agreement (``enslsr.experiments.execute``).
 
     python examples/robot_loop.py --connect tcp/127.0.0.1:7447
+
+(``examples/`` is part of a checkout and of the source distribution, not of the installed
+package: run it with the Python that has ``enslsr`` installed.)
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 
 import gymnasium as gym
 import numpy as np
@@ -74,5 +78,6 @@ if __name__ == "__main__":
     try:
         reached = main(a.connect, a.env, a.size, a.seed, render)
     except EnslsrError as e:  # no router or aggregator, another task: one line, exit 2
-        raise SystemExit(f"robot_loop: error: {e}") from None
+        print(f"robot_loop: error: {e}", file=sys.stderr)
+        raise SystemExit(2) from None
     print("goal reached" if reached else "goal not reached")

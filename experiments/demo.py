@@ -55,7 +55,13 @@ def _train_one(job: tuple) -> int:
     return member
 
 
-def train_side_by_side(data_dir: Path, ds, models: Path, members: int, *, seed: int, steps: int):
+def _silent(*_args, **_kw) -> None:
+    """``print``'s stand-in when the demo runs without progress output."""
+
+
+def train_side_by_side(
+    data_dir: Path, ds, models: Path, members: int, *, seed: int, steps: int, say=print
+):
     """Train (or reuse) the members in parallel processes of one thread each: on two cores
     three single-thread trainers get through about 1.7 times the steps of one trainer on
     two threads (the small network scales poorly across threads). Members already trained
@@ -75,7 +81,7 @@ def train_side_by_side(data_dir: Path, ds, models: Path, members: int, *, seed: 
         return
     if len(todo) == 1:
         train_members(ds, models, todo, seed=seed, cfg=cfg, progress=False, redo_stale=True)
-        print(f"[demo] member {todo[0]} trained", flush=True)
+        say(f"[demo] member {todo[0]} trained", flush=True)
         return
     jobs = [(str(data_dir), str(models), m, seed, steps) for m in todo]
     # a process pool that fails loudly when a trainer dies (a multiprocessing.Pool waits
@@ -84,7 +90,7 @@ def train_side_by_side(data_dir: Path, ds, models: Path, members: int, *, seed: 
     pool = ProcessPoolExecutor(len(jobs), get_context("spawn"), initializer=_trainer_init)
     try:
         for done in as_completed([pool.submit(_train_one, j) for j in jobs]):
-            print(f"[demo] member {done.result()} trained", flush=True)
+            say(f"[demo] member {done.result()} trained", flush=True)
     except BaseException:
         _terminate(pool)
         raise
@@ -158,9 +164,12 @@ def run(
     render: dict | None = None,
     distributed: bool = True,
     holdout: int = D.DEFAULT_HOLDOUT,
+    progress: bool = True,
 ) -> dict:
     """``render``: the dataset's render settings (see :func:`tasks.dataset.generate`; None
-    or a missing key: the task's own). ``holdout``: holdout images of a new dataset."""
+    or a missing key: the task's own). ``holdout``: holdout images of a new dataset.
+    ``progress``: the "[demo]" lines and the rendering's progress bar (on stdout and
+    stderr); off, the demo prints nothing itself."""
     for name, value in (("tuples", tuples), ("members", members), ("steps", steps)):
         check_int(name, value, 1)
     if render:  # the range checks of the settings come before any comparison with a cache
@@ -168,6 +177,7 @@ def run(
 
         get_task(task, **{k: v for k, v in render.items() if v is not None})
     torch.set_num_threads(2)
+    say = print if progress else _silent
     t0 = time.perf_counter()
     phases: dict[str, float] = {}  # seconds per step of this run (a cached step: about 0)
 
@@ -193,19 +203,19 @@ def run(
                 "out",
             )
     else:
-        print(f"[demo] rendering {tuples} {task} tuples -> {data_dir}", flush=True)
-        ds = D.generate(task, tuples, holdout, seed=seed, progress=True, **render)
+        say(f"[demo] rendering {tuples} {task} tuples -> {data_dir}", flush=True)
+        ds = D.generate(task, tuples, holdout, seed=seed, progress=progress, **render)
         D.save(ds, data_dir)
         D.preview(ds, out / "preview.png", seed=seed)
     t = lap("data", t0)
     models = out / "models"
-    print(f"[demo] {members} mapping modules (cached after the first run)", flush=True)
-    train_side_by_side(data_dir, ds, models, members, seed=seed, steps=steps)
+    say(f"[demo] {members} mapping modules (cached after the first run)", flush=True)
+    train_side_by_side(data_dir, ds, models, members, seed=seed, steps=steps, say=say)
     t = lap("train", t)
     slsrs = []
     for m in range(members):
         slsr = load_or_build(models, m, ds, cmax=cmax)
-        print(
+        say(
             f"[demo] {name_of(slsr)}: {slsr.manifest['nodes']} nodes, {slsr.manifest['edges']} "
             f"edges, {slsr.roadmap.n_components()} components",
             flush=True,
@@ -224,7 +234,7 @@ def run(
     if distributed:
         from enslsr.experiments.demo_distributed import run as run_distributed
 
-        summary["distributed"] = run_distributed(out, models / SLSR_DIR)
+        summary["distributed"] = run_distributed(out, models / SLSR_DIR, say=say)
     else:
         from enslsr.aggregator.ensemble import plan_ensemble
         from enslsr.client.strip import plan_rows, render_plans

@@ -29,13 +29,15 @@ def far_pair(ds, seed: int) -> tuple[int, int]:
     return 0, 1
 
 
-def run(out_dir: str | Path, slsr_dir: str | Path, *, members: int | None = None) -> dict:
+def run(
+    out_dir: str | Path, slsr_dir: str | Path, *, members: int | None = None, say=print
+) -> dict:
     """Deploy the ensemble on this machine, plan once over Zenoh, write ``plan.png``."""
     out, folder = Path(out_dir), Path(slsr_dir)
     ds = dataset_for(folder)
     paths = slsr_files([folder])[:members]
     t0 = time.perf_counter()
-    print("[demo] deploy up: router, aggregator, one worker per S-LSR", flush=True)
+    say("[demo] deploy up: router, aggregator, one worker per S-LSR", flush=True)
     dep = Deployment.up(paths, out / "deploy", port=0)
     try:
         a, b = far_pair(ds, seed=0)
@@ -51,7 +53,7 @@ def run(out_dir: str | Path, slsr_dir: str | Path, *, members: int | None = None
             "query_ms": reply.timings_ms.get("total"),
         }
     finally:
-        print("[demo] deploy down", flush=True)
+        say("[demo] deploy down", flush=True)
         dep.down()
     summary["wall_s"] = round(time.perf_counter() - t0, 1)
     return summary

@@ -65,3 +65,12 @@ def test_side_by_side_trains_each_missing_member_in_its_own_process_once(tmp_pat
     stamps = [(member_dir(models, m) / "mapping.pt").stat().st_mtime_ns for m in (0, 1)]
     demo.train_side_by_side(tmp_path / "data", ds, models, 2, seed=0, steps=2)  # all reused
     assert stamps == [(member_dir(models, m) / "mapping.pt").stat().st_mtime_ns for m in (0, 1)]
+
+
+def test_the_demo_without_progress_prints_nothing_itself(tmp_path, capfd):
+    """``enslsr demo --quiet`` (and ``--json``, whose stdout is the one JSON line)."""
+    summary = demo.run(tmp_path, steps=2, progress=False, **KW)
+    out, err = capfd.readouterr()
+    assert (out, err) == ("", "") and summary["ensemble"] is not None
+    demo.run(tmp_path / "loud", steps=2, **KW)
+    assert "[demo] rendering" in capfd.readouterr().out

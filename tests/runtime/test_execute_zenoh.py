@@ -87,3 +87,18 @@ def test_execute_over_zenoh_refuses_a_dataset_of_another_fingerprint(deployed, t
     assert main([*argv, "--data", str(other), "--quiet"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("enslsr execute: error: --data") and "the members were built on" in err
+
+
+def test_the_robot_example_without_a_router_is_one_line_and_exit_2():
+    """Run as its docstring says: nothing listens on the port, so one error line, status 2."""
+    import subprocess
+    import sys
+
+    from enslsr.deploy.process import free_port
+
+    script = Path(__file__).parents[2] / "examples" / "robot_loop.py"
+    argv = [sys.executable, str(script), "--connect", f"tcp/127.0.0.1:{free_port()}"]
+    out = subprocess.run(argv, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 2, out
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("robot_loop: error: NO_AGGREGATOR"), lines
