@@ -59,6 +59,15 @@ def _message(args, e: EnslsrError) -> str:
     return text
 
 
+def _check_seeds(args) -> None:
+    """Every seed option, checked before the command starts any work (each named)."""
+    from enslsr.seeding import check_seed
+
+    for name in ("seed", "holdout_seed"):
+        if getattr(args, name, None) is not None:
+            check_seed(getattr(args, name), name)
+
+
 class Interrupted(KeyboardInterrupt):
     """SIGINT or SIGTERM, raised in the main thread so every ``with`` and ``finally`` on the
     way out runs: a benchmark's deployment is brought down, the demo's trainers stopped."""
@@ -106,6 +115,7 @@ def _run(argv: list[str] | None) -> int:
         print("enslsr: interrupted", file=sys.stderr)
         return 128 + getattr(e, "signum", signal.SIGINT)
     try:
+        _check_seeds(args)
         return args.fn(args)
     except KeyboardInterrupt as e:  # any command, or a service before its own handler
         print(f"enslsr {args.command}: interrupted", file=sys.stderr)

@@ -40,7 +40,7 @@ import numpy as np
 
 from enslsr.errors import ConfigError, RemoteError, TransportError, check_int
 from enslsr.plan import SelectedPlan
-from enslsr.seeding import make_rng
+from enslsr.seeding import check_seed, make_rng
 from enslsr.wire.limits import DEFAULT_MAX_PLANS, MAX_AVOID
 
 REACHED, NO_PLAN, NOT_CONFIDENT = "reached", "no plan", "no confident plan"
@@ -208,10 +208,8 @@ class Trace:
 
 def episode_seeds(seed: int, episode: int) -> tuple[int, int]:
     """(environment seed, plan-draw seed) of episode ``episode`` of a run seeded ``seed``."""
-    for name, v in (("seed", seed), ("episode", episode)):
-        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
-            raise ConfigError(f"{name} must be a non-negative integer, got {v!r}", name)
-    a, b = np.random.SeedSequence([int(seed), int(episode)]).generate_state(2)
+    entropy = [check_seed(seed), check_seed(episode, "episode")]
+    a, b = np.random.SeedSequence(entropy).generate_state(2)
     return int(a), int(b)
 
 

@@ -312,7 +312,7 @@ def test_build_then_evaluate_the_trained_member(capsys, models, data, tmp_path):
             ["--tuples", "10", "--action-fraction", "2"],
             "--action-fraction must be in [0, 1], got 2.0",
         ),
-        (["--tuples", "10", "--seed", "-1"], "seed must be a non-negative integer, got -1"),
+        (["--tuples", "10", "--seed", "-1"], "--seed must be an integer in [0, 4294967295]"),
         (["--tuples", "10", "--lighting", "-2"], "lighting must be in [0, 4.0], got -2.0"),
         (["--tuples", "10", "--contrast", "0"], "contrast must be in (0, 1], got 0.0"),
     ],
@@ -503,7 +503,7 @@ def test_data_refuses_a_size_no_mapping_module_takes(capsys, tmp_path, size):
 @pytest.mark.parametrize(
     "argv, shown",
     [
-        (["--seed", "-1"], "--seed must be an integer >= 0, got -1"),
+        (["--seed", "-1"], "--seed must be an integer in [0, 4294967295]"),
         (["--first-member", "-1"], "member numbers must be integers >= 0, got -1"),
         (["--members", "0"], "--members must be >= 1, got 0"),
         (["--steps", "5"], "give --steps or --epochs, not both"),
@@ -584,3 +584,25 @@ def test_deploy_configs_copies_the_host_templates_and_keeps_edited_ones(tmp_path
     assert (out / "client.json5").read_text() == "edited"  # nothing overwritten
     assert main(["deploy", "configs", "--out", str(out), "--force"]) == 0
     assert (out / "client.json5").read_bytes() == (src / "client.json5").read_bytes()
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["data", "--task", "stacking", "--out", "D"],
+        ["train", "--data", "D", "--out", "M"],
+        ["evaluate", "--data", "D", "--slsr", "S"],
+        ["execute", "--task", "stacking", "--slsr", "S"],
+        ["experiment", "q1", "--task", "stacking"],
+    ],
+    ids=["data", "train", "evaluate", "execute", "experiment"],
+)
+def test_seeds_past_32_bits_are_refused_before_any_work(capsys, tmp_path, monkeypatch, argv):
+    """Seed s + 2**32 with member 0 would train seed s's member 1: refused, named."""
+    monkeypatch.chdir(tmp_path)
+    err = fails(capsys, *argv, "--seed", 2**32)
+    assert "--seed must be an integer in [0, 4294967295] (seeds are 32-bit)" in err
+    assert list(tmp_path.iterdir()) == []  # nothing written
+    if argv[0] in ("evaluate", "experiment"):
+        err = fails(capsys, *argv, "--holdout-seed", 2**32 + 1)
+        assert "--holdout-seed must be an integer in [0, 4294967295]" in err

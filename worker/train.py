@@ -21,8 +21,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from enslsr.errors import ArtifactError, ConfigError
-from enslsr.seeding import make_rng
+from enslsr.errors import ArtifactError, ConfigError, check_int
+from enslsr.seeding import check_seed, make_rng
 from enslsr.tasks.dataset import Dataset
 from enslsr.worker import artifact
 from enslsr.worker.model import VAE, ModelConfig, resolve_device, to_tensor
@@ -76,7 +76,8 @@ class TrainConfig:
 
 def member_seed(seed: int, member: int) -> int:
     """A member's own seed, derived from the ensemble seed and its index."""
-    return int(np.random.SeedSequence([int(seed), int(member)]).generate_state(1)[0])
+    entropy = [check_seed(seed), check_int("member", member, 0)]
+    return int(np.random.SeedSequence(entropy).generate_state(1)[0])
 
 
 def split_tuples(n_tuples: int, subset: float, seed: int) -> tuple[np.ndarray, np.ndarray]:

@@ -19,7 +19,8 @@ from numbers import Integral
 from pathlib import Path
 
 from enslsr.defaults import DEFAULT_VOTE
-from enslsr.errors import ArtifactError, ConfigError, check_int
+from enslsr.errors import ArtifactError, ConfigError
+from enslsr.seeding import check_seed
 from enslsr.tasks import dataset as D
 from enslsr.worker.roadmap import RoadmapConfig, action_join
 from enslsr.worker.slsr import SLSR, build_slsr
@@ -147,7 +148,7 @@ def train_members(
     ``redo_stale`` a member trained with other settings is deleted with its S-LSRs and
     trained again (for caches that are the caller's own, like the demo's)."""
     members = list(members)
-    check_int("seed", seed, 0)
+    check_seed(seed)
     bad = [m for m in members if isinstance(m, bool) or not isinstance(m, Integral) or m < 0]
     if bad:
         raise ConfigError(f"member numbers must be integers >= 0, got {bad[0]!r}", "first_member")

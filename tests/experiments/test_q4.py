@@ -144,8 +144,8 @@ def test_the_command_names_bad_flags(extra, flag, capsys, tmp_path):
     [
         ("q1", ["--steps", "0"], "--steps must be an integer >= 1, got 0"),
         ("q1", ["--pairs", "0"], "--pairs must be an integer >= 1, got 0"),
-        ("q1", ["--seed", "-1"], "--seed must be an integer >= 0, got -1"),
-        ("q1", ["--holdout-seed", "-1"], "--holdout-seed must be an integer >= 0, got -1"),
+        ("q1", ["--seed", "-1"], "--seed must be an integer in [0, 4294967295]"),
+        ("q1", ["--holdout-seed", "-1"], "--holdout-seed must be an integer in [0, 4294967295]"),
         ("q1", ["--episodes", "5"], "--episodes is an option of q4, not q1"),
         ("q3", ["--zenoh"], "--zenoh is an option of q4, not q3"),
         ("q2", ["--cmax", "5"], "--cmax is swept by q2 itself"),
