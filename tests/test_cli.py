@@ -606,3 +606,28 @@ def test_seeds_past_32_bits_are_refused_before_any_work(capsys, tmp_path, monkey
     if argv[0] in ("evaluate", "experiment"):
         err = fails(capsys, *argv, "--holdout-seed", 2**32 + 1)
         assert "--holdout-seed must be an integer in [0, 4294967295]" in err
+
+
+def test_build_rebuilds_the_slsr_of_a_member_trained_again(data, tmp_path, capsys):
+    """The S-LSR carries its mapping module's manifest; a member trained again (here with
+    another budget) no longer matches it, so build does not hand back the old roadmap."""
+    import shutil
+
+    from enslsr.worker import artifact
+
+    out = tmp_path / "M"
+    train = ["train", "--data", str(data), "--out", str(out), "--members", "1", "--quiet"]
+    assert main([*train, "--steps", "2"]) == 0
+    assert main(["build", "--models", str(out), "--cmax", "1", "--json"]) == 0
+    capsys.readouterr()
+    slsr = out / "slsr" / "m00-c1.slsr"
+    first = artifact.read(slsr, "slsr")["manifest"]
+    assert main(["build", "--models", str(out), "--cmax", "1"]) == 0  # unchanged: reused
+    assert artifact.read(slsr, "slsr")["manifest"] == first
+    shutil.rmtree(out / "member-00")
+    assert main([*train, "--steps", "4"]) == 0
+    assert main(["build", "--models", str(out), "--cmax", "1"]) == 0
+    now = artifact.read(slsr, "slsr")["manifest"]
+    mapping = artifact.read(out / "member-00" / "mapping.pt", "mapping")["manifest"]
+    assert now["config"]["steps"] == mapping["config"]["steps"] != first["config"]["steps"]
+    assert now["weights_sha256"] == mapping["weights_sha256"]

@@ -22,6 +22,7 @@ from enslsr.defaults import DEFAULT_VOTE
 from enslsr.errors import ArtifactError, ConfigError
 from enslsr.seeding import check_seed
 from enslsr.tasks import dataset as D
+from enslsr.worker import artifact
 from enslsr.worker.roadmap import RoadmapConfig, action_join
 from enslsr.worker.slsr import SLSR, build_slsr
 from enslsr.worker.train import TrainConfig, train_member
@@ -196,7 +197,8 @@ def load_or_build(
     vote: int = DEFAULT_VOTE,
 ) -> SLSR:
     """The S-LSR of ``member`` at (``cmax``, ``min_node_size``): loaded when its file was
-    built on this dataset with today's roadmap settings, else built (encoding on
+    built on this dataset from the member's current mapping module with today's roadmap
+    settings, else built (encoding on
     ``device``) and saved. ``merge_rounds`` > 0 also joins nodes by action, in that many
     rounds (``RoadmapConfig.merge_by_action``; 0, the default: not at all); ``vote`` is how
     a query snaps to a node (``RoadmapConfig.vote``; 0: the nearest centroid)."""
@@ -206,7 +208,11 @@ def load_or_build(
     path = slsr_path(models, member, cmax, min_node_size, folder)
     if path.is_file():
         slsr = SLSR.load(path, dataset_fingerprint=ds.fingerprint, device=device)
-        if slsr.manifest.get("roadmap_config") == config.to_dict():
+        mapping = artifact.read(mapping_path(models, member), "mapping")["manifest"]
+        # the S-LSR carries its mapping module's manifest: a member trained again since
+        # (other weights, budget or training time) makes it stale
+        same_mapping = all(slsr.manifest.get(k) == v for k, v in mapping.items())
+        if same_mapping and slsr.manifest.get("roadmap_config") == config.to_dict():
             return slsr
     slsr = build_slsr(mapping_path(models, member), ds, config=config, device=device)
     slsr.save(path)
