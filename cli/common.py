@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -63,6 +64,14 @@ def add_transport(
     p.add_argument("--config", default=None, help="a Zenoh JSON5 config file (TLS, ACL, ...)")
     if ensemble:
         p.add_argument("--ensemble", default=DEFAULT_ENSEMBLE, help="ensemble name on the wire")
+
+
+def transport_given(args, names: Sequence[str]) -> list[str]:
+    """Which of the Zenoh-only options ``names`` (left None by default) were given, and
+    ``--ensemble`` when not the default: they mean nothing to a command planning in this
+    process (``--slsr``)."""
+    given = [n for n in names if getattr(args, n, None) is not None]
+    return given + (["ensemble"] if args.ensemble != DEFAULT_ENSEMBLE else [])
 
 
 def endpoints(args) -> list[str]:

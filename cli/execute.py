@@ -2,7 +2,15 @@
 
 from __future__ import annotations
 
-from enslsr.cli.common import add_output, add_transport, emit, endpoints, positive_int, progress
+from enslsr.cli.common import (
+    add_output,
+    add_transport,
+    emit,
+    endpoints,
+    positive_int,
+    progress,
+    transport_given,
+)
 
 DEFAULT_DEADLINE_S = 2.0  # seconds per query over Zenoh
 
@@ -33,14 +41,6 @@ def _dataset(args, slsr_paths, fingerprint: str | None = None):
             "data",
         )
     return ds
-
-
-def _transport_given(args) -> list[str]:
-    """The transport options given on the command line (they mean nothing in-process)."""
-    from enslsr.defaults import DEFAULT_ENSEMBLE
-
-    given = [f for f in ("connect", "config", "deadline") if getattr(args, f) is not None]
-    return given + (["ensemble"] if args.ensemble != DEFAULT_ENSEMBLE else [])
 
 
 def _env_and_judge(args, ds, size):
@@ -91,7 +91,7 @@ def cmd_execute(args) -> int:
         from enslsr.worker.slsr import SLSR
         from enslsr.worker.workspace import one_dataset, slsr_files
 
-        if given := _transport_given(args):
+        if given := transport_given(args, ("connect", "config", "deadline")):
             flags = ", ".join(f"--{f}" for f in given)
             raise ConfigError(
                 f"{flags} plan over Zenoh; --slsr plans in this process: give one or the other",

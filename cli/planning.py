@@ -14,6 +14,7 @@ from enslsr.cli.common import (
     progress,
     read_png,
     render_kwargs,
+    transport_given,
 )
 from enslsr.defaults import DEFAULT_METHOD, METHODS
 from enslsr.plan import IMAGE_KINDS
@@ -53,7 +54,15 @@ def _fit(image, size: int | None, what: str, resized: dict):
 
 def cmd_plan(args) -> int:
     from enslsr.client.strip import plan_rows, render_plans
+    from enslsr.errors import ConfigError
 
+    zenoh_only = ("connect", "config", "deadline", "quorum", "grace")
+    if args.slsr and (given := transport_given(args, zenoh_only)):
+        flags = ", ".join(f"--{f}" for f in given)
+        raise ConfigError(
+            f"{flags} plan over Zenoh; --slsr plans in this process: give one or the other",
+            given[0],
+        )
     start, goal = read_png(args.start), read_png(args.goal)
     resized: dict = {}
     if args.slsr:  # in this process: one S-LSR, or the in-process ensemble of several
@@ -81,12 +90,12 @@ def cmd_plan(args) -> int:
             reply = c.plan(
                 start,
                 goal,
-                deadline=args.deadline,
+                deadline=2.0 if args.deadline is None else args.deadline,
                 max_plans=args.max_plans,
                 method=args.method,
                 images=args.images,
-                quorum=args.quorum,
-                grace=args.grace,
+                quorum=0 if args.quorum is None else args.quorum,
+                grace=0.0 if args.grace is None else args.grace,
             )
         selected, agreement = reply.plans, reply.agreement
         members = [infos[p.member] for p in selected if p.member in infos] or list(infos.values())
@@ -336,15 +345,19 @@ def register(sub) -> None:
         help="plan in this process with these S-LSR files or folders (default: over Zenoh)",
     )
     pl.add_argument("--method", choices=METHODS, default=DEFAULT_METHOD)
-    pl.add_argument("--deadline", type=float, default=2.0, help="seconds (over Zenoh)")
+    pl.add_argument("--deadline", type=float, default=None, help="seconds (over Zenoh; default 2)")
     pl.add_argument(
         "--quorum",
         type=int,
-        default=0,
-        help="select once this many members answered and --grace passed (0: wait for all)",
+        default=None,
+        help="select once this many members answered and --grace passed (0, the default: "
+        "wait for all)",
     )
     pl.add_argument(
-        "--grace", type=float, default=0.0, help="seconds to wait after the quorum (over Zenoh)"
+        "--grace",
+        type=float,
+        default=None,
+        help="seconds to wait after the quorum (over Zenoh; default 0)",
     )
     pl.add_argument("--max-plans", type=int, default=20, help="candidate plans per member")
     pl.add_argument(

@@ -631,3 +631,24 @@ def test_build_rebuilds_the_slsr_of_a_member_trained_again(data, tmp_path, capsy
     mapping = artifact.read(out / "member-00" / "mapping.pt", "mapping")["manifest"]
     assert now["config"]["steps"] == mapping["config"]["steps"] != first["config"]["steps"]
     assert now["weights_sha256"] == mapping["weights_sha256"]
+
+
+@pytest.mark.parametrize(
+    "flags, named",
+    [
+        (["--connect", "tcp/127.0.0.1:1"], "--connect"),
+        (["--quorum", "2", "--grace", "5"], "--quorum, --grace"),
+        (["--deadline", "0.001"], "--deadline"),
+        (["--config", "nowhere.json5"], "--config"),
+        (["--ensemble", "other"], "--ensemble"),
+    ],
+    ids=["connect", "quorum-grace", "deadline", "config", "ensemble"],
+)
+def test_plan_in_process_refuses_the_zenoh_options(capsys, tmp_path, foreign_slsr, flags, named):
+    """They would be ignored by --slsr (as execute refuses them too)."""
+    img = tmp_path / "a.png"
+    Image.fromarray(np.zeros((SIZE, SIZE, 3), np.uint8)).save(img)
+    argv = ["plan", "--slsr", foreign_slsr, "--start", img, "--goal", img]
+    err = fails(capsys, *argv, "--out", tmp_path / "p.png", *flags)
+    assert f"{named} plan over Zenoh; --slsr plans in this process" in err
+    assert not (tmp_path / "p.png").exists()
