@@ -43,18 +43,23 @@ def _dataset(args, slsr_paths, fingerprint: str | None = None):
     return ds
 
 
-def _env_and_judge(args, ds, size):
+def _env_and_judge(args, ds, size, manifests=()):
     """The environment (rendering like the dataset, flags overriding), the true states
     that judge executed plans (None without a dataset) and where the render settings came
-    from. Without a dataset (``--connect`` and no ``--data``) the environment renders as
+    from. Without a dataset, the render settings the S-LSRs record (``manifests``: built
+    from a simulated task's data they all record one); else (``--connect`` and no
+    ``--data``, or S-LSRs built before they recorded it) the environment renders as
     ``enslsr data`` does by default (the default preset), and says so on stderr."""
     import sys
 
     from enslsr.defaults import DEFAULT_PRESET, RENDER_KEYS, preset
     from enslsr.experiments import execute as X
 
+    recorded = [m.get("render") for m in manifests]
     if ds is not None:
         render, source = dict(ds.task.render_params), str(ds.path)
+    elif recorded and recorded[0] is not None and all(r == recorded[0] for r in recorded):
+        render, source = dict(recorded[0]), "the S-LSRs' manifests"
     else:
         render = {k: v for k, v in preset(DEFAULT_PRESET, args.task).items() if k in RENDER_KEYS}
         source = f"preset {DEFAULT_PRESET}"
@@ -107,7 +112,8 @@ def cmd_execute(args) -> int:
         planner = X.InProcessPlanner(slsrs, args.method, max_plans=args.max_plans)
         fingerprint = one_dataset(zip(paths, (s.manifest for s in slsrs), strict=True))
         ds = _dataset(args, paths, fingerprint)
-        env, judge, rendering = _env_and_judge(args, ds, slsrs[0].cfg.image_size)
+        manifests = [s.manifest for s in slsrs]
+        env, judge, rendering = _env_and_judge(args, ds, slsrs[0].cfg.image_size, manifests)
         records = X.run_episodes(
             env, planner, episodes, seed=args.seed, cfg=cfg, progress=progress(args), judge=judge
         )
@@ -162,7 +168,7 @@ def cmd_execute(args) -> int:
             else ""
         )
         + "; query p50 "
-        f"{lat['p50']} ms"
+        f"{lat['p50']} ms" + ("" if ds is not None else f"; rendered as {rendering['render_from']}")
     )
     emit(args, res, human)
     return 0

@@ -333,4 +333,6 @@ def build_slsr(
             f"m{manifest['member']:02d}-s{manifest['member_seed']}",
         }
     )
+    if ds.task is not None:  # how its data looked: a simulation can render alike anywhere
+        member.manifest["render"] = dict(ds.task.render_params)
     return member

@@ -236,6 +236,26 @@ def test_the_execute_command_prints_the_records(tiny, capsys):
     assert res["render_from"] == str(tiny[0].path)  # the dataset the models folder records
 
 
+def test_moved_slsrs_render_as_their_dataset_did(tiny, capsys, tmp_path):
+    """S-LSRs copied away from their models folder (no dataset to find) render as the
+    settings they record, so the episodes are the ones run beside their dataset."""
+    import shutil
+
+    ds, models, _ = tiny
+    moved = tmp_path / "moved"
+    shutil.copytree(Path(models) / "slsr", moved)
+    argv = ["execute", "--task", "stacking", "--episodes", "2", "--max-steps", "3"]
+    argv += ["--seed", "3", "--json", "--quiet", "--slsr"]
+    assert main([*argv, str(Path(models) / "slsr")]) == 0
+    here = json.loads(capsys.readouterr().out)
+    assert main([*argv, str(moved)]) == 0
+    away = json.loads(capsys.readouterr().out)
+    assert away["render_from"] == "the S-LSRs' manifests"
+    assert away["render"] == here["render"] == ds.task.render_params
+    for key in ("actions", "steps", "stop", "success"):  # the same episodes, step for step
+        assert [r[key] for r in away["records"]] == [r[key] for r in here["records"]], key
+
+
 def test_execute_without_a_dataset_renders_as_the_default_preset_and_says_so(capsys):
     from argparse import Namespace
 
