@@ -181,6 +181,12 @@ def cmd_build(args) -> int:
     if not members:
         raise ConfigError(f"no trained members (member-*/mapping.pt) under {models}", "models")
     ds = dataset_for(models, args.data)
+    if not ds.a.any():  # nodes and edges come from the action tuples
+        raise ConfigError(
+            f"{ds.path} holds no action tuple (only pairs without an action), so no roadmap "
+            "can have a node or an edge: render or import data with actions",
+            "data" if args.data else "models",
+        )
     if args.min_node_size > len(ds.observations):
         raise ConfigError(
             f"--min-node-size {args.min_node_size} is more than the dataset's "

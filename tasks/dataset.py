@@ -188,6 +188,12 @@ def generate(
     size = check_size(size)  # before the image arrays are allocated
     rng = make_rng(seed)
     n_act = int(round(n_tuples * action_fraction))
+    if n_act == 0:  # a roadmap's nodes and edges come from the action tuples
+        raise ConfigError(
+            f"action_fraction {action_fraction} of {n_tuples} tuples gives no action tuple, "
+            "and a roadmap needs them: raise it or the tuples",
+            "action_fraction",
+        )
     flags = rng.permutation(np.r_[np.ones(n_act, np.uint8), np.zeros(n_tuples - n_act, np.uint8)])
     movable = [s for s in range(task.n_states) if task.actions(task.states[s])]
     obs = np.empty((2 * n_tuples, size, size, 3), np.uint8)

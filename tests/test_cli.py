@@ -315,8 +315,20 @@ def test_build_then_evaluate_the_trained_member(capsys, models, data, tmp_path):
         (["--tuples", "10", "--seed", "-1"], "--seed must be an integer in [0, 4294967295]"),
         (["--tuples", "10", "--lighting", "-2"], "lighting must be in [0, 4.0], got -2.0"),
         (["--tuples", "10", "--contrast", "0"], "contrast must be in (0, 1], got 0.0"),
+        (
+            ["--tuples", "10", "--action-fraction", "0"],
+            "--action-fraction 0.0 of 10 tuples gives no action tuple",
+        ),
     ],
-    ids=["tuples=0", "holdout=1", "fraction=2", "seed=-1", "lighting=-2", "contrast=0"],
+    ids=[
+        "tuples=0",
+        "holdout=1",
+        "fraction=2",
+        "seed=-1",
+        "lighting=-2",
+        "contrast=0",
+        "fraction=0",
+    ],
 )
 def test_data_with_bad_values(capsys, tmp_path, argv, shown):
     err = fails(capsys, "data", "--task", "stacking", "--out", tmp_path / "D", "--size", 16, *argv)
@@ -652,3 +664,20 @@ def test_plan_in_process_refuses_the_zenoh_options(capsys, tmp_path, foreign_sls
     err = fails(capsys, *argv, "--out", tmp_path / "p.png", *flags)
     assert f"{named} plan over Zenoh; --slsr plans in this process" in err
     assert not (tmp_path / "p.png").exists()
+
+
+def test_build_on_data_without_action_tuples_says_so(capsys, tmp_path, models, data):
+    """No action tuple, no node: the cause is named, not a node size no one can lower."""
+    import shutil
+
+    ds = D.load(data)
+    ds.a[:] = 0
+    ds.u[:] = 0
+    ds.manifest["fingerprint"] = D.fingerprint(
+        ds.name, ds.observations, ds.i, ds.j, ds.a, ds.u, ds.holdout
+    )
+    D.save(ds, tmp_path / "D0")
+    shutil.copytree(models, tmp_path / "M", ignore=shutil.ignore_patterns("slsr"))
+    err = fails(capsys, "build", "--models", tmp_path / "M", "--data", tmp_path / "D0")
+    assert "--data:" in err and "holds no action tuple" in err
+    assert not (tmp_path / "M" / "slsr").exists()
