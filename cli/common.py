@@ -9,7 +9,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from enslsr.defaults import DEFAULT_ENDPOINT, DEFAULT_ENSEMBLE
-from enslsr.errors import InputError
+from enslsr.errors import ConfigError, InputError
 
 
 def positive_int(text: str) -> int:
@@ -143,10 +143,17 @@ def render_kwargs(args, task: str, own: dict | None = None) -> dict:
     from enslsr.defaults import preset
 
     chosen = own if args.preset is None and own is not None else preset(args.preset, task)
-    return {
+    out = {
         name: getattr(args, name) if getattr(args, name) is not None else chosen.get(name)
         for name, _ in RENDER_OPTIONS
     }
+    if getattr(args, "harsh_lighting", None) is not None and not out.get("harsh"):
+        raise ConfigError(  # it would be recorded, yet change no image
+            "harsh_lighting sets the lighting of the --harsh share of images, and that share "
+            "is 0 here: give --harsh F (0 < F <= 1) with it",
+            "harsh_lighting",
+        )
+    return out
 
 
 def preset_steps(args, task: str) -> int | None:

@@ -68,15 +68,22 @@ def cmd_data(args) -> int:
 
 
 def cmd_import(args) -> int:
+    from enslsr.errors import ConfigError
     from enslsr.tasks import dataset as D
     from enslsr.tasks.formats import ImportOptions, import_data, parse_grid
 
+    if args.seed is not None and not args.holdout and not args.preview:
+        raise ConfigError(
+            "seed seeds the --holdout draw and the --preview, and neither is asked for",
+            "seed",
+        )
+    seed = 0 if args.seed is None else args.seed
     opts = ImportOptions(
         size=args.size,
         directed=args.directed,
         holdout=args.holdout,
         holdout_from=args.holdout_from,
-        seed=args.seed,
+        seed=seed,
         action=args.action,
         grid=parse_grid(args.grid) if args.grid else None,
         reverse=args.reverse,
@@ -87,7 +94,7 @@ def cmd_import(args) -> int:
     ds = import_data(args.format, args.source, opts)
     D.save(ds, args.out)
     if args.preview:
-        D.preview(ds, args.preview, seed=args.seed)
+        D.preview(ds, args.preview, seed=seed)
     m = ds.manifest
     human = (
         f"{m['task']}: {m['tuples']} tuples ({m['action_tuples']} with an action), "
@@ -263,7 +270,9 @@ def _register_import(dsub) -> None:
     im.add_argument(
         "--holdout-from", default=None, help="a pickle whose observations are the holdout"
     )
-    im.add_argument("--seed", type=int, default=0, help="seed of the holdout draw")
+    im.add_argument(
+        "--seed", type=int, default=None, help="seed of the --holdout draw and the --preview (0)"
+    )
     im.add_argument(
         "--action",
         choices=KINDS,
@@ -341,7 +350,8 @@ def register(sub) -> None:
         "--steps",
         type=int,
         default=None,
-        help="optimizer steps per member (default: the preset's; paper: 3000 stacking, "
+        help="optimizer steps per member, as whole passes over the tuples (the nearest "
+        "number of epochs, at least one; default: the preset's; paper: 3000 stacking, "
         "2400 harvesting)",
     )
     t.add_argument(

@@ -681,3 +681,24 @@ def test_build_on_data_without_action_tuples_says_so(capsys, tmp_path, models, d
     err = fails(capsys, "build", "--models", tmp_path / "M", "--data", tmp_path / "D0")
     assert "--data:" in err and "holds no action tuple" in err
     assert not (tmp_path / "M" / "slsr").exists()
+
+
+def test_harsh_lighting_without_harsh_images_is_refused(capsys, tmp_path):
+    err = fails(
+        capsys, "data", "--task", "stacking", "--out", tmp_path / "D", "--harsh-lighting", 3
+    )
+    assert "--harsh-lighting" in err and "give --harsh F" in err
+    assert not (tmp_path / "D").exists()
+
+
+def test_import_refuses_a_seed_nothing_uses(capsys, tmp_path, data):
+    src = tmp_path / "own"
+    assert (
+        main(["data", "export", "--format", "folder", "--data", str(data), "--out", str(src)]) == 0
+    )
+    capsys.readouterr()
+    err = fails(
+        capsys, "data", "import", "--format", "folder", src, "--out", tmp_path / "I", "--seed", 5
+    )
+    assert "--seed seeds the --holdout draw and the --preview" in err
+    assert not (tmp_path / "I").exists()
