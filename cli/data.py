@@ -221,11 +221,13 @@ def cmd_build(args) -> int:
                     "nodes": slsr.manifest["nodes"],
                     "edges": slsr.manifest["edges"],
                     "components": slsr.roadmap.n_components(),
+                    "roadmap_sha256": slsr.manifest.get("roadmap_sha256"),
                     "build_s": round(time.perf_counter() - t0, 2),
                 }
             )
     human = "\n".join(
         f"{r['slsr']}: {r['nodes']} nodes, {r['edges']} edges, {r['components']} components"
+        f" (roadmap {(r['roadmap_sha256'] or '?')[:12]})"
         for r in rows
     )
     emit(args, {"slsrs": rows}, human)

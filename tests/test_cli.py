@@ -702,3 +702,14 @@ def test_import_refuses_a_seed_nothing_uses(capsys, tmp_path, data):
     )
     assert "--seed seeds the --holdout draw and the --preview" in err
     assert not (tmp_path / "I").exists()
+
+
+def test_two_builds_of_one_mapping_give_one_roadmap_digest(capsys, tmp_path, models):
+    """Same mapping, same settings: the same roadmap_sha256; another c_max: another."""
+    got = []
+    for out in ("A", "B"):
+        argv = ["build", "--models", str(models), "--cmax", "1", "5", "--out", str(tmp_path / out)]
+        assert main([*argv, "--json"]) == 0
+        got.append([r["roadmap_sha256"] for r in json.loads(capsys.readouterr().out)["slsrs"]])
+    assert got[0] == got[1] and len(set(got[0])) == 2
+    assert all(len(d) == 64 for d in got[0])

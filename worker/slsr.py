@@ -284,6 +284,25 @@ def nearest_members(roadmap: Roadmap, latents: np.ndarray) -> np.ndarray:
     return out
 
 
+def roadmap_digest(roadmap: Roadmap, node_images: np.ndarray | None) -> str:
+    """SHA-256 of a roadmap's serialised arrays and settings and of its node images (in
+    key order): equal exactly when two builds gave the same roadmap. With the mapping's
+    ``weights_sha256`` it tells two S-LSRs apart by content, whatever their files' recorded
+    training times."""
+    h = hashlib.sha256()
+    items = dict(roadmap.to_arrays())
+    if node_images is not None:
+        items["node_images"] = node_images
+    for key in sorted(items):
+        v = items[key]
+        if isinstance(v, np.ndarray):
+            v = np.ascontiguousarray(v)
+            h.update(f"{key}|{v.dtype}|{v.shape}|".encode() + v.tobytes())
+        else:
+            h.update(f"{key}|{v!r}|".encode())
+    return h.hexdigest()
+
+
 def build_slsr(
     mapping_path: str | Path,
     ds: Dataset,
@@ -335,4 +354,5 @@ def build_slsr(
     )
     if ds.task is not None:  # how its data looked: a simulation can render alike anywhere
         member.manifest["render"] = dict(ds.task.render_params)
+    member.manifest["roadmap_sha256"] = roadmap_digest(member.roadmap, member.node_images)
     return member
