@@ -95,12 +95,19 @@ def test_every_observation_is_indexed_exactly_once(task):
     assert ds.manifest["observations"] == len(ds.observations) == 2 * ds.n_tuples
 
 
-@pytest.mark.parametrize("fraction", [0.0, 0.3, 0.7, 1.0], ids=lambda f: f"fraction={f}")
+@pytest.mark.parametrize("fraction", [0.3, 0.7, 1.0], ids=lambda f: f"fraction={f}")
 def test_action_fraction_is_respected(fraction):
     ds = small(seed=4, n_tuples=40, action_fraction=fraction)
     expected = int(round(40 * fraction))
     assert int(ds.a.sum()) == expected == ds.manifest["action_tuples"]
     assert ds.manifest["action_fraction"] == fraction
+
+
+@pytest.mark.parametrize("tuples, fraction", [(40, 0.0), (1, 0.3)], ids=["none", "rounds-to-0"])
+def test_data_without_an_action_tuple_is_refused(tuples, fraction):
+    """A roadmap's nodes and edges come from the action tuples."""
+    with pytest.raises(ConfigError, match="gives no action tuple"):
+        small(seed=4, n_tuples=tuples, action_fraction=fraction)
 
 
 def test_tampered_observations_are_refused_by_fingerprint(tmp_path):
