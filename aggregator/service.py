@@ -28,7 +28,13 @@ from enslsr.defaults import DEFAULT_ENDPOINT, DEFAULT_ENSEMBLE, LEASE_MS
 from enslsr.errors import Code, ConfigError, RemoteError, WireError, check_int
 from enslsr.runtime.logs import Tally
 from enslsr.runtime.signals import StopSignal
-from enslsr.runtime.transport import limit_heap_growth, open_session, token_held, zenoh_config
+from enslsr.runtime.transport import (
+    limit_heap_growth,
+    log_router_links,
+    open_session,
+    token_held,
+    zenoh_config,
+)
 from enslsr.wire import MemberInfo, MemberReply, PlanReply, PlanRequest
 
 log = logging.getLogger("enslsr.aggregator")
@@ -622,6 +628,7 @@ def serve(cfg: AggregatorConfig, stop: StopSignal) -> int:
         "client", connect=cfg.connect, config_file=cfg.config_file, lease_ms=cfg.lease_ms
     )
     with open_session(zcfg, f"aggregator cannot reach {cfg.connect}") as session:
+        links = log_router_links(session, log)  # noqa: F841 (kept while it serves)
         agg = Aggregator(session, cfg, stop)
         if not agg.superseded:
             print(f"aggregator ready: ensemble={cfg.ensemble}", flush=True)

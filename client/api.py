@@ -24,6 +24,7 @@ from enslsr.plan import avoided_actions, image_kind
 from enslsr.runtime.transport import (
     CONNECT_TIMEOUT_MS,
     open_session,
+    router_connected,
     tcp_listening,
     zenoh_config,
 )
@@ -71,7 +72,7 @@ class Client:
             lease_ms=None,
             connect_timeout_ms=round(connect_timeout * 1000),
         )
-        where = ", ".join(endpoints) or config_file
+        where = self.where = ", ".join(endpoints) or str(config_file)
         try:
             self.session = open_session(cfg, f"cannot reach a Zenoh router at {where}")
         except TransportError as e:
@@ -190,6 +191,12 @@ class Client:
             )
         if remote:
             raise remote[0]
+        if not router_connected(self.session):  # the router went away, not the aggregator
+            raise TransportError(
+                Code.NO_AGGREGATOR,
+                f"the connection to the router was lost ({self.where}); the client "
+                "reconnects by itself once the router is back",
+            )
         raise TransportError(
             Code.NO_AGGREGATOR,
             f"no aggregator answers on {key}; start one for ensemble {self.ensemble!r} "
@@ -204,6 +211,12 @@ class Client:
         for r in self.session.get(wire.status_key(self.ensemble), timeout=timeout):
             if r.ok is not None:
                 return Status.decode(r.ok.payload.to_bytes())
+        if not router_connected(self.session):
+            raise TransportError(
+                Code.NO_AGGREGATOR,
+                f"the connection to the router was lost ({self.where}); the client "
+                "reconnects by itself once the router is back",
+            )
         raise TransportError(
             Code.NO_AGGREGATOR, f"no aggregator answers for ensemble {self.ensemble!r}"
         )

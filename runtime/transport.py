@@ -187,6 +187,34 @@ def open_session(config, what: str, code: str = Code.NO_AGGREGATOR):
         raise TransportError(code, f"{what} ({zenoh_reason(e)})") from e
 
 
+def router_connected(session) -> bool:
+    """Whether this client session has a router to talk through right now (Zenoh
+    reconnects by itself when a lost router comes back)."""
+    return any(True for _ in session.info.routers_zid())
+
+
+def log_router_links(session, log):
+    """Log each loss and each return of this session's router connection (a service's
+    log would otherwise show only members leaving and joining); the listener, to keep,
+    or None where this Zenoh has no transport events."""
+    import zenoh
+
+    declare = getattr(session.info, "declare_transport_events_listener", None)
+    if declare is None:
+        return None
+
+    def on_event(event) -> None:
+        t = event.transport
+        if t.whatami != zenoh.WhatAmI.ROUTER:
+            return
+        if event.kind == zenoh.SampleKind.PUT:
+            log.info("connected to router %s", t.zid)
+        else:
+            log.warning("lost the connection to router %s; reconnecting when it is back", t.zid)
+
+    return declare(zenoh.handlers.Callback(on_event), history=False)
+
+
 def tcp_listening(endpoint: str, timeout: float = 0.5) -> bool:
     """Whether a TCP connection to a ``tcp/HOST:PORT`` endpoint opens (other kinds: False):
     tells "nothing there" from "something there refused the Zenoh session"."""

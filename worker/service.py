@@ -31,6 +31,7 @@ from enslsr.runtime.transport import (
     WORKER_MMAP_THRESHOLD,
     WORKER_TRIM_THRESHOLD,
     limit_heap_growth,
+    log_router_links,
     open_session,
     token_held,
     zenoh_config,
@@ -286,6 +287,7 @@ def serve(cfg: WorkerConfig, stop: StopSignal, ready: threading.Event | None = N
         "client", connect=cfg.connect, config_file=cfg.config_file, lease_ms=cfg.lease_ms
     )
     with open_session(zcfg, f"worker cannot reach {cfg.connect}") as session:
+        links = log_router_links(session, log)  # noqa: F841 (kept while it serves)
         for name in names:
             key = wire.member_token_key(cfg.ensemble, name)
             if token_held(session, key, wait_s=cfg.lease_ms / 1000 + 1.0):

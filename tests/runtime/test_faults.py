@@ -302,12 +302,26 @@ def test_router_restart_everyone_reconnects(ensemble, tmp_path):
         c.worker(p)
         with Client(c.endpoint, ensemble="again", connect_timeout=UP_S) as client:
             c.wait_members(client, {p.stem})
-        c.stop("router", signal.SIGKILL)
-        c.start("router", ["router", "--listen", c.endpoint])
-        assert wait_port(c.port, 20)
-        with Client(c.endpoint, ensemble="again", connect_timeout=UP_S) as client:
-            c.wait_members(client, {p.stem}, timeout=60)
+            c.stop("router", signal.SIGKILL)
+            # a client that outlives its router is told so, not to start an aggregator
+            lost = wait_until(lambda: _plan_error(client, ds), 10, interval=0.1)
+            assert lost is not None and "connection to the router was lost" in lost, lost
+            c.start("router", ["router", "--listen", c.endpoint])
+            assert wait_port(c.port, 20)
+            c.wait_members(client, {p.stem}, timeout=60)  # the same client, reconnected
             assert client.plan(*pairs(ds, 1, seed=20)[0]).answered == [p.stem]
         assert all(proc.alive() for proc in c.procs.values())
+        for name in ("aggregator", p.stem):  # the services' logs show the outage
+            log = c.log(name)
+            assert "lost the connection to router" in log and "connected to router" in log, name
     finally:
         c.close()
+
+
+def _plan_error(client, ds) -> str | None:
+    """The error text of one plan query, None when it was answered."""
+    try:
+        client.plan(*pairs(ds, 1, seed=21)[0], deadline=1.0)
+    except (RemoteError, TransportError) as e:
+        return str(e)
+    return None
