@@ -15,8 +15,19 @@ def _human(st: dict) -> str:
         f"{'up' if st['router'] else 'down'}, aggregator {'up' if st['aggregator'] else 'down'}"
         f"; workers {workers or 'none'}; live members {', '.join(st['live_members']) or 'none'}"
     )
+    if st.get("not_live"):
+        line += f"; not live {', '.join(st['not_live'])}"
     if st.get("excluded"):
         line += f"; excluded (other data) {', '.join(st['excluded'])}"
+    if st.get("error"):
+        line += f"; {st['error']}"
+    if not st["aggregator"] and st.get("aggregator_answers"):
+        line += (
+            "\nan aggregator this deployment did not start answers: `deploy restart` "
+            "starts the recorded one once that one is stopped"
+        )
+    if not all([st["router"], st["aggregator"], *st["workers"].values()]):
+        line += "\n`enslsr deploy restart` starts again what is down"
     if st.get("secure"):
         line += f"\nsecure: clients connect with --config {st['client_config']}"
     else:
@@ -85,12 +96,29 @@ def cmd_down(args) -> int:
 
     record = Path(args.state) / STATE_FILE
     if not record.is_file():  # already down: a clean-up script may run it twice
-        emit(args, {"stopped": []}, f"nothing to stop: no deployment recorded in {record}")
+        emit(
+            args,
+            {"stopped": [], "gone": []},
+            f"nothing to stop: no deployment recorded in {record}",
+        )
         return 0
     dep = Deployment.load(args.state)
-    names = sorted(dep.processes())
-    dep.down()
-    emit(args, {"stopped": names}, f"stopped {', '.join(names)}")
+    done = dep.down()
+    human = f"stopped {', '.join(done['stopped']) or 'nothing'}"
+    if done["gone"]:
+        human += f"; already ended: {', '.join(done['gone'])}"
+    emit(args, done, human)
+    return 0
+
+
+def cmd_restart(args) -> int:
+    from enslsr.deploy.deployment import Deployment
+
+    dep = Deployment.load(args.state)
+    started = dep.restart(args.names, timeout=args.timeout)
+    st = dep.status()
+    note = f"started {', '.join(started)}\n" if started else "nothing was down\n"
+    emit(args, {"restarted": started, **st}, note + _human(st))
     return 0
 
 
@@ -146,13 +174,20 @@ def register(sub) -> None:
     ad.add_argument("--slsr", required=True, help="an S-LSR file")
     ad.add_argument("--member", default=None, help="member id (default: the file's name)")
     ad.set_defaults(fn=cmd_add)
+    rs = dsub.add_parser(
+        "restart",
+        help="start again recorded processes that are down (all of them, or the NAMEs: "
+        "router, aggregator, a worker or a member), with their recorded settings",
+    )
+    rs.add_argument("names", nargs="*", metavar="NAME")
+    rs.set_defaults(fn=cmd_restart)
     rm = dsub.add_parser(
         "remove",
         help="stop one member (with the others its worker hosts, under --members-per-worker)",
     )
     rm.add_argument("--member", required=True)
     rm.set_defaults(fn=cmd_remove)
-    for p in (up, st, dn, ad, rm):
+    for p in (up, st, dn, ad, rs, rm):
         p.add_argument(
             "--state",
             default="runs/deploy",

@@ -233,6 +233,7 @@ class Deployment:
         renames a single one) without waiting for it to join."""
         paths = [str(Path(p).resolve()) for p in slsrs]
         ids = [member] if member else [Path(p).stem for p in paths]
+        field = "member" if member else "slsr"
         if member and len(paths) != 1:
             raise ConfigError("a member id names one member; give one S-LSR with it", "member")
         for m in ids:
@@ -243,13 +244,71 @@ class Deployment:
             running = self.worker_of(m)
             if running is not None and self.workers[running].alive():
                 pid = self.workers[running].pid
-                raise ConfigError(f"member {m} already runs (pid {pid})", "member")
+                raise ConfigError(f"member {m} already runs (pid {pid})", field)
+        for m in ids:  # recorded under a worker that died: the new worker takes it over
+            self._forget_member(m)
         name = ids[0] if len(ids) == 1 else self._free_worker_name()
         argv = ["worker", "--slsr", *paths, "--ensemble", self.ensemble]
         argv += ["--connect", self.endpoint, *self._transport("worker")]
         argv += [*(["--member", member] if member else []), *extra]
         self.workers[name] = spawn(name, argv, self.logs / f"worker-{name}.log")
         self.members[name], self.slsrs[name] = ids, paths
+        self.save()
+        return self.workers[name]
+
+    def _forget_member(self, member: str) -> None:
+        """Take ``member`` out of the record of the (dead) worker that hosted it; a worker
+        left with no member is forgotten."""
+        name = self.worker_of(member)
+        if name is None:
+            return
+        k = self.members[name].index(member)
+        self.members[name].pop(k), self.slsrs[name].pop(k)
+        if not self.members[name]:
+            self.workers.pop(name), self.members.pop(name), self.slsrs.pop(name)
+
+    def restart(self, names: Sequence[str] = (), *, timeout: float = READY_TIMEOUT_S) -> list:
+        """Start again the recorded processes that are not running: ``names`` (router,
+        aggregator, a worker's name or a member id), or every one that is down; the router
+        first, then the aggregator, then the workers, each with its recorded settings. Wait
+        until every recorded member is live; the names started."""
+        procs = self.processes()
+        wanted = []
+        for n in names:
+            w = n if n in procs else self.worker_of(n)
+            if w is None:
+                known = sorted(procs) + self.member_ids()
+                raise ConfigError(f"no process or member {n}; recorded: {known}", "name")
+            if procs[w].alive():
+                raise ConfigError(f"{w} runs (pid {procs[w].pid}); nothing to restart", "name")
+            wanted.append(w)
+        todo = wanted or [n for n, p in procs.items() if not p.alive()]
+        order = sorted(set(todo), key=lambda n: (n != "router", n != "aggregator", n))
+        for n in order:
+            if n == "router":
+                if port_open(self.port):
+                    raise ConfigError(
+                        f"port {self.port} is taken by a process this deployment did not "
+                        "start (a router started by hand?); stop it first",
+                        "name",
+                    )
+                self.start_router()
+            elif n == "aggregator":
+                self.start_aggregator()
+            else:
+                self._respawn_worker(n)
+        if order:
+            self.wait_members(self.member_ids(), timeout=timeout, process=self.aggregator)
+        return order
+
+    def _respawn_worker(self, name: str) -> Process:
+        """The worker ``name`` started again with the S-LSRs and member ids it had."""
+        paths, ids = self.slsrs[name], self.members[name]
+        renamed = len(ids) == 1 and Path(paths[0]).stem != ids[0]
+        argv = ["worker", "--slsr", *paths, "--ensemble", self.ensemble]
+        argv += ["--connect", self.endpoint, *self._transport("worker")]
+        argv += ["--member", ids[0]] if renamed else []
+        self.workers[name] = spawn(name, argv, self.logs / f"worker-{name}.log")
         self.save()
         return self.workers[name]
 
@@ -297,16 +356,19 @@ class Deployment:
         self.wait_members((), gone=gone, timeout=timeout)
         return sorted(gone)
 
-    def down(self) -> None:
-        """Stop the workers, then the aggregator, then the router; forget the record."""
-        for proc in self.workers.values():
-            proc.stop()
-        for proc in (self.aggregator, self.router):
+    def down(self) -> dict[str, list[str]]:
+        """Stop the workers, then the aggregator, then the router; forget the record. The
+        names stopped, and those that had already ended (``gone``)."""
+        done: dict[str, list[str]] = {"stopped": [], "gone": []}
+        procs = [*self.workers.items(), ("aggregator", self.aggregator), ("router", self.router)]
+        for name, proc in procs:
             if proc is not None:
+                done["stopped" if proc.alive() else "gone"].append(name)
                 proc.stop()
         self.state_file.unlink(missing_ok=True)
         if self.secure:  # the credentials were made for this deployment only
             shutil.rmtree(self.secure_dir, ignore_errors=True)
+        return {k: sorted(v) for k, v in done.items()}
 
     # -- looking at it -----------------------------------------------------------------------
     def processes(self) -> dict[str, Process]:
@@ -358,8 +420,9 @@ class Deployment:
 
                 def ready():
                     if process is not None and not process.alive():
+                        kind = "" if process.name in ("aggregator", "router") else "worker "
                         raise EnslsrError(
-                            f"worker {process.name} exited before its members joined: "
+                            f"{kind}{process.name} exited before its members joined: "
                             f"{_last_line(process.log)}; log {process.log}"
                         )
                     try:
@@ -393,6 +456,10 @@ class Deployment:
             "aggregator": bool(self.aggregator and self.aggregator.alive()),
             "workers": {n: p.alive() for n, p in self.workers.items()},
             "live_members": sorted(i.member for i in st.members) if st else [],
+            "not_live": sorted(set(self.member_ids()) - {i.member for i in st.members})
+            if st
+            else self.member_ids(),
+            "aggregator_answers": st is not None,
             "excluded": st.excluded if st else [],
             "counters": st.counters if st else {},
             **({} if st else {"error": "the aggregator does not answer"}),

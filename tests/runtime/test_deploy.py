@@ -14,7 +14,7 @@ from PIL import Image
 
 from enslsr.cli import main as cli_main
 from enslsr.deploy.deployment import Deployment
-from enslsr.deploy.process import Process, start_time
+from enslsr.deploy.process import Process, start_time, wait_until
 from enslsr.errors import ConfigError, EnslsrError
 
 
@@ -181,3 +181,59 @@ def test_distributed_demo_runs_and_tears_down(ensemble, tmp_path):
     with Image.open(summary["plan_png"]) as im:
         assert im.format == "PNG"
     assert not (tmp_path / "deploy" / "deploy.json").exists()  # the deployment came down
+
+
+def test_an_operator_repairs_a_deployment_with_restart_and_add(ensemble, tmp_path, capsys):
+    """Killed processes are started again by `deploy restart` with their recorded settings
+    (so status and down keep telling the truth), a member of a dead packed worker re-added
+    takes over its record, and down says what had already ended."""
+    import signal
+
+    ds, folder = ensemble
+    paths = sorted(folder.glob("*.slsr"))[:3]
+    state = tmp_path / "state"
+    common = ["--state", state, "--timeout", 90]
+    names = [p.stem for p in paths]
+    try:
+        argv = ["deploy", "up", "--slsr", *paths, "--members-per-worker", 2, "--port", 0]
+        rc, up = run(capsys, *argv, *common)
+        assert rc == 0 and up["live_members"] == names, up
+        dep = Deployment.load(state)
+        assert dep.worker_of(names[0]) == dep.worker_of(names[1]) == "worker-00"
+        killed = [dep.aggregator, dep.workers["worker-00"]]
+        dep.signal("aggregator", signal.SIGKILL), dep.signal("worker-00", signal.SIGKILL)
+        assert wait_until(lambda: not any(p.alive() for p in killed), 10)
+        rc, st = run(capsys, "deploy", "status", *common)
+        assert rc == 1 and not st["aggregator"] and not st["workers"]["worker-00"]
+        assert st["not_live"] == names and not st["aggregator_answers"]
+        rc, fixed = run(capsys, "deploy", "restart", *common)
+        assert rc == 0 and fixed["restarted"] == ["aggregator", "worker-00"], fixed
+        assert fixed["live_members"] == names and fixed["not_live"] == []
+        rc, st = run(capsys, "deploy", "status", *common)
+        assert rc == 0  # healthy again, by the record's own check
+        rc, busy = run(capsys, "deploy", "restart", "aggregator", *common)
+        assert rc == 2 and "aggregator runs (pid" in busy["stderr"]
+
+        Deployment.load(state).signal("router", signal.SIGKILL)
+        assert wait_until(lambda: not Deployment.load(state).router.alive(), 10)
+        rc, fixed = run(capsys, "deploy", "restart", "router", *common)
+        assert rc == 0 and fixed["restarted"] == ["router"] and fixed["live_members"] == names
+
+        # the packed worker dies again; its first member is added back on its own
+        Deployment.load(state).signal("worker-00", signal.SIGKILL)
+        assert wait_until(lambda: not Deployment.load(state).workers["worker-00"].alive(), 10)
+        rc, added = run(capsys, "deploy", "add", "--slsr", paths[0], *common)
+        assert rc == 0 and names[0] in added["live_members"], added
+        dep = Deployment.load(state)
+        assert dep.worker_of(names[0]) == names[0] and dep.members["worker-00"] == [names[1]]
+        rc, gone = run(capsys, "deploy", "remove", "--member", names[1], "--timeout", 30, *common)
+        assert rc == 0 and gone["removed"] == [names[1]] and "worker-00" not in gone["workers"]
+        rc, down = run(capsys, "deploy", "down", *common)
+        assert (
+            rc == 0
+            and down["gone"] == []
+            and set(down["stopped"]) == {"router", "aggregator", names[0], names[2]}
+        )
+    finally:
+        if (state / "deploy.json").is_file():
+            Deployment.load(state).down()
