@@ -118,10 +118,12 @@ def plan_ensemble(
     method: str = DEFAULT_METHOD,
     measure: str = "s",
     max_plans: int = 100,
-    images: bool | str = False,
+    images: bool | str = "both",
 ) -> list[SelectedPlan]:
-    """Plan with every S-LSR in turn (sequentially, in this process) and select; only the
-    selected plans get their images (``images``: see :meth:`SLSR.render`)."""
+    """Plan with every S-LSR in turn (sequentially, in this process) and select, members
+    ordered by id as the aggregator orders them; only the selected plans get their images
+    (``images``: see :meth:`SLSR.render`; "both" by default, as :meth:`SLSR.plan` and
+    ``Client.plan``; False for none)."""
     return plan_choice(
         slsrs, start, goal, method=method, measure=measure, max_plans=max_plans, images=images
     ).plans
@@ -135,7 +137,7 @@ def plan_choice(
     method: str = DEFAULT_METHOD,
     measure: str = "s",
     max_plans: int = 100,
-    images: bool | str = False,
+    images: bool | str = "both",
 ) -> Choice:
     """:func:`plan_ensemble` with the agreement of the selected set (:func:`choose`). S-LSRs
     that share a mapping module encode the two images once (a worker hosting several does
@@ -143,9 +145,16 @@ def plan_choice(
     from enslsr.worker.slsr import LatentCodes
     from enslsr.worker.workspace import member_names
 
-    by_name = dict(zip(member_names(slsrs), slsrs, strict=True))
+    if not slsrs:
+        raise ConfigError("no S-LSRs to plan with", "slsrs")
+    # members sorted by id, as the aggregator sorts them, so the selected set comes in the
+    # same order in this process and over Zenoh (a seeded draw from it picks the same plan)
+    by_name = dict(sorted(zip(member_names(slsrs), slsrs, strict=True), key=lambda t: t[0]))
     codes = LatentCodes(size=1)
-    sets = [s.plan(start, goal, images=False, max_plans=max_plans, codes=codes) for s in slsrs]
+    sets = [
+        s.plan(start, goal, images=False, max_plans=max_plans, codes=codes)
+        for s in by_name.values()
+    ]
     choice = choose(list(by_name), sets, method=method, measure=measure)
     if not images:
         return choice

@@ -67,6 +67,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from enslsr.errors import ConfigError, InputError
+
 MEASURES = ("s", "su", "sn", "su_eucl", "su_edit", "sn_indiv")
 AGREEMENT_SCALE = {"s": 2.0, "su": 1.0, "sn": 1.0}  # the largest similarity of one pair
 TIE_TOL = 1e-9
@@ -101,19 +103,19 @@ class Candidates:
                 if a.ndim != 2 and a.size == 0:
                     a = a.reshape(0, width or 4)
                 if a.ndim != 2:
-                    raise ValueError(
+                    raise InputError(
                         f"plan {j} of member {i} has actions of shape {a.shape}, not (k, A)"
                     )
                 if width is None and len(a):
                     width = a.shape[1]
                 if len(a) and a.shape[1] != width:
-                    raise ValueError(
+                    raise InputError(
                         f"plan {j} of member {i} has actions of width {a.shape[1]}, "
                         f"another plan's have {width}"
                     )
                 c = [np.asarray(x, dtype=np.int64).ravel() for x in p.compositions]
                 if len(c) != len(a) + 1:
-                    raise ValueError(
+                    raise InputError(
                         f"plan {j} of member {i} has {len(a)} actions but {len(c)} nodes"
                     )
                 member.append(i), index.append(j), acts.append(a), comps.extend(c)
@@ -241,7 +243,9 @@ def _indiv(c: Candidates) -> np.ndarray:
 def similarity_matrix(c: Candidates, measure: str = "s") -> np.ndarray:
     """(P, P) similarity of every candidate to every other; NaN where undefined."""
     if measure not in MEASURES:
-        raise ValueError(f"unknown similarity {measure!r}; choose one of {', '.join(MEASURES)}")
+        raise ConfigError(
+            f"unknown similarity {measure!r}; choose one of {', '.join(MEASURES)}", "measure"
+        )
     if len(c) == 0:
         return np.zeros((0, 0))
     if measure == "s":
@@ -319,7 +323,9 @@ def agreement(scores: Sequence[float], answered: int, measure: str = "s") -> flo
     """The agreement of a selected set (see the module docstring) from the cumulative scores
     of its plans and the number of members that answered; None for unbounded measures."""
     if measure not in MEASURES:
-        raise ValueError(f"unknown similarity {measure!r}; choose one of {', '.join(MEASURES)}")
+        raise ConfigError(
+            f"unknown similarity {measure!r}; choose one of {', '.join(MEASURES)}", "measure"
+        )
     if measure not in AGREEMENT_SCALE:
         return None
     scores = np.asarray(scores, dtype=np.float64)

@@ -37,6 +37,13 @@ class Plan:
         return replace(self, images=images, observations=observations)
 
 
+def float_image_to_uint8(a: np.ndarray) -> np.ndarray:
+    """A float image with values in [0, 1] as uint8, rounded as the wire rounds it (the
+    caller checks the range): the in-process planner and the Zenoh path take the same
+    float images to the same bytes."""
+    return (np.asarray(a, np.float64) * 255.0 + 0.5).astype(np.uint8)
+
+
 def image_kind(images: bool | str) -> str:
     """The image kind a request asks for: one of IMAGE_KINDS (True: both, False: none)."""
     from enslsr.errors import ConfigError

@@ -281,7 +281,7 @@ def _measure(client, slsrs, qs, warmup, concurrency, plan_ensemble, progress, pi
 
     for q in qs[:warmup]:
         remote(q)
-        plan_ensemble(slsrs, *q, max_plans=100)
+        plan_ensemble(slsrs, *q, max_plans=100, images=False)
     dist, local, same, parts = [], [], 0, []
     for k, q in enumerate(qs[warmup:]):
         order = (0, 1) if k % 2 == 0 else (1, 0)  # alternate who goes first
@@ -291,7 +291,7 @@ def _measure(client, slsrs, qs, warmup, concurrency, plan_ensemble, progress, pi
                 dist.append(ms)
             else:
                 t = time.perf_counter()
-                want = plan_ensemble(slsrs, *q, max_plans=100)
+                want = plan_ensemble(slsrs, *q, max_plans=100, images=False)
                 local.append((time.perf_counter() - t) * 1e3)
         t = r.timings_ms
         parts.append(
@@ -348,7 +348,7 @@ def _measure(client, slsrs, qs, warmup, concurrency, plan_ensemble, progress, pi
             print(f"[bench serve] concurrency {c}: {tput[c]} queries/s", flush=True)
     t0, cpu0 = time.perf_counter(), time.process_time()
     for q in qs[warmup:]:
-        plan_ensemble(slsrs, *q, max_plans=100)
+        plan_ensemble(slsrs, *q, max_plans=100, images=False)
     n = len(qs) - warmup
     out["inprocess_throughput_qps"] = round(n / (time.perf_counter() - t0), 1)
     out["cpu_ms_per_query_inprocess"] = round((time.process_time() - cpu0) * 1e3 / n, 2)

@@ -13,6 +13,7 @@ import msgpack
 import numpy as np
 
 from enslsr.errors import Code, WireError
+from enslsr.plan import float_image_to_uint8
 from enslsr.wire.limits import DTYPES, MAX_IMAGE_SIDE, MAX_NDIM, MAX_REPLY_BYTES, PROTOCOL_VERSION
 
 _LITTLE = {np.dtype(n).newbyteorder("<"): n for n in DTYPES}
@@ -89,7 +90,7 @@ def check_image(a: np.ndarray, what: str, side: int | None = None) -> np.ndarray
         raise WireError(Code.BAD_IMAGE, f"{what} holds NaN or infinite values")
     if a.size and (a.min() < 0.0 or a.max() > 1.0):
         raise WireError(Code.BAD_IMAGE, f"{what}: float values must lie in [0, 1]")
-    return (a.astype(np.float64) * 255.0 + 0.5).astype(np.uint8)
+    return float_image_to_uint8(a)
 
 
 def encode_map(kind: str, body: dict) -> bytes:

@@ -19,7 +19,7 @@ import numpy as np
 import torch
 
 from enslsr.errors import ArtifactError, InputError
-from enslsr.plan import Plan, image_kind
+from enslsr.plan import Plan, float_image_to_uint8, image_kind
 from enslsr.tasks.dataset import Dataset
 from enslsr.worker import artifact
 from enslsr.worker.model import VAE, ModelConfig, resolve_device, to_tensor
@@ -84,15 +84,25 @@ class SLSR:
         return f"{self.manifest.get('mapping_id', '')}:{h.hexdigest()[:16]}"
 
     def check_images(self, images: np.ndarray, what: str = "image") -> np.ndarray:
-        """Validate a batch (N, S, S, 3) uint8 or a single (S, S, 3) image; return a batch."""
+        """Validate a batch (N, S, S, 3) or a single (S, S, 3) RGB image, uint8 or float in
+        [0, 1] (taken to uint8 as the wire does, so both paths plan the same bytes); return
+        a non-empty uint8 batch."""
         arr = orig = np.asarray(images)
         if arr.ndim == 3:
             arr = arr[None]
         s = self.cfg.image_size
-        if arr.dtype != np.uint8:
-            raise InputError(f"{what} must be uint8 RGB, got dtype {arr.dtype}")
+        if arr.dtype != np.uint8 and arr.dtype.kind != "f":
+            raise InputError(f"{what} must be uint8 RGB (or float in [0, 1]), got {arr.dtype}")
         if arr.ndim != 4 or arr.shape[1:] != (s, s, 3):
             raise InputError(f"{what} must have shape ({s}, {s}, 3), got {orig.shape}")
+        if not len(arr):
+            raise InputError(f"{what}: an empty batch")
+        if arr.dtype.kind == "f":
+            if not np.isfinite(arr).all():
+                raise InputError(f"{what} holds NaN or infinite values")
+            if arr.min() < 0.0 or arr.max() > 1.0:
+                raise InputError(f"{what}: float values must lie in [0, 1]")
+            arr = float_image_to_uint8(arr)
         return arr
 
     def _one_image(self, image: np.ndarray, what: str) -> np.ndarray:
@@ -118,7 +128,14 @@ class SLSR:
 
     @torch.no_grad()
     def decode(self, z: np.ndarray) -> np.ndarray:
-        x = self.model.decode(torch.as_tensor(np.asarray(z, np.float32)).to(self.model.device))
+        """uint8 images (N, S, S, 3) of latent codes ``z`` (N, d), finite."""
+        z = np.asarray(z, np.float32)
+        d = self.model.cfg.latent_dim
+        if z.ndim != 2 or z.shape[1] != d or not len(z):
+            raise InputError(f"latents must have shape (N, {d}) with N >= 1, got {z.shape}")
+        if not np.isfinite(z).all():
+            raise InputError("latents hold NaN or infinite values")
+        x = self.model.decode(torch.as_tensor(z).to(self.model.device))
         if self.model.pool > 1:  # back to the dataset's image size for display
             x = torch.nn.functional.interpolate(x, scale_factor=self.model.pool, mode="bilinear")
         return (x.permute(0, 2, 3, 1).clamp(0, 1).cpu().numpy() * 255 + 0.5).astype(np.uint8)

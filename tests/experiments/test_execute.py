@@ -367,3 +367,18 @@ def test_the_execute_summary_line_names_false_stops(tiny, capsys):
     assert main([*argv, "--episodes", "6", "--max-steps", "3"]) == 0
     line = capsys.readouterr().out
     assert (f"{res['false_stops']} false stops" in line) == (res["false_stops"] > 0), line
+
+
+def test_the_in_process_ensemble_orders_members_by_id_as_the_aggregator(tiny):
+    """The selected set comes in one order whatever order the S-LSRs are given in, so a
+    seeded draw from it picks the plan the Zenoh path picks; images by default."""
+    from enslsr.aggregator.ensemble import plan_choice
+
+    ds, _, slsrs = tiny
+    a, b = ds.holdout[0], ds.holdout[5]
+    one, other = plan_choice(slsrs, a, b), plan_choice(slsrs[::-1], a, b)
+    key = [(p.member, p.index, p.score) for p in one.plans]
+    assert key == [(p.member, p.index, p.score) for p in other.plans] and key
+    assert [m for m, _, _ in key] == sorted(m for m, _, _ in key)
+    assert one.agreement == other.agreement
+    assert all(p.plan.images is not None for p in one.plans)  # "both", as SLSR.plan

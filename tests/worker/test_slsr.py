@@ -113,11 +113,12 @@ def test_build_on_another_dataset_is_refused(mapping):
     [
         (np.zeros((16, 16, 3), np.uint8), "must have shape (32, 32, 3), got (16, 16, 3)"),
         (np.zeros((32, 32, 4), np.uint8), "got (32, 32, 4)"),
-        (np.zeros((32, 32, 3), np.float64), "must be uint8 RGB, got dtype float64"),
-        (np.zeros((32, 32, 3), np.float32), "got dtype float32"),
-        (np.zeros((32, 32, 3), np.int64), "got dtype int64"),
+        (np.full((32, 32, 3), 1.5), "float values must lie in [0, 1]"),
+        (np.full((32, 32, 3), np.nan, np.float32), "holds NaN or infinite values"),
+        (np.zeros((32, 32, 3), np.int64), "must be uint8 RGB (or float in [0, 1]), got int64"),
+        (np.zeros((0, 32, 32, 3), np.uint8), "an empty batch"),
     ],
-    ids=["16px", "rgba", "float64", "float32", "int64"],
+    ids=["16px", "rgba", "float>1", "nan", "int64", "empty"],
 )
 def test_plan_validates_its_images(member, ds, which, bad, shown):
     good = ds.holdout[0]
@@ -282,3 +283,28 @@ def test_slsrs_of_one_mapping_module_share_its_weights_and_each_querys_encode(
         assert got == [p.actions.tobytes() for p in want[id(s)]]
     a.plan(goal, start, images=False, codes=codes)  # another query: encoded anew
     assert len(calls) == 3
+
+
+def test_float_images_plan_as_the_wire_takes_them(member, ds):
+    """Float images in [0, 1] are accepted in this process as over Zenoh, rounded to the
+    same uint8 bytes (wire.codec.check_image), so both paths plan the same query."""
+    from enslsr.wire.codec import check_image
+
+    a, b = ds.holdout[0], ds.holdout[3]
+    fa, fb = a / 255.0, (b / 255.0).astype(np.float32)
+    assert np.array_equal(check_image(fa, "start"), a)
+    want = member.plan(a, b, images=False)
+    got = member.plan(fa, fb, images=False)
+    assert [p.nodes for p in got] == [p.nodes for p in want]
+
+
+def test_decode_checks_its_latents(member):
+    d = member.cfg.latent_dim
+    assert member.decode(np.zeros((2, d))).shape == (2, SIZE, SIZE, 3)
+    for bad, shown in (
+        (np.zeros((1, d + 1)), f"must have shape (N, {d})"),
+        (np.zeros((0, d)), "N >= 1"),
+        (np.full((1, d), np.nan), "NaN or infinite"),
+    ):
+        with pytest.raises(InputError, match=re.escape(shown)):
+            member.decode(bad)
