@@ -130,12 +130,7 @@ class Client:
                 f"got {deadline!r}",
                 "deadline",
             )
-        ok = isinstance(max_plans, int) and not isinstance(max_plans, bool)
-        if not ok or not 1 <= max_plans <= wire.MAX_PLANS:
-            raise ConfigError(
-                f"max_plans must be an integer in [1, {wire.MAX_PLANS}], got {max_plans!r}",
-                "max_plans",
-            )
+        max_plans = check_int("max_plans", max_plans, 1, wire.MAX_PLANS)  # numpy ints too
         check_int("quorum", quorum, 0)
         check_int("min_members", min_members, 0)
         if not _number(grace):

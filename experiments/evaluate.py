@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from enslsr.errors import ConfigError
+from enslsr.errors import ConfigError, check_int
 from enslsr.plan import Plan
 from enslsr.seeding import make_rng
 from enslsr.tasks import Task
@@ -39,11 +39,27 @@ class Verdicts:
         return {"pairs": n, "any": pct(self.any), "all": pct(self.all), "exists": pct(self.exists)}
 
 
+def check_pairs(pairs, n_holdout: int) -> np.ndarray:
+    """``pairs`` as an (n, 2) int64 array of holdout indices in [0, ``n_holdout``), n >= 1;
+    else a ConfigError naming what is wrong (negative indices are not read from the end)."""
+    arr = np.asarray(pairs)
+    if arr.ndim != 2 or arr.shape[1] != 2 or not len(arr):
+        raise ConfigError(f"pairs must be an (n, 2) array with n >= 1, got {arr.shape}", "pairs")
+    if arr.dtype.kind not in "iu":
+        raise ConfigError(f"pairs must hold integer holdout indices, got {arr.dtype}", "pairs")
+    if arr.min() < 0 or arr.max() >= n_holdout:
+        raise ConfigError(
+            f"pairs must index the {n_holdout} holdout observations (0..{n_holdout - 1}), "
+            f"got {arr.min()}..{arr.max()}",
+            "pairs",
+        )
+    return arr.astype(np.int64)
+
+
 def sample_pairs(task: Task, holdout_states: np.ndarray, n_pairs: int, *, seed: int) -> np.ndarray:
     """``n_pairs`` distinct (start, goal) holdout index pairs, start != goal observation;
     for a directed task only pairs whose goal state is reachable from the start state."""
-    if n_pairs < 1:
-        raise ConfigError(f"pairs must be >= 1, got {n_pairs}", "pairs")
+    check_int("pairs", n_pairs, 1)
     rng = make_rng(seed)
     n = len(holdout_states)
     if n < 2:
@@ -373,6 +389,8 @@ def evaluate_grid(
     and each measure's similarity matrix computed once for all subsets; the scores of a
     subset are Algorithm 1 on its rows and columns (the same function the aggregator runs).
     """
+    pairs = check_pairs(pairs, len(ds.holdout))
+    check_int("max_plans", max_plans, 1)
     from enslsr.aggregator.selection import (
         Candidates,
         argmax_set,

@@ -103,7 +103,7 @@ def test_evaluate_with_an_slsr_of_another_dataset(capsys, data, foreign_slsr):
 
 def test_evaluate_with_zero_pairs(capsys, data, foreign_slsr):
     err = fails(capsys, "evaluate", "--data", data, "--slsr", foreign_slsr, "--pairs", 0)
-    assert "--pairs must be >= 1, got 0" in err
+    assert "--pairs must be an integer >= 1, got 0" in err
 
 
 def test_evaluate_with_more_pairs_than_the_holdout_has(capsys, data, foreign_slsr):
@@ -368,7 +368,7 @@ def test_train_with_bad_values(capsys, tmp_path, data, argv, shown):
 def test_train_with_zero_epochs_is_refused(capsys, tmp_path, data):
     argv = ["train", "--data", data, "--out", tmp_path / "M", "--epochs", 0, "--threads", 1]
     err = fails(capsys, *argv, "--quiet")
-    assert "--epochs must be >= 1, got 0" in err
+    assert "--epochs must be an integer >= 1, got 0" in err
     assert not (tmp_path / "M" / "member-00").exists()  # nothing was trained
 
 

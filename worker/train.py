@@ -12,6 +12,7 @@ random ``subset`` of the tuples with its own seed; the rest is its validation sp
 from __future__ import annotations
 
 import hashlib
+import math
 import platform
 import time
 from dataclasses import asdict, dataclass, field, replace
@@ -49,8 +50,13 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         for name, lo in (("epochs", 1), ("steps", 1), ("batch_size", 2), ("dm_every", 1)):
-            if getattr(self, name) is not None and getattr(self, name) < lo:
-                raise ConfigError(f"{name} must be >= {lo}, got {getattr(self, name)}", name)
+            if getattr(self, name) is not None:
+                check_int(name, getattr(self, name), lo)
+        floats = ("lr", "gamma", "beta_max", "beta_warmup", "recon_scale", "dm_step", "subset")
+        for name in floats:
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise ConfigError(f"{name} must be a finite number, got {v!r}", name)
         if not 0.0 < self.subset <= 1.0:
             raise ConfigError(f"subset must be in (0, 1], got {self.subset}", "subset")
         if self.contrast_on not in ("mu", "z"):

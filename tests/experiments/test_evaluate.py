@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import networkx as nx
 import numpy as np
 import pytest
@@ -86,7 +88,7 @@ def test_more_pairs_than_the_holdout_has_fails_at_once():
 
 @pytest.mark.parametrize("n", [0, -5])
 def test_pairs_must_be_positive(n):
-    with pytest.raises(ConfigError, match=f"pairs must be >= 1, got {n}"):
+    with pytest.raises(ConfigError, match=f"pairs must be an integer >= 1, got {n}"):
         sample_pairs(STACKING, np.arange(10), n, seed=0)
 
 
@@ -492,3 +494,22 @@ def test_episode_coverage_takes_states_or_state_ids():
     by_id = episode_coverage(ds, [(s0, s1)], 1)
     by_state = episode_coverage(ds, [(t.states[s0], list(t.states[s1]))], 1)
     assert by_id == by_state and by_id["reachable"] == 100.0
+
+
+@pytest.mark.parametrize(
+    "pairs, shown",
+    [
+        (np.zeros((0, 2), np.int64), "an (n, 2) array with n >= 1"),
+        (np.array([0, 1]), "an (n, 2) array"),
+        (np.array([[0, 1.0]]), "integer holdout indices"),
+        (np.array([[0, -1]]), "got -1..0"),
+        (np.array([[0, 10**6]]), "holdout observations"),
+    ],
+    ids=["empty", "1-d", "float", "negative", "past-the-end"],
+)
+def test_evaluation_refuses_pairs_that_are_not_holdout_indices(pairs, shown):
+    from enslsr.experiments.evaluate import check_pairs
+
+    with pytest.raises(ConfigError, match=re.escape(shown)):
+        check_pairs(pairs, 20)
+    assert check_pairs(np.array([[0, 19]], np.int32), 20).dtype == np.int64

@@ -206,14 +206,18 @@ def test_image_size_mismatch_is_named(ds, tmp_path):
 @pytest.mark.parametrize(
     "kw, shown",
     [
-        ({"epochs": 0}, "epochs must be >= 1, got 0"),
-        ({"batch_size": 1}, "batch_size must be >= 2, got 1"),
-        ({"dm_every": 0}, "dm_every must be >= 1, got 0"),
+        ({"epochs": 0}, "epochs must be an integer >= 1, got 0"),
+        ({"batch_size": 1}, "batch_size must be an integer >= 2, got 1"),
+        ({"dm_every": 0}, "dm_every must be an integer >= 1, got 0"),
         ({"subset": 0.0}, "got 0.0"),
         ({"subset": 1.5}, "got 1.5"),
         ({"lr": 0.0}, "lr must be > 0, got 0.0"),
         ({"gamma": -1.0}, "gamma must be >= 0, got -1.0"),
         ({"beta_max": -2.0}, "beta_max must be >= 0, got -2.0"),
+        ({"steps": 2.5}, "steps must be an integer >= 1, got 2.5"),
+        ({"steps": "5"}, "steps must be an integer >= 1, got '5'"),
+        ({"lr": float("nan")}, "lr must be a finite number, got nan"),
+        ({"gamma": float("inf")}, "gamma must be a finite number, got inf"),
     ],
     ids=[
         "epochs=0",
@@ -224,6 +228,10 @@ def test_image_size_mismatch_is_named(ds, tmp_path):
         "lr=0",
         "gamma=-1",
         "beta_max=-2",
+        "steps=2.5",
+        "steps=str",
+        "lr=nan",
+        "gamma=inf",
     ],
 )
 def test_train_config_errors_name_the_bad_value(kw, shown):
