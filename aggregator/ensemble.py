@@ -94,6 +94,12 @@ def choose(
     if method not in METHODS:
         raise ConfigError(f"unknown method {method!r}; choose one of {METHODS}", "method")
     kept = [list(range(len(s))) for s in plan_sets]
+    if (
+        isinstance(tolerance, bool)
+        or not isinstance(tolerance, (int, float))
+        or not (0 <= tolerance < float("inf"))
+    ):
+        raise ConfigError(f"tolerance must be a finite number >= 0, got {tolerance!r}", "tolerance")
     if len(avoid_first):
         avoid = avoided_actions(avoid_first)
         kept = [

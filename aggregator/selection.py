@@ -56,7 +56,9 @@ pair (2 for ``s``, 1 for ``su`` and ``sn``). For ENS-LSR every selected plan has
 maximum score, so this is the maximum c_ij normalised; for the naive ensemble (every plan
 selected) it is the weakest plan's, since the caller may draw any of them. 1.0 means
 every other member proposed an identical plan (same actions, same node compositions).
-One member that answered with plans: 1.0 (nobody can disagree). No plan selected: 0.0.
+Only one member answered at all, and with plans: 1.0 (nobody can disagree); one member
+with plans among others that answered without: 0.0 (each of those counts against it,
+as above). No plan selected: 0.0.
 The unbounded ablation measures (``su_eucl``, ``su_edit``, ``sn_indiv``) have none (None).
 """
 

@@ -8,7 +8,11 @@
 A service's error reply raises :class:`~enslsr.errors.RemoteError` (NO_MEMBERS, BAD_IMAGE,
 DEADLINE, ...); a failure of the transport itself (no router, no aggregator answering, the
 query timed out in Zenoh) raises :class:`~enslsr.errors.TransportError`. Both carry a
-``code`` and a one-line message.
+``code`` and a one-line message. Bad arguments are refused before anything is sent:
+:class:`~enslsr.errors.ConfigError` for a setting (deadline, quorum, images, ...) and
+:class:`~enslsr.errors.WireError` (an ``InputError``) for an image or action that cannot
+travel. A bad ``method`` is the aggregator's to judge (RemoteError BAD_MESSAGE). All of
+them are :class:`~enslsr.errors.EnslsrError`.
 """
 
 from __future__ import annotations
@@ -113,8 +117,10 @@ class Client:
         grace: float = 0.0,
         avoid_first=(),
     ) -> PlanReply:
-        """Plans from ``start`` to ``goal`` (uint8 (S, S, 3) images), answered within about
-        ``deadline`` seconds; raises RemoteError or TransportError with a code otherwise.
+        """Plans from ``start`` to ``goal`` ((S, S, 3) RGB images, uint8 or float in [0, 1]),
+        answered within about ``deadline`` seconds; raises RemoteError or TransportError
+        with a code otherwise, ConfigError or WireError for a bad argument (the module's
+        docstring).
         ``images``: which pictures the plans carry, ``decoded`` (the decoder's image of each
         node), ``observed`` (a real observation of each node), ``both`` (True) or ``none``
         (False). Gather policy: ``quorum`` 0 waits for every live member; ``quorum`` q > 0

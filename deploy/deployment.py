@@ -29,7 +29,14 @@ from pathlib import Path
 from enslsr import wire
 from enslsr.defaults import DEFAULT_ENSEMBLE, DEFAULT_PORT
 from enslsr.deploy.process import Process, free_port, port_open, spawn, wait_port, wait_until
-from enslsr.errors import ConfigError, EnslsrError, RemoteError, TransportError, WireError
+from enslsr.errors import (
+    ConfigError,
+    EnslsrError,
+    RemoteError,
+    TransportError,
+    WireError,
+    check_int,
+)
 from enslsr.runtime.transport import CONNECT_TIMEOUT_MS
 
 STATE_FILE = "deploy.json"
@@ -176,9 +183,10 @@ class Deployment:
         paths = [Path(p).resolve() for p in slsrs]
         if not paths:
             raise ConfigError("no S-LSR files to deploy", "slsr")
-        if members_per_worker < 1:
+        check_int("members_per_worker", members_per_worker, 1)
+        if isinstance(timeout, bool) or not isinstance(timeout, (int, float)) or not timeout > 0:
             raise ConfigError(
-                f"members_per_worker must be >= 1, got {members_per_worker}", "members_per_worker"
+                f"timeout must be a number of seconds > 0, got {timeout!r}", "timeout"
             )
         if isinstance(port, bool) or not isinstance(port, int) or not 0 <= port <= 65535:
             raise ConfigError(f"port must be in [0, 65535] (0: a free one), got {port!r}", "port")
@@ -277,7 +285,7 @@ class Deployment:
         for n in names:
             w = n if n in procs else self.worker_of(n)
             if w is None:
-                known = sorted(procs) + self.member_ids()
+                known = sorted(set(procs) | set(self.member_ids()))
                 raise ConfigError(f"no process or member {n}; recorded: {known}", "name")
             if procs[w].alive():
                 raise ConfigError(f"{w} runs (pid {procs[w].pid}); nothing to restart", "name")
@@ -369,6 +377,13 @@ class Deployment:
         if self.secure:  # the credentials were made for this deployment only
             shutil.rmtree(self.secure_dir, ignore_errors=True)
         return {k: sorted(v) for k, v in done.items()}
+
+    def __enter__(self) -> Deployment:
+        """``with Deployment.up(...) as dep:`` brings it down on the way out."""
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.down()
 
     # -- looking at it -----------------------------------------------------------------------
     def processes(self) -> dict[str, Process]:

@@ -94,11 +94,12 @@ class InProcessPlanner:
             raise ConfigError(f"method single plans with one S-LSR, got {len(slsrs)}", "slsr")
         # ordered by member id, as the aggregator orders them, so both draw the same plans
         self.slsrs = sorted(slsrs, key=name_of)
-        self.method, self.max_plans = method, max_plans
+        self.method = method
+        self.max_plans = check_int("max_plans", max_plans, 1)
         self.names = member_names(self.slsrs)
         self.name = self.names[0] if method == "single" else f"{method}-{len(self.slsrs)}"
         self._cache: OrderedDict[bytes, Answer] = OrderedDict()
-        self._cache_size = cache
+        self._cache_size = check_int("cache", cache, 0)
 
     def __call__(self, observation: np.ndarray, goal: np.ndarray, avoid_first=()) -> Answer:
         from enslsr.aggregator.ensemble import choose

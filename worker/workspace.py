@@ -72,9 +72,14 @@ def member_names(slsrs: Sequence[SLSR]) -> list[str]:
     """The S-LSRs' ids, in order, for an ensemble of them: a ConfigError when two share an
     id or they were built on two datasets."""
     names = [name_of(s) for s in slsrs]
-    if len(set(names)) != len(names):
-        raise ConfigError(f"two S-LSRs share a name: {names}", "slsr")
+    # two datasets first: S-LSRs of two runs share names (m00-c10) and that is the cause
     one_dataset(zip(names, (s.manifest for s in slsrs), strict=True))
+    if len(set(names)) != len(names):
+        raise ConfigError(
+            f"two S-LSRs share a name: {names} (in this process a member's id is its "
+            "manifest's, m<member>-c<c_max>, whatever the file is called)",
+            "slsr",
+        )
     return names
 
 

@@ -49,3 +49,9 @@ def test_starts_with_uses_the_tolerance_and_refuses_another_width():
         choose(["a"], [[AGREED]], avoid_first=[[0, 0, 1]])
     with pytest.raises(ConfigError, match="finite"):
         choose(["a"], [[AGREED]], avoid_first=[[0, 0, 1, float("nan")]])
+
+
+@pytest.mark.parametrize("tolerance", [-1.0, float("nan"), float("inf"), "0.5"])
+def test_a_tolerance_that_avoids_nothing_is_refused(tolerance):
+    with pytest.raises(ConfigError, match="tolerance must be a finite number >= 0"):
+        choose(["a", "b", "c"], sets(), avoid_first=[A], tolerance=tolerance)

@@ -382,3 +382,12 @@ def test_the_in_process_ensemble_orders_members_by_id_as_the_aggregator(tiny):
     assert [m for m, _, _ in key] == sorted(m for m, _, _ in key)
     assert one.agreement == other.agreement
     assert all(p.plan.images is not None for p in one.plans)  # "both", as SLSR.plan
+
+
+@pytest.mark.parametrize(
+    "kw, shown",
+    [({"max_plans": 0}, "max_plans must be an integer >= 1"), ({"cache": -1}, "cache must be")],
+)
+def test_the_in_process_planner_checks_its_settings_when_made(tiny, kw, shown):
+    with pytest.raises(ConfigError, match=shown):
+        X.InProcessPlanner(tiny[2], "ensemble", **kw)

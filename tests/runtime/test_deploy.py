@@ -237,3 +237,20 @@ def test_an_operator_repairs_a_deployment_with_restart_and_add(ensemble, tmp_pat
     finally:
         if (state / "deploy.json").is_file():
             Deployment.load(state).down()
+
+
+def test_a_deployment_is_a_context_manager_and_checks_its_arguments(ensemble, tmp_path):
+    ds, folder = ensemble
+    path = sorted(folder.glob("*.slsr"))[0]
+    for kw, shown in (
+        ({"members_per_worker": 1.5}, "members_per_worker must be an integer >= 1"),
+        ({"timeout": -1}, "timeout must be a number of seconds > 0"),
+    ):
+        with pytest.raises(ConfigError, match=shown):
+            Deployment.up([path], tmp_path / "bad", port=0, **kw)
+        assert not (tmp_path / "bad" / "deploy.json").exists()  # nothing started
+    with Deployment.up([path], tmp_path / "cm", port=0) as dep:
+        procs = list(dep.processes().values())
+        assert all(p.alive() for p in procs)
+    assert not any(p.alive() for p in procs)
+    assert not (tmp_path / "cm" / "deploy.json").exists()
