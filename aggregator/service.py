@@ -330,8 +330,9 @@ class Aggregator:
             return  # a claim gone, ours, or one that will stop for ours
         self.superseded = zid
         log.error(
-            "another aggregator of ensemble %s (session %s) started in the same instant as "
-            "this one (session %s); the lower session id serves, so this one stops",
+            "another aggregator of ensemble %s (session %s) serves it too (started in the "
+            "same instant, or while this one was suspended; this one is session %s); the "
+            "lower session id serves, so this one stops",
             self.ens,
             zid,
             self.zid,
@@ -637,8 +638,9 @@ def serve(cfg: AggregatorConfig, stop: StopSignal) -> int:
         log.info("stopped: %s", agg.counters)
     if agg.superseded:
         raise ConfigError(
-            f"another aggregator of ensemble {cfg.ensemble} started in the same instant "
-            f"(session {agg.superseded}) and serves it; this one stopped",
+            f"another aggregator of ensemble {cfg.ensemble} (session {agg.superseded}) "
+            "serves it too, started in the same instant or while this one was suspended; "
+            "this one stopped",
             "ensemble",
         )
     return 0

@@ -55,6 +55,11 @@ def dataset_fingerprint(slsrs: Sequence[Path]) -> str:
     return fp
 
 
+def _copy(record: dict[str, list]) -> dict[str, list]:
+    """A record's member or S-LSR lists, copied (to put back after a failed change)."""
+    return {k: list(v) for k, v in record.items()}
+
+
 def _last_line(log: str | Path) -> str:
     """The last non-empty line of a process's log (what it said before it exited)."""
     try:
@@ -208,7 +213,9 @@ class Deployment:
             dep.start_aggregator()
             for k in range(0, len(paths), members_per_worker):
                 dep.start_worker(paths[k : k + members_per_worker])
-            dep.wait_members(dep.member_ids(), timeout=timeout)
+            dep.wait_members(
+                dep.member_ids(), timeout=timeout, processes=list(dep.processes().values())
+            )
         except BaseException:
             dep.down()
             raise
@@ -253,9 +260,15 @@ class Deployment:
             if running is not None and self.workers[running].alive():
                 pid = self.workers[running].pid
                 raise ConfigError(f"member {m} already runs (pid {pid})", field)
+        name = ids[0] if len(ids) == 1 else self._free_worker_name()
+        if name in self.workers and name not in self.members[name]:
+            raise ConfigError(
+                f"{name} names a worker of this deployment (hosting "
+                f"{', '.join(self.members[name])}); choose another member id",
+                field,
+            )
         for m in ids:  # recorded under a worker that died: the new worker takes it over
             self._forget_member(m)
-        name = ids[0] if len(ids) == 1 else self._free_worker_name()
         argv = ["worker", "--slsr", *paths, "--ensemble", self.ensemble]
         argv += ["--connect", self.endpoint, *self._transport("worker")]
         argv += [*(["--member", member] if member else []), *extra]
@@ -292,6 +305,15 @@ class Deployment:
             wanted.append(w)
         todo = wanted or [n for n, p in procs.items() if not p.alive()]
         order = sorted(set(todo), key=lambda n: (n != "router", n != "aggregator", n))
+        if "aggregator" in order and "router" not in order and self.roster() is not None:
+            raise ConfigError(  # it would refuse to start beside that one, and exit
+                "an aggregator this deployment did not start serves the ensemble; stop it "
+                "first (the recorded one would refuse to start beside it)",
+                "name",
+            )
+        dead_members = [m for n in order if n in self.members for m in self.members[n]]
+        if "router" not in order:
+            self._await_lease_end(dead_members)
         for n in order:
             if n == "router":
                 if port_open(self.port):
@@ -305,9 +327,27 @@ class Deployment:
                 self.start_aggregator()
             else:
                 self._respawn_worker(n)
-        if order:
-            self.wait_members(self.member_ids(), timeout=timeout, process=self.aggregator)
+        if order:  # fails at once, naming it, when a process started here exits
+            started = [self.processes()[n] for n in order]
+            whole = {"router", "aggregator"} & set(order)
+            want = self.member_ids() if whole else [m for n in order for m in self.members[n]]
+            try:
+                self.wait_members(want, timeout=timeout, processes=started)
+            except EnslsrError as e:
+                raise EnslsrError(f"started {', '.join(order)}, but {e}") from e
         return order
+
+    def _await_lease_end(self, members: Sequence[str]) -> None:
+        """Before members of a dead worker are started again: wait (up to 15 s) until the
+        aggregator no longer lists them, so that seeing them listed afterwards means the
+        new worker joined, not that the dead one's liveliness lease has not ended yet."""
+        stale = [m for m in members if (w := self.worker_of(m)) and not self.workers[w].alive()]
+        if not stale or self.roster() is None:
+            return
+        try:
+            self.wait_members((), gone=stale, timeout=15.0)
+        except EnslsrError:
+            pass  # the start that follows reports what is wrong
 
     def _respawn_worker(self, name: str) -> Process:
         """The worker ``name`` started again with the S-LSRs and member ids it had."""
@@ -339,13 +379,15 @@ class Deployment:
                 f"{paths[0]} was built on dataset {fp}; this deployment serves {self.fingerprint}",
                 "slsr",
             )
+        before = (dict(self.workers), _copy(self.members), _copy(self.slsrs))
+        self._await_lease_end([member] if member else [p.stem for p in paths])
         proc = self.start_worker(paths, member)
         name = next(n for n, p in self.workers.items() if p is proc)
         try:
-            self.wait_members(self.members[name], timeout=timeout, process=proc)
+            self.wait_members(self.members[name], timeout=timeout, processes=[proc])
         except BaseException:
-            proc.stop()
-            self.workers.pop(name), self.members.pop(name), self.slsrs.pop(name)
+            proc.stop()  # the record as it was: a member taken over from a dead worker too
+            self.workers, self.members, self.slsrs = before
             self.save()
             raise
         return proc
@@ -424,17 +466,19 @@ class Deployment:
         gone: Sequence[str] = (),
         *,
         timeout: float = READY_TIMEOUT_S,
-        process: Process | None = None,
+        processes: Sequence[Process] = (),
     ) -> wire.Status:
         """Wait until the aggregator lists every member of ``want`` and none of ``gone``;
-        fail at once when ``process`` (the worker being waited for) exits."""
+        fail at once when one of ``processes`` (those just started) exits."""
         want_s, gone_s = set(want), set(gone)
         last: list[wire.Status | None] = [None]
         try:
-            with self.client() as c:
+            with self.client(connect_timeout=min(30.0, max(timeout, 1.0))) as c:
 
                 def ready():
-                    if process is not None and not process.alive():
+                    for process in processes:
+                        if process.alive():
+                            continue
                         kind = "" if process.name in ("aggregator", "router") else "worker "
                         raise EnslsrError(
                             f"{kind}{process.name} exited before its members joined: "

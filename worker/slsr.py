@@ -91,8 +91,11 @@ class SLSR:
         if arr.ndim == 3:
             arr = arr[None]
         s = self.cfg.image_size
-        if arr.dtype != np.uint8 and arr.dtype.kind != "f":
-            raise InputError(f"{what} must be uint8 RGB (or float in [0, 1]), got {arr.dtype}")
+        if arr.dtype != np.uint8 and arr.dtype not in (np.float32, np.float64):
+            raise InputError(
+                f"{what} must be uint8 RGB (or float32/float64 in [0, 1], as on the wire), "
+                f"got {arr.dtype}"
+            )
         if arr.ndim != 4 or arr.shape[1:] != (s, s, 3):
             raise InputError(f"{what} must have shape ({s}, {s}, 3), got {orig.shape}")
         if not len(arr):

@@ -8,6 +8,7 @@ import json
 import socket
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 from PIL import Image
@@ -254,3 +255,58 @@ def test_a_deployment_is_a_context_manager_and_checks_its_arguments(ensemble, tm
         assert all(p.alive() for p in procs)
     assert not any(p.alive() for p in procs)
     assert not (tmp_path / "cm" / "deploy.json").exists()
+
+
+def test_failed_repairs_leave_the_record_true(ensemble, tmp_path, capsys):
+    """A failed add puts the record back; a member id that names a packed worker is
+    refused; a restarted worker that exits fails the restart at once, naming it; an
+    aggregator this deployment did not start blocks `restart aggregator`."""
+    import shutil
+    import signal
+
+    from enslsr.deploy.process import spawn
+
+    ds, folder = ensemble
+    own = tmp_path / "slsr"
+    own.mkdir()
+    paths = [Path(shutil.copy(p, own)) for p in sorted(folder.glob("*.slsr"))[:3]]
+    names = [p.stem for p in paths]
+    state = tmp_path / "state"
+    common = ["--state", state, "--timeout", 60]
+    hand = None
+    try:
+        argv = ["deploy", "up", "--slsr", *paths[:2], "--members-per-worker", 2, "--port", 0]
+        rc, up = run(capsys, *argv, *common)
+        assert rc == 0, up
+        rc, taken = run(
+            capsys, "deploy", "add", "--slsr", paths[2], "--member", "worker-00", *common
+        )
+        assert rc == 2 and "names a worker of this deployment" in taken["stderr"]
+        dep = Deployment.load(state)
+        dead = dep.workers["worker-00"]
+        dep.signal("worker-00", signal.SIGKILL)
+        assert wait_until(lambda: not dead.alive(), 10)
+        # add waits out the dead worker's lease first, so a stale listing is no success
+        rc, failed = run(
+            capsys, "deploy", "add", "--slsr", paths[0], *common[:2], "--timeout", 0.01
+        )
+        assert rc == 2, failed
+        assert Deployment.load(state).members == {"worker-00": names[:2]}  # as it was
+        paths[0].unlink(), paths[1].unlink()  # the worker cannot start again
+        rc, broken = run(capsys, "deploy", "restart", "worker-00", *common)
+        assert rc == 2 and "started worker-00, but worker worker-00 exited" in broken["stderr"]
+        assert "no S-LSR file" in broken["stderr"]
+
+        dep = Deployment.load(state)
+        agg = dep.aggregator
+        dep.signal("aggregator", signal.SIGKILL)
+        assert wait_until(lambda: not agg.alive(), 10)
+        hand = spawn("hand", ["aggregator", "--connect", dep.endpoint], tmp_path / "hand.log")
+        assert wait_until(lambda: dep.roster() is not None, 30)
+        rc, blocked = run(capsys, "deploy", "restart", "aggregator", *common)
+        assert rc == 2 and "did not start serves the ensemble" in blocked["stderr"]
+    finally:
+        if hand is not None:
+            hand.stop()
+        if (state / "deploy.json").is_file():
+            Deployment.load(state).down()

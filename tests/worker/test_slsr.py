@@ -115,10 +115,11 @@ def test_build_on_another_dataset_is_refused(mapping):
         (np.zeros((32, 32, 4), np.uint8), "got (32, 32, 4)"),
         (np.full((32, 32, 3), 1.5), "float values must lie in [0, 1]"),
         (np.full((32, 32, 3), np.nan, np.float32), "holds NaN or infinite values"),
-        (np.zeros((32, 32, 3), np.int64), "must be uint8 RGB (or float in [0, 1]), got int64"),
+        (np.zeros((32, 32, 3), np.int64), "must be uint8 RGB (or float32/float64 in [0, 1]"),
+        (np.zeros((32, 32, 3), np.float16), "as on the wire), got float16"),
         (np.zeros((0, 32, 32, 3), np.uint8), "an empty batch"),
     ],
-    ids=["16px", "rgba", "float>1", "nan", "int64", "empty"],
+    ids=["16px", "rgba", "float>1", "nan", "int64", "float16", "empty"],
 )
 def test_plan_validates_its_images(member, ds, which, bad, shown):
     good = ds.holdout[0]
