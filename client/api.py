@@ -184,6 +184,12 @@ class Client:
         real = [e for e in remote if e.code != Code.UNKNOWN_ENSEMBLE]
         if real:
             raise real[0]
+        if not router_connected(self.session):  # the router went away, not the aggregator
+            raise TransportError(
+                Code.NO_AGGREGATOR,
+                f"the connection to the router was lost ({self.where}); the client "
+                "reconnects by itself once the router is back",
+            )
         if any(isinstance(e, TransportError) for e in errors):
             raise TransportError(
                 Code.DEADLINE,
@@ -192,12 +198,6 @@ class Client:
             )
         if remote:
             raise remote[0]
-        if not router_connected(self.session):  # the router went away, not the aggregator
-            raise TransportError(
-                Code.NO_AGGREGATOR,
-                f"the connection to the router was lost ({self.where}); the client "
-                "reconnects by itself once the router is back",
-            )
         raise TransportError(
             Code.NO_AGGREGATOR,
             f"no aggregator answers on {key}; start one for ensemble {self.ensemble!r} "

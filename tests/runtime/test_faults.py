@@ -304,8 +304,14 @@ def test_router_restart_everyone_reconnects(ensemble, tmp_path):
             c.wait_members(client, {p.stem})
             c.stop("router", signal.SIGKILL)
             # a client that outlives its router is told so, not to start an aggregator
-            lost = wait_until(lambda: _plan_error(client, ds), 10, interval=0.1)
-            assert lost is not None and "connection to the router was lost" in lost, lost
+            # (a query in flight when the router died may end as DEADLINE first)
+            seen: list = []
+
+            def said() -> bool:
+                seen.append(_plan_error(client, ds))
+                return "connection to the router was lost" in str(seen[-1])
+
+            assert wait_until(said, 20, interval=0.1), seen[-3:]
             c.start("router", ["router", "--listen", c.endpoint])
             assert wait_port(c.port, 20)
             c.wait_members(client, {p.stem}, timeout=60)  # the same client, reconnected
