@@ -89,6 +89,13 @@ class Client:
                 "credentials, so pass its client config (--config, config_file=)",
             ) from None
 
+    def _router_lost(self) -> TransportError:
+        return TransportError(
+            Code.NO_AGGREGATOR,
+            f"the connection to the router was lost ({self.where}); the client reconnects "
+            "by itself once the router is back",
+        )
+
     def __enter__(self) -> Client:
         return self
 
@@ -185,11 +192,7 @@ class Client:
         if real:
             raise real[0]
         if not router_connected(self.session):  # the router went away, not the aggregator
-            raise TransportError(
-                Code.NO_AGGREGATOR,
-                f"the connection to the router was lost ({self.where}); the client "
-                "reconnects by itself once the router is back",
-            )
+            raise self._router_lost()
         if any(isinstance(e, TransportError) for e in errors):
             raise TransportError(
                 Code.DEADLINE,
@@ -213,11 +216,7 @@ class Client:
             if r.ok is not None:
                 return Status.decode(r.ok.payload.to_bytes())
         if not router_connected(self.session):
-            raise TransportError(
-                Code.NO_AGGREGATOR,
-                f"the connection to the router was lost ({self.where}); the client "
-                "reconnects by itself once the router is back",
-            )
+            raise self._router_lost()
         raise TransportError(
             Code.NO_AGGREGATOR, f"no aggregator answers for ensemble {self.ensemble!r}"
         )

@@ -269,13 +269,8 @@ class Deployment:
             )
         for m in ids:  # recorded under a worker that died: the new worker takes it over
             self._forget_member(m)
-        argv = ["worker", "--slsr", *paths, "--ensemble", self.ensemble]
-        argv += ["--connect", self.endpoint, *self._transport("worker")]
-        argv += [*(["--member", member] if member else []), *extra]
-        self.workers[name] = spawn(name, argv, self.logs / f"worker-{name}.log")
         self.members[name], self.slsrs[name] = ids, paths
-        self.save()
-        return self.workers[name]
+        return self._spawn_worker(name, member, *extra)
 
     def _forget_member(self, member: str) -> None:
         """Take ``member`` out of the record of the (dead) worker that hosted it; a worker
@@ -326,7 +321,9 @@ class Deployment:
             elif n == "aggregator":
                 self.start_aggregator()
             else:
-                self._respawn_worker(n)
+                paths, ids = self.slsrs[n], self.members[n]
+                renamed = len(ids) == 1 and Path(paths[0]).stem != ids[0]
+                self._spawn_worker(n, ids[0] if renamed else None)
         if order:  # fails at once, naming it, when a process started here exits
             started = [self.processes()[n] for n in order]
             whole = {"router", "aggregator"} & set(order)
@@ -349,13 +346,12 @@ class Deployment:
         except EnslsrError:
             pass  # the start that follows reports what is wrong
 
-    def _respawn_worker(self, name: str) -> Process:
-        """The worker ``name`` started again with the S-LSRs and member ids it had."""
-        paths, ids = self.slsrs[name], self.members[name]
-        renamed = len(ids) == 1 and Path(paths[0]).stem != ids[0]
-        argv = ["worker", "--slsr", *paths, "--ensemble", self.ensemble]
+    def _spawn_worker(self, name: str, member: str | None, *extra: str) -> Process:
+        """Start the worker ``name`` with the S-LSRs its record holds; ``member``: the id
+        given for a single one (``--member``)."""
+        argv = ["worker", "--slsr", *self.slsrs[name], "--ensemble", self.ensemble]
         argv += ["--connect", self.endpoint, *self._transport("worker")]
-        argv += ["--member", ids[0]] if renamed else []
+        argv += [*(["--member", member] if member else []), *extra]
         self.workers[name] = spawn(name, argv, self.logs / f"worker-{name}.log")
         self.save()
         return self.workers[name]
@@ -505,6 +501,7 @@ class Deployment:
     def status(self) -> dict:
         """Which processes run and which members the aggregator lists (JSON-ready)."""
         st = self.roster()
+        live = {i.member for i in st.members} if st else set()
         return {
             "endpoint": self.endpoint,
             "ensemble": self.ensemble,
@@ -514,10 +511,8 @@ class Deployment:
             "router": bool(self.router and self.router.alive()),
             "aggregator": bool(self.aggregator and self.aggregator.alive()),
             "workers": {n: p.alive() for n, p in self.workers.items()},
-            "live_members": sorted(i.member for i in st.members) if st else [],
-            "not_live": sorted(set(self.member_ids()) - {i.member for i in st.members})
-            if st
-            else self.member_ids(),
+            "live_members": sorted(live),
+            "not_live": sorted(set(self.member_ids()) - live),
             "aggregator_answers": st is not None,
             "excluded": st.excluded if st else [],
             "counters": st.counters if st else {},

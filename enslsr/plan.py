@@ -37,10 +37,18 @@ class Plan:
         return replace(self, images=images, observations=observations)
 
 
-def float_image_to_uint8(a: np.ndarray) -> np.ndarray:
-    """A float image with values in [0, 1] as uint8, rounded as the wire rounds it (the
-    caller checks the range): the in-process planner and the Zenoh path take the same
-    float images to the same bytes."""
+def float_image_to_uint8(a: np.ndarray, what: str, error=None) -> np.ndarray:
+    """A float image (or batch) with finite values in [0, 1] as uint8, rounded once for
+    both paths: the wire (``wire.codec.check_image``) and the in-process planner
+    (``SLSR.check_images``) take the same float images to the same bytes and refuse the
+    same ones, with ``error(message)`` (default :class:`~enslsr.errors.InputError`)."""
+    from enslsr.errors import InputError
+
+    make = error or InputError
+    if not np.isfinite(a).all():
+        raise make(f"{what} holds NaN or infinite values")
+    if a.size and (a.min() < 0.0 or a.max() > 1.0):
+        raise make(f"{what}: float values must lie in [0, 1]")
     return (np.asarray(a, np.float64) * 255.0 + 0.5).astype(np.uint8)
 
 

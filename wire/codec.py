@@ -86,11 +86,7 @@ def check_image(a: np.ndarray, what: str, side: int | None = None) -> np.ndarray
         return a
     if a.dtype.kind != "f":
         raise WireError(Code.BAD_IMAGE, f"{what} must be uint8 (or float in [0, 1]), got {a.dtype}")
-    if not np.isfinite(a).all():
-        raise WireError(Code.BAD_IMAGE, f"{what} holds NaN or infinite values")
-    if a.size and (a.min() < 0.0 or a.max() > 1.0):
-        raise WireError(Code.BAD_IMAGE, f"{what}: float values must lie in [0, 1]")
-    return float_image_to_uint8(a)
+    return float_image_to_uint8(a, what, lambda message: WireError(Code.BAD_IMAGE, message))
 
 
 def encode_map(kind: str, body: dict) -> bytes:

@@ -100,13 +100,7 @@ class SLSR:
             raise InputError(f"{what} must have shape ({s}, {s}, 3), got {orig.shape}")
         if not len(arr):
             raise InputError(f"{what}: an empty batch")
-        if arr.dtype.kind == "f":
-            if not np.isfinite(arr).all():
-                raise InputError(f"{what} holds NaN or infinite values")
-            if arr.min() < 0.0 or arr.max() > 1.0:
-                raise InputError(f"{what}: float values must lie in [0, 1]")
-            arr = float_image_to_uint8(arr)
-        return arr
+        return float_image_to_uint8(arr, what) if arr.dtype.kind == "f" else arr
 
     def _one_image(self, image: np.ndarray, what: str) -> np.ndarray:
         """One checked (S, S, 3) uint8 image; a batch of several is refused, not cut."""
