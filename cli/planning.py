@@ -66,10 +66,16 @@ def cmd_plan(args) -> int:
     start, goal = read_png(args.start), read_png(args.goal)
     resized: dict = {}
     if args.slsr:  # in this process: one S-LSR, or the in-process ensemble of several
+        import torch
+
         from enslsr.aggregator.ensemble import plan_choice
         from enslsr.worker.slsr import SLSR
         from enslsr.worker.workspace import name_of, slsr_files
 
+        # one thread, as a worker plans by default: the decoder's convolutions round
+        # differently with more threads (a pixel 1/255 off now and then), so this gives
+        # the same decoded images as the ensemble served over Zenoh
+        torch.set_num_threads(1)
         slsrs = [SLSR.load(p, device=args.device) for p in slsr_files(args.slsr)]
         size = slsrs[0].cfg.image_size
         start, goal = _fit(start, size, "start", resized), _fit(goal, size, "goal", resized)

@@ -27,6 +27,7 @@ from enslsr.errors import Code, ConfigError, RemoteError, TransportError, WireEr
 from enslsr.plan import avoided_actions, image_kind
 from enslsr.runtime.transport import (
     CONNECT_TIMEOUT_MS,
+    config_endpoints,
     open_session,
     router_connected,
     tcp_listening,
@@ -47,13 +48,16 @@ class Client:
 
     def __init__(
         self,
-        connect: str | list[str] = DEFAULT_ENDPOINT,
+        connect: str | list[str] | None = None,
         *,
         ensemble: str = DEFAULT_ENSEMBLE,
         config_file: str | None = None,
         connect_timeout: float = CONNECT_TIMEOUT_MS / 1000,
     ) -> None:
-        """``connect_timeout``: seconds to reach the router before NO_AGGREGATOR (short by
+        """``connect``: the router's endpoints; by default those of ``config_file`` when one
+        is given (a deployment's ``client.json5`` names its router), else
+        ``DEFAULT_ENDPOINT``. Endpoints given here replace the file's.
+        ``connect_timeout``: seconds to reach the router before NO_AGGREGATOR (short by
         default, so a wrong endpoint fails fast; longer on a heavily loaded machine)."""
         import zenoh
 
@@ -63,6 +67,8 @@ class Client:
             self.ensemble = wire.check_name(ensemble, "ensemble")
         except WireError as e:
             raise ConfigError(e.message, "ensemble") from None
+        if connect is None:
+            connect = [] if config_file else [DEFAULT_ENDPOINT]
         endpoints = [connect] if isinstance(connect, str) else list(connect)
         if not isinstance(connect_timeout, (int, float)) or not 0 < connect_timeout <= 600:
             raise ConfigError(
@@ -76,7 +82,9 @@ class Client:
             lease_ms=None,
             connect_timeout_ms=round(connect_timeout * 1000),
         )
-        where = self.where = ", ".join(endpoints) or str(config_file)
+        if not endpoints:  # the file's (zenoh_config refuses a file that names none)
+            endpoints = config_endpoints(cfg, "connect", "client")
+        where = self.where = ", ".join(endpoints)
         try:
             self.session = open_session(cfg, f"cannot reach a Zenoh router at {where}")
         except TransportError as e:

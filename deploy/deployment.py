@@ -40,8 +40,51 @@ from enslsr.errors import (
 from enslsr.runtime.transport import CONNECT_TIMEOUT_MS
 
 STATE_FILE = "deploy.json"
+LOCK_FILE = "deploy.lock"
 SECURE_DIR = "secure"
 READY_TIMEOUT_S = 120.0
+LOCK_WAIT_S = 600.0  # how long a deploy command waits for another one on the same state
+
+
+@contextmanager
+def state_lock(state: str | Path, *, wait: float = LOCK_WAIT_S, say=None) -> Iterator[None]:
+    """Hold ``STATE/deploy.lock`` (an exclusive ``flock``) while a command reads, changes
+    and writes the deployment record, so that two commands on one state folder (two
+    ``deploy add`` at once) run one after the other instead of the later write dropping
+    the earlier one's worker from the record. A command that finds the lock held waits
+    (``say`` is told once, with the holder's PID) up to ``wait`` seconds, then fails
+    naming the holder. The lock ends with its holder's process, so a killed command
+    leaves none behind."""
+    import fcntl
+    import time
+
+    folder = Path(state)
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / LOCK_FILE
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        deadline, told = time.monotonic() + wait, False
+        while True:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                break
+            except BlockingIOError:
+                holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "?"
+                if time.monotonic() >= deadline:
+                    raise ConfigError(
+                        f"another deploy command (pid {holder}) holds {path} for more than "
+                        f"{wait:.0f} s; wait for it or stop it",
+                        "state",
+                    ) from None
+                if say is not None and not told:
+                    say(f"waiting for another deploy command on {folder} (pid {holder})")
+                    told = True
+                time.sleep(0.1)
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        yield
+    finally:
+        os.close(fd)  # releases the lock
 
 
 def dataset_fingerprint(slsrs: Sequence[Path]) -> str:
@@ -309,6 +352,7 @@ class Deployment:
         dead_members = [m for n in order if n in self.members for m in self.members[n]]
         if "router" not in order:
             self._await_lease_end(dead_members)
+            self._refuse_foreign(dead_members)
         for n in order:
             if n == "router":
                 if port_open(self.port):
@@ -346,6 +390,24 @@ class Deployment:
         except EnslsrError:
             pass  # the start that follows reports what is wrong
 
+    def _refuse_foreign(self, members: Sequence[str]) -> None:
+        """Refuse to start ``members`` that the aggregator lists while no live worker of
+        this deployment hosts them: a process it did not start (one started by hand, or a
+        dead worker's lease that did not end) serves them, and the new worker would exit
+        on start while the old listing passed for it joining."""
+        st = self.roster()
+        if st is None:
+            return
+        listed = {i.member for i in st.members}
+        for m in members:
+            w = self.worker_of(m)
+            if m in listed and not (w and self.workers[w].alive()):
+                raise ConfigError(
+                    f"member {m} already serves ensemble {self.ensemble} from a process this "
+                    "deployment did not start; stop that one first, or give another --member",
+                    "member",
+                )
+
     def _spawn_worker(self, name: str, member: str | None, *extra: str) -> Process:
         """Start the worker ``name`` with the S-LSRs its record holds; ``member``: the id
         given for a single one (``--member``)."""
@@ -376,7 +438,9 @@ class Deployment:
                 "slsr",
             )
         before = (dict(self.workers), _copy(self.members), _copy(self.slsrs))
-        self._await_lease_end([member] if member else [p.stem for p in paths])
+        ids = [member] if member else [p.stem for p in paths]
+        self._await_lease_end(ids)
+        self._refuse_foreign(ids)
         proc = self.start_worker(paths, member)
         name = next(n for n, p in self.workers.items() if p is proc)
         try:

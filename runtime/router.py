@@ -7,7 +7,12 @@ from dataclasses import dataclass, field
 from enslsr.defaults import DEFAULT_ENDPOINT
 from enslsr.errors import Code
 from enslsr.runtime.signals import StopSignal
-from enslsr.runtime.transport import limit_heap_growth, open_session, zenoh_config
+from enslsr.runtime.transport import (
+    config_endpoints,
+    limit_heap_growth,
+    open_session,
+    zenoh_config,
+)
 
 
 @dataclass
@@ -25,7 +30,7 @@ def serve(cfg: RouterConfig, stop: StopSignal) -> int:
     zcfg = zenoh_config(
         "router", listen=cfg.listen, connect=cfg.connect, config_file=cfg.config_file, lease_ms=None
     )
-    where = ",".join(cfg.listen) or str(cfg.config_file)
+    where = ",".join(config_endpoints(zcfg, "listen", "router"))
     with open_session(zcfg, f"router cannot listen on {where}", Code.INTERNAL):
         print(f"router ready: listen={where}", flush=True)
         stop.wait()

@@ -25,7 +25,7 @@ import threading
 import time
 from typing import Any
 
-from enslsr.defaults import LEASE_MS
+from enslsr.defaults import DEFAULT_ENDPOINT, LEASE_MS
 from enslsr.errors import Code, ConfigError, TransportError
 from enslsr.wire.limits import MAX_REPLY_BYTES, MAX_REQUEST_BYTES
 
@@ -143,7 +143,10 @@ def zenoh_config(
 ):
     """A ``zenoh.Config``: from ``config_file`` (JSON5, e.g. the deploy configs with TLS
     and access control) when given, then our settings on top; endpoints given here replace
-    the file's, and multicast scouting is always off."""
+    the file's, and multicast scouting is always off. Every endpoint stays explicit: a
+    router whose file names no listen endpoint listens on ``DEFAULT_ENDPOINT`` (loopback;
+    Zenoh's own default would be every interface, ``tcp/[::]:7447``), and a client whose
+    file names no router to connect to is refused."""
     import zenoh
 
     try:
@@ -160,6 +163,16 @@ def zenoh_config(
     )
     if config_file:  # the file's endpoints win unless given here
         settings = {k: v for k, v in settings.items() if not (k.endswith("/endpoints") and not v)}
+        default = zenoh.Config()
+        if mode == "router" and not listen:
+            if cfg.get_json("listen/endpoints") == default.get_json("listen/endpoints"):
+                settings["listen/endpoints"] = [DEFAULT_ENDPOINT]  # the file names none
+        if mode == "client" and not connect and not config_endpoints(cfg, "connect", mode):
+            raise ConfigError(
+                f"{config_file} names no router to connect to (connect/endpoints); "
+                "give one (--connect, connect=)",
+                "connect",
+            )
     for key, value in settings.items():
         try:
             cfg.insert_json5(key, json.dumps(value))
@@ -174,6 +187,15 @@ def zenoh_config(
                 field,
             ) from e
     return cfg
+
+
+def config_endpoints(cfg, key: str, mode: str) -> list[str]:
+    """The ``key`` ("connect" or "listen") endpoints a ``zenoh.Config`` gives ``mode``:
+    JSON5 allows a list, or a map from mode to list."""
+    value = json.loads(cfg.get_json(f"{key}/endpoints"))
+    if isinstance(value, dict):
+        value = value.get(mode, [])
+    return [str(e) for e in value or []]
 
 
 def open_session(config, what: str, code: str = Code.NO_AGGREGATOR):

@@ -189,6 +189,22 @@ def test_plan_with_a_good_image_writes_the_strip(capsys, tmp_path, foreign_slsr)
         assert im.format == "PNG"
 
 
+def test_plan_in_this_process_decodes_on_one_thread_as_workers_do(capsys, tmp_path, foreign_slsr):
+    """More torch threads round the decoder's convolutions differently (a pixel 1/255 off
+    against a worker's images), so `plan --slsr` plans on one thread, the workers' default."""
+    import torch
+
+    a = png(tmp_path / "a.png", SIZE)
+    torch.set_num_threads(2)
+    try:
+        argv = ["plan", "--slsr", foreign_slsr, "--start", a, "--goal", a]
+        assert main([*map(str, argv), "--out", str(tmp_path / "p.png"), "--json"]) == 0
+        assert torch.get_num_threads() == 1
+    finally:
+        torch.set_num_threads(1)
+    capsys.readouterr()
+
+
 def test_build_on_an_empty_folder(capsys, tmp_path):
     err = fails(capsys, "build", "--models", tmp_path)
     assert (

@@ -92,3 +92,41 @@ def test_a_bad_zenoh_config_file_is_one_line_without_zenoh_source_paths(capsys, 
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and f"cannot read Zenoh config {path}" in err, err
     assert " at /" not in err and ".rs:" not in err, err
+
+
+def test_endpoints_stay_explicit_with_a_config_file(tmp_path):
+    """A router whose file names no listen endpoint listens on loopback (Zenoh's own
+    default is every interface); a client takes its file's router, and a file that names
+    none is refused; endpoints given in the call replace the file's."""
+    from enslsr.defaults import DEFAULT_ENDPOINT
+    from enslsr.runtime.transport import config_endpoints, zenoh_config
+
+    bare = tmp_path / "bare.json5"
+    bare.write_text('{ mode: "router" }')
+    router = zenoh_config("router", config_file=str(bare))
+    assert config_endpoints(router, "listen", "router") == [DEFAULT_ENDPOINT]
+    own = tmp_path / "own.json5"
+    own.write_text('{ listen: { endpoints: ["tcp/127.0.0.1:17447"] } }')
+    router = zenoh_config("router", config_file=str(own))
+    assert config_endpoints(router, "listen", "router") == ["tcp/127.0.0.1:17447"]
+    given = zenoh_config("router", listen=["tcp/127.0.0.1:9"], config_file=str(own))
+    assert config_endpoints(given, "listen", "router") == ["tcp/127.0.0.1:9"]
+
+    client = tmp_path / "client.json5"
+    client.write_text('{ connect: { endpoints: ["tcp/127.0.0.1:17447"] } }')
+    cfg = zenoh_config("client", config_file=str(client))
+    assert config_endpoints(cfg, "connect", "client") == ["tcp/127.0.0.1:17447"]
+    per_mode = tmp_path / "per-mode.json5"
+    per_mode.write_text('{ connect: { endpoints: { client: ["tcp/127.0.0.1:17448"] } } }')
+    cfg = zenoh_config("client", config_file=str(per_mode))
+    assert config_endpoints(cfg, "connect", "client") == ["tcp/127.0.0.1:17448"]
+    with pytest.raises(ConfigError, match="names no router to connect to") as e:
+        zenoh_config("client", config_file=str(bare))
+    assert e.value.field == "connect"
+    assert json_multicast(zenoh_config("client", config_file=str(client))) is False
+
+
+def json_multicast(cfg) -> bool:
+    import json
+
+    return json.loads(cfg.get_json("scouting/multicast/enabled"))

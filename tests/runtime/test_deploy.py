@@ -310,3 +310,94 @@ def test_failed_repairs_leave_the_record_true(ensemble, tmp_path, capsys):
             hand.stop()
         if (state / "deploy.json").is_file():
             Deployment.load(state).down()
+
+
+def test_two_commands_at_once_keep_every_worker_and_a_member_served_by_hand_is_refused(
+    ensemble, tmp_path, capsys
+):
+    """Two `deploy add` started together on one state folder run one after the other (the
+    state lock), so the record keeps both workers and `down` stops both; `add` of a member
+    that a process this deployment did not start already serves is refused before any
+    worker starts (its old listing passed for the new worker joining)."""
+    from enslsr.deploy.process import spawn
+
+    ds, folder = ensemble
+    paths = sorted(folder.glob("*.slsr"))[:4]
+    names = [p.stem for p in paths]
+    state = tmp_path / "state"
+    common = ["--state", state, "--timeout", 90]
+    hand, adds = None, []
+    try:
+        rc, up = run(capsys, "deploy", "up", "--slsr", paths[0], "--port", 0, *common)
+        assert rc == 0, up
+        for p in paths[1:3]:
+            argv = ["deploy", "add", "--slsr", p, *common, "--json"]
+            adds.append(
+                subprocess.Popen(
+                    [sys.executable, "-m", "enslsr.cli", *map(str, argv)],
+                    stdout=subprocess.PIPE,
+                    stderr=subprocess.PIPE,
+                    text=True,
+                )
+            )
+        outs = [a.communicate(timeout=180) for a in adds]
+        assert [a.returncode for a in adds] == [0, 0], outs
+        assert any("waiting for another deploy command" in err for _, err in outs), outs
+        dep = Deployment.load(state)
+        assert dep.member_ids() == names[:3]
+        assert listed(dep) == set(names[:3])
+
+        hand = spawn(
+            "hand",
+            ["worker", "--slsr", str(paths[3]), "--connect", dep.endpoint],
+            tmp_path / "hand.log",
+        )
+        assert wait_until(lambda: names[3] in listed(dep), 60)
+        rc, refused = run(capsys, "deploy", "add", "--slsr", paths[3], *common)
+        assert rc == 2 and f"member {names[3]} already serves ensemble" in refused["stderr"]
+        assert "did not start" in refused["stderr"]
+        assert Deployment.load(state).member_ids() == names[:3]  # nothing recorded
+        procs = list(Deployment.load(state).processes().values())
+        rc, down = run(capsys, "deploy", "down", *common)
+        assert rc == 0 and len(down["stopped"]) == 5, down  # router, aggregator, 3 workers
+        assert not any(p.alive() for p in procs)
+    finally:
+        for a in adds:
+            if a.poll() is None:
+                a.kill()
+                a.wait()
+        if hand is not None:
+            hand.stop()
+        if (state / "deploy.json").is_file():
+            Deployment.load(state).down()
+
+
+def listed(dep: Deployment) -> set[str]:
+    """The members the deployment's aggregator lists (none while it does not answer)."""
+    st = dep.roster()
+    return {i.member for i in st.members} if st else set()
+
+
+def test_the_state_lock_waits_then_names_its_holder(tmp_path):
+    import os
+    import threading
+
+    from enslsr.deploy.deployment import state_lock
+
+    told: list[str] = []
+    with state_lock(tmp_path / "s"):
+        with pytest.raises(ConfigError, match=f"another deploy command \\(pid {os.getpid()}\\)"):
+            with state_lock(tmp_path / "s", wait=0.3, say=told.append):
+                pass
+        assert len(told) == 1 and "waiting for another deploy command" in told[0]
+        done = threading.Event()
+
+        def later():
+            with state_lock(tmp_path / "s", wait=30):
+                done.set()
+
+        t = threading.Thread(target=later)
+        t.start()
+        assert not done.wait(0.3)  # still held here
+    t.join(10)
+    assert done.is_set()  # taken as soon as it was let go

@@ -146,6 +146,16 @@ def test_a_wrong_password_or_none_gets_no_session(secure, tmp_path):
         assert "refused the session" in str(e.value) and "--config" in str(e.value)
 
 
+def test_a_client_given_only_the_config_file_connects_to_its_router(secure):
+    """deploy/README's `Client(config_file=...)`: the file names the deployment's router
+    (here on a free port, not the default 7447), and no default endpoint replaces it."""
+    ds, members, dep = secure
+    assert dep.port != 7447
+    with Client(config_file=dep.config("client"), connect_timeout=UP_S) as c:
+        assert c.where == dep.endpoint
+        assert c.plan(*pairs(ds, 1)[0], deadline=5.0).answered == members
+
+
 def test_a_client_asks_but_cannot_serve_a_member_the_plan_key_or_publish_results(secure):
     ds, members, dep = secure
     with (
