@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 from enslsr.cli.common import add_output, emit, port_number
@@ -36,14 +35,6 @@ def _human(st: dict) -> str:
     return line
 
 
-def _locked(args):
-    """The state folder's lock for a command that changes the record (see
-    :func:`enslsr.deploy.deployment.state_lock`); waiting for it is said on stderr."""
-    from enslsr.deploy.deployment import state_lock
-
-    return state_lock(args.state, say=lambda m: print(m, file=sys.stderr, flush=True))
-
-
 def cmd_up(args) -> int:
     from enslsr.deploy.deployment import Deployment
     from enslsr.errors import ConfigError
@@ -54,16 +45,15 @@ def cmd_up(args) -> int:
         if not 1 <= args.members <= len(paths):
             raise ConfigError(f"members {args.members}: there are {len(paths)} S-LSRs", "members")
         paths = paths[: args.members]
-    with _locked(args):
-        dep = Deployment.up(
-            paths,
-            args.state,
-            ensemble=args.ensemble,
-            port=args.port,
-            members_per_worker=args.members_per_worker,
-            timeout=args.timeout,
-            secure=args.secure,
-        )
+    dep = Deployment.up(
+        paths,
+        args.state,
+        ensemble=args.ensemble,
+        port=args.port,
+        members_per_worker=args.members_per_worker,
+        timeout=args.timeout,
+        secure=args.secure,
+    )
     st = dep.status()
     emit(args, st, _human(st))
     return 0
@@ -81,9 +71,8 @@ def cmd_status(args) -> int:
 def cmd_add(args) -> int:
     from enslsr.deploy.deployment import Deployment
 
-    with _locked(args):
-        dep = Deployment.load(args.state)
-        proc = dep.add(args.slsr, args.member, timeout=args.timeout)
+    dep = Deployment.load(args.state)
+    proc = dep.add(args.slsr, args.member, timeout=args.timeout)
     st = dep.status()
     emit(args, {"added": proc.name, "pid": proc.pid, **st}, _human(st))
     return 0
@@ -92,9 +81,8 @@ def cmd_add(args) -> int:
 def cmd_remove(args) -> int:
     from enslsr.deploy.deployment import Deployment
 
-    with _locked(args):
-        dep = Deployment.load(args.state)
-        gone = dep.remove(args.member, timeout=args.timeout)
+    dep = Deployment.load(args.state)
+    gone = dep.remove(args.member, timeout=args.timeout)
     st = dep.status()
     note = ""
     if gone != [args.member]:
@@ -114,12 +102,8 @@ def cmd_down(args) -> int:
             f"nothing to stop: no deployment recorded in {record}",
         )
         return 0
-    with _locked(args):
-        if not record.is_file():  # brought down by the command this one waited for
-            emit(args, {"stopped": [], "gone": []}, f"nothing to stop: {record} is gone")
-            return 0
-        dep = Deployment.load(args.state)
-        done = dep.down()
+    dep = Deployment.load(args.state)
+    done = dep.down()
     human = f"stopped {', '.join(done['stopped']) or 'nothing'}"
     if done["gone"]:
         human += f"; already ended: {', '.join(done['gone'])}"
@@ -130,9 +114,8 @@ def cmd_down(args) -> int:
 def cmd_restart(args) -> int:
     from enslsr.deploy.deployment import Deployment
 
-    with _locked(args):
-        dep = Deployment.load(args.state)
-        started = dep.restart(args.names, timeout=args.timeout)
+    dep = Deployment.load(args.state)
+    started = dep.restart(args.names, timeout=args.timeout)
     st = dep.status()
     note = f"started {', '.join(started)}\n" if started else "nothing was down\n"
     emit(args, {"restarted": started, **st}, note + _human(st))

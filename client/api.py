@@ -70,6 +70,12 @@ class Client:
         if connect is None:
             connect = [] if config_file else [DEFAULT_ENDPOINT]
         endpoints = [connect] if isinstance(connect, str) else list(connect)
+        if not endpoints and not config_file:
+            raise ConfigError(
+                "no router to connect to: give its endpoint (connect=) or a config file "
+                "that names it (config_file=)",
+                "connect",
+            )
         if not isinstance(connect_timeout, (int, float)) or not 0 < connect_timeout <= 600:
             raise ConfigError(
                 f"connect_timeout must be in (0, 600] seconds, got {connect_timeout!r}",

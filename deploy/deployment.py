@@ -22,6 +22,8 @@ import shutil
 import signal
 import sys
 import tempfile
+import threading
+import time
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
@@ -46,45 +48,78 @@ READY_TIMEOUT_S = 120.0
 LOCK_WAIT_S = 600.0  # how long a deploy command waits for another one on the same state
 
 
+_HELD = threading.local()  # the state folders whose lock this thread holds (re-entry)
+
+
+def _to_stderr(message: str) -> None:
+    print(message, file=sys.stderr, flush=True)
+
+
 @contextmanager
-def state_lock(state: str | Path, *, wait: float = LOCK_WAIT_S, say=None) -> Iterator[None]:
+def state_lock(
+    state: str | Path, *, wait: float = LOCK_WAIT_S, say=_to_stderr, create: bool = False
+) -> Iterator[None]:
     """Hold ``STATE/deploy.lock`` (an exclusive ``flock``) while a command reads, changes
     and writes the deployment record, so that two commands on one state folder (two
-    ``deploy add`` at once) run one after the other instead of the later write dropping
-    the earlier one's worker from the record. A command that finds the lock held waits
-    (``say`` is told once, with the holder's PID) up to ``wait`` seconds, then fails
-    naming the holder. The lock ends with its holder's process, so a killed command
-    leaves none behind."""
+    ``deploy add`` at once, or a script's :meth:`Deployment.add` beside one) run one after
+    the other instead of the later write dropping the earlier one's worker from the
+    record. A command that finds the lock held waits (``say`` is told once, with the
+    holder's PID) up to ``wait`` seconds, then fails naming the holder. The lock ends with
+    its holder's process, so a killed command leaves none behind; the services it starts
+    do not inherit it. Re-entrant in one thread. ``create``: make the folder (``up``);
+    otherwise a folder that does not exist is refused, so a mistyped ``--state`` creates
+    nothing. A lock file that cannot be opened for writing (a read-only state folder) is
+    locked for reading; one that cannot be opened at all is said and gone without, so
+    that ``down`` still stops the processes."""
     import fcntl
-    import time
 
-    folder = Path(state)
-    folder.mkdir(parents=True, exist_ok=True)
+    folder = Path(state).absolute()
+    held = _HELD.__dict__.setdefault("folders", set())
+    if folder in held:
+        yield
+        return
+    if create:
+        folder.mkdir(parents=True, exist_ok=True)
+    elif not folder.is_dir():
+        raise ConfigError(f"no deployment recorded in {folder}; bring one up first", "state")
     path = folder / LOCK_FILE
-    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    fd, writable = None, True
     try:
-        deadline, told = time.monotonic() + wait, False
-        while True:
-            try:
-                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-                break
-            except BlockingIOError:
-                holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "?"
-                if time.monotonic() >= deadline:
-                    raise ConfigError(
-                        f"another deploy command (pid {holder}) holds {path} for more than "
-                        f"{wait:.0f} s; wait for it or stop it",
-                        "state",
-                    ) from None
-                if say is not None and not told:
-                    say(f"waiting for another deploy command on {folder} (pid {holder})")
-                    told = True
-                time.sleep(0.1)
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    except OSError as e:
+        writable = False
+        try:
+            fd = os.open(path, os.O_RDONLY)
+        except OSError:
+            say(f"cannot lock {path} ({e.strerror}); going on without the lock")
+    held.add(folder)
+    try:
+        if fd is not None:
+            deadline, told = time.monotonic() + wait, False
+            while True:
+                try:
+                    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                    break
+                except BlockingIOError:
+                    holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "?"
+                    if time.monotonic() >= deadline:
+                        raise ConfigError(
+                            f"another deploy command (pid {holder}) holds {path} for more "
+                            f"than {wait:.0f} s; wait for it or stop it",
+                            "state",
+                        ) from None
+                    if say is not None and not told:
+                        say(f"waiting for another deploy command on {folder} (pid {holder})")
+                        told = True
+                    time.sleep(0.1)
+            if writable:
+                os.ftruncate(fd, 0)
+                os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
         yield
     finally:
-        os.close(fd)  # releases the lock
+        held.discard(folder)
+        if fd is not None:
+            os.close(fd)  # releases the lock
 
 
 def dataset_fingerprint(slsrs: Sequence[Path]) -> str:
@@ -238,6 +273,12 @@ class Deployment:
             )
         if isinstance(port, bool) or not isinstance(port, int) or not 0 <= port <= 65535:
             raise ConfigError(f"port must be in [0, 65535] (0: a free one), got {port!r}", "port")
+        fp = dataset_fingerprint(paths)
+        with state_lock(state, create=True):
+            return cls._up(paths, state, fp, ensemble, port, members_per_worker, timeout, secure)
+
+    @classmethod
+    def _up(cls, paths, state, fp, ensemble, port, members_per_worker, timeout, secure):
         state_file = Path(state) / STATE_FILE
         if state_file.is_file():
             old = cls.load(state)
@@ -245,7 +286,6 @@ class Deployment:
                 raise ConfigError(
                     f"a deployment is running ({state_file}); bring it down first", "state"
                 )
-        fp = dataset_fingerprint(paths)
         dep = cls(state, ensemble=ensemble, port=port, fingerprint=fp, secure=secure)
         if port_open(dep.port):
             raise ConfigError(f"port {dep.port} is taken; choose another (0: any free one)", "port")
@@ -326,11 +366,44 @@ class Deployment:
         if not self.members[name]:
             self.workers.pop(name), self.members.pop(name), self.slsrs.pop(name)
 
+    @contextmanager
+    def _changing(self, *, must_exist: bool = True) -> Iterator[bool]:
+        """Hold the state lock (:func:`state_lock`) and take up first what other commands
+        recorded meanwhile; yields whether a record was there (``must_exist``: refuse its
+        absence, a deployment brought down meanwhile)."""
+        with state_lock(self.state):
+            found = self.state_file.is_file()
+            if found:
+                self._take_up(Deployment.load(self.state))
+            elif must_exist:
+                raise ConfigError(
+                    f"no deployment recorded in {self.state_file} (brought down meanwhile?)",
+                    "state",
+                )
+            yield found
+
+    def _take_up(self, other: Deployment) -> None:
+        """The record ``other`` (loaded now) in place of this one's; a process this object
+        started keeps its handle (its exit status, its reaping)."""
+        mine = {(p.pid, p.start): p for p in self.processes().values()}
+
+        def kept(p: Process | None) -> Process | None:
+            return None if p is None else mine.get((p.pid, p.start), p)
+
+        self.fingerprint, self.secure = other.fingerprint, other.secure
+        self.router, self.aggregator = kept(other.router), kept(other.aggregator)
+        self.workers = {n: kept(p) for n, p in other.workers.items()}
+        self.members, self.slsrs = other.members, other.slsrs
+
     def restart(self, names: Sequence[str] = (), *, timeout: float = READY_TIMEOUT_S) -> list:
         """Start again the recorded processes that are not running: ``names`` (router,
         aggregator, a worker's name or a member id), or every one that is down; the router
         first, then the aggregator, then the workers, each with its recorded settings. Wait
         until every recorded member is live; the names started."""
+        with self._changing():
+            return self._restart(names, timeout)
+
+    def _restart(self, names: Sequence[str], timeout: float) -> list:
         procs = self.processes()
         wanted = []
         for n in names:
@@ -352,7 +425,7 @@ class Deployment:
         dead_members = [m for n in order if n in self.members for m in self.members[n]]
         if "router" not in order:
             self._await_lease_end(dead_members)
-            self._refuse_foreign(dead_members)
+            self._refuse_foreign(dead_members, "name")
         for n in order:
             if n == "router":
                 if port_open(self.port):
@@ -390,7 +463,7 @@ class Deployment:
         except EnslsrError:
             pass  # the start that follows reports what is wrong
 
-    def _refuse_foreign(self, members: Sequence[str]) -> None:
+    def _refuse_foreign(self, members: Sequence[str], field: str, hint: str = "") -> None:
         """Refuse to start ``members`` that the aggregator lists while no live worker of
         this deployment hosts them: a process it did not start (one started by hand, or a
         dead worker's lease that did not end) serves them, and the new worker would exit
@@ -404,8 +477,8 @@ class Deployment:
             if m in listed and not (w and self.workers[w].alive()):
                 raise ConfigError(
                     f"member {m} already serves ensemble {self.ensemble} from a process this "
-                    "deployment did not start; stop that one first, or give another --member",
-                    "member",
+                    f"deployment did not start; stop that one first{hint}",
+                    field,
                 )
 
     def _spawn_worker(self, name: str, member: str | None, *extra: str) -> Process:
@@ -430,6 +503,10 @@ class Deployment:
         checked first (a readable artifact of this deployment's dataset); a worker that
         exits or does not join in time is stopped and forgotten, so the record keeps only
         the members that run."""
+        with self._changing():
+            return self._add(slsr, member, timeout)
+
+    def _add(self, slsr: str | Path, member: str | None, timeout: float) -> Process:
         paths = [Path(slsr).resolve()]
         fp = dataset_fingerprint(paths)
         if self.fingerprint and fp != self.fingerprint:
@@ -440,7 +517,10 @@ class Deployment:
         before = (dict(self.workers), _copy(self.members), _copy(self.slsrs))
         ids = [member] if member else [p.stem for p in paths]
         self._await_lease_end(ids)
-        self._refuse_foreign(ids)
+        if member:
+            self._refuse_foreign(ids, "member", ", or give another --member")
+        else:
+            self._refuse_foreign(ids, "slsr", ", or give this one another id (--member)")
         proc = self.start_worker(paths, member)
         name = next(n for n, p in self.workers.items() if p is proc)
         try:
@@ -456,6 +536,10 @@ class Deployment:
         """Stop the worker of ``member`` (with every member it hosts: a worker started with
         several S-LSRs is one process) and wait until the aggregator no longer lists them;
         the members removed."""
+        with self._changing():
+            return self._remove(member, timeout)
+
+    def _remove(self, member: str, timeout: float) -> list[str]:
         name = self.worker_of(member)
         if name is None:
             raise ConfigError(f"no member {member}; running: {self.member_ids()}", "member")
@@ -469,6 +553,10 @@ class Deployment:
     def down(self) -> dict[str, list[str]]:
         """Stop the workers, then the aggregator, then the router; forget the record. The
         names stopped, and those that had already ended (``gone``)."""
+        with self._changing(must_exist=False):
+            return self._down()
+
+    def _down(self) -> dict[str, list[str]]:
         done: dict[str, list[str]] = {"stopped": [], "gone": []}
         procs = [*self.workers.items(), ("aggregator", self.aggregator), ("router", self.router)]
         for name, proc in procs:

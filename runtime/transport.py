@@ -145,8 +145,8 @@ def zenoh_config(
     and access control) when given, then our settings on top; endpoints given here replace
     the file's, and multicast scouting is always off. Every endpoint stays explicit: a
     router whose file names no listen endpoint listens on ``DEFAULT_ENDPOINT`` (loopback;
-    Zenoh's own default would be every interface, ``tcp/[::]:7447``), and a client whose
-    file names no router to connect to is refused."""
+    Zenoh's own default would be every interface, ``tcp/[::]:7447``; an empty list would
+    listen nowhere), and a client whose file names no router to connect to is refused."""
     import zenoh
 
     try:
@@ -163,10 +163,8 @@ def zenoh_config(
     )
     if config_file:  # the file's endpoints win unless given here
         settings = {k: v for k, v in settings.items() if not (k.endswith("/endpoints") and not v)}
-        default = zenoh.Config()
-        if mode == "router" and not listen:
-            if cfg.get_json("listen/endpoints") == default.get_json("listen/endpoints"):
-                settings["listen/endpoints"] = [DEFAULT_ENDPOINT]  # the file names none
+        if mode == "router" and not listen and not _file_listens(cfg, config_file):
+            settings["listen/endpoints"] = [DEFAULT_ENDPOINT]
         if mode == "client" and not connect and not config_endpoints(cfg, "connect", mode):
             raise ConfigError(
                 f"{config_file} names no router to connect to (connect/endpoints); "
@@ -191,11 +189,29 @@ def zenoh_config(
 
 def config_endpoints(cfg, key: str, mode: str) -> list[str]:
     """The ``key`` ("connect" or "listen") endpoints a ``zenoh.Config`` gives ``mode``:
-    JSON5 allows a list, or a map from mode to list."""
+    JSON5 allows a list, or a map from mode to list; an entry may also be a group of
+    locators (``{strategy, locators}``), whose locators are listed."""
     value = json.loads(cfg.get_json(f"{key}/endpoints"))
     if isinstance(value, dict):
         value = value.get(mode, [])
-    return [str(e) for e in value or []]
+    out: list[str] = []
+    for e in value or []:
+        out += [str(x) for x in e.get("locators", [])] if isinstance(e, dict) else [str(e)]
+    return out
+
+
+def _file_listens(cfg, config_file: str) -> bool:
+    """Whether a router's config file names where to listen: a ``listen`` key in the file
+    (Zenoh fills in its every-interface default when there is none) with at least one
+    endpoint for a router."""
+    import re
+
+    try:
+        text = open(config_file, encoding="utf-8").read()
+    except OSError:
+        return False
+    named = re.search(r"""(^|[{,\s])["']?listen["']?\s*:""", text) is not None
+    return named and bool(config_endpoints(cfg, "listen", "router"))
 
 
 def open_session(config, what: str, code: str = Code.NO_AGGREGATOR):

@@ -109,6 +109,11 @@ def test_endpoints_stay_explicit_with_a_config_file(tmp_path):
     own.write_text('{ listen: { endpoints: ["tcp/127.0.0.1:17447"] } }')
     router = zenoh_config("router", config_file=str(own))
     assert config_endpoints(router, "listen", "router") == ["tcp/127.0.0.1:17447"]
+    for i, nowhere in enumerate(("[]", "{ router: [] }", '{ peer: ["tcp/127.0.0.1:0"] }')):
+        f = tmp_path / f"nowhere-{i}.json5"
+        f.write_text(f"{{ listen: {{ endpoints: {nowhere} }} }}")  # would listen nowhere
+        cfg = zenoh_config("router", config_file=str(f))
+        assert config_endpoints(cfg, "listen", "router") == [DEFAULT_ENDPOINT], nowhere
     given = zenoh_config("router", listen=["tcp/127.0.0.1:9"], config_file=str(own))
     assert config_endpoints(given, "listen", "router") == ["tcp/127.0.0.1:9"]
 
@@ -124,6 +129,20 @@ def test_endpoints_stay_explicit_with_a_config_file(tmp_path):
         zenoh_config("client", config_file=str(bare))
     assert e.value.field == "connect"
     assert json_multicast(zenoh_config("client", config_file=str(client))) is False
+    group = tmp_path / "group.json5"
+    group.write_text(
+        '{ connect: { endpoints: [{ strategy: "oneOf", locators: ["tcp/127.0.0.1:1"] }] } }'
+    )
+    cfg = zenoh_config("client", config_file=str(group))
+    assert config_endpoints(cfg, "connect", "client") == ["tcp/127.0.0.1:1"]
+
+
+def test_a_client_with_no_endpoint_and_no_file_is_refused():
+    from enslsr.client.api import Client
+
+    with pytest.raises(ConfigError, match="no router to connect to") as e:
+        Client([])
+    assert e.value.field == "connect"
 
 
 def json_multicast(cfg) -> bool:

@@ -315,8 +315,9 @@ def test_failed_repairs_leave_the_record_true(ensemble, tmp_path, capsys):
 def test_two_commands_at_once_keep_every_worker_and_a_member_served_by_hand_is_refused(
     ensemble, tmp_path, capsys
 ):
-    """Two `deploy add` started together on one state folder run one after the other (the
-    state lock), so the record keeps both workers and `down` stops both; `add` of a member
+    """Two `deploy add` started together on one state folder, and the library's add in
+    this process beside them, run one after the other (the state lock), so the record
+    keeps all three workers and `down` stops them; `add` of a member
     that a process this deployment did not start already serves is refused before any
     worker starts (its old listing passed for the new worker joining)."""
     from enslsr.deploy.process import spawn
@@ -330,6 +331,12 @@ def test_two_commands_at_once_keep_every_worker_and_a_member_served_by_hand_is_r
     try:
         rc, up = run(capsys, "deploy", "up", "--slsr", paths[0], "--port", 0, *common)
         assert rc == 0, up
+        import threading
+
+        lib_added: list = []
+        lib = threading.Thread(  # the library's add in this process, beside the commands
+            target=lambda: lib_added.append(Deployment.load(state).add(paths[3], timeout=90))
+        )
         for p in paths[1:3]:
             argv = ["deploy", "add", "--slsr", p, *common, "--json"]
             adds.append(
@@ -340,26 +347,29 @@ def test_two_commands_at_once_keep_every_worker_and_a_member_served_by_hand_is_r
                     text=True,
                 )
             )
+        lib.start()
         outs = [a.communicate(timeout=180) for a in adds]
-        assert [a.returncode for a in adds] == [0, 0], outs
+        lib.join(180)
+        assert [a.returncode for a in adds] == [0, 0] and len(lib_added) == 1, outs
         assert any("waiting for another deploy command" in err for _, err in outs), outs
         dep = Deployment.load(state)
-        assert dep.member_ids() == names[:3]
-        assert listed(dep) == set(names[:3])
+        assert dep.member_ids() == names[:4]
+        assert listed(dep) == set(names[:4])
 
+        extra = sorted(folder.glob("*.slsr"))[4]
         hand = spawn(
             "hand",
-            ["worker", "--slsr", str(paths[3]), "--connect", dep.endpoint],
+            ["worker", "--slsr", str(extra), "--connect", dep.endpoint],
             tmp_path / "hand.log",
         )
-        assert wait_until(lambda: names[3] in listed(dep), 60)
-        rc, refused = run(capsys, "deploy", "add", "--slsr", paths[3], *common)
-        assert rc == 2 and f"member {names[3]} already serves ensemble" in refused["stderr"]
+        assert wait_until(lambda: extra.stem in listed(dep), 60)
+        rc, refused = run(capsys, "deploy", "add", "--slsr", extra, *common)
+        assert rc == 2 and f"member {extra.stem} already serves ensemble" in refused["stderr"]
         assert "did not start" in refused["stderr"]
-        assert Deployment.load(state).member_ids() == names[:3]  # nothing recorded
+        assert Deployment.load(state).member_ids() == names[:4]  # nothing recorded
         procs = list(Deployment.load(state).processes().values())
         rc, down = run(capsys, "deploy", "down", *common)
-        assert rc == 0 and len(down["stopped"]) == 5, down  # router, aggregator, 3 workers
+        assert rc == 0 and len(down["stopped"]) == 6, down  # router, aggregator, 4 workers
         assert not any(p.alive() for p in procs)
     finally:
         for a in adds:
@@ -385,19 +395,68 @@ def test_the_state_lock_waits_then_names_its_holder(tmp_path):
     from enslsr.deploy.deployment import state_lock
 
     told: list[str] = []
-    with state_lock(tmp_path / "s"):
-        with pytest.raises(ConfigError, match=f"another deploy command \\(pid {os.getpid()}\\)"):
+    failed: list[Exception] = []
+    done = threading.Event()
+
+    def short():
+        try:
             with state_lock(tmp_path / "s", wait=0.3, say=told.append):
                 pass
+        except ConfigError as e:
+            failed.append(e)
+
+    def later():
+        with state_lock(tmp_path / "s", wait=30):
+            done.set()
+
+    with state_lock(tmp_path / "s", create=True):
+        with state_lock(tmp_path / "s"):  # the same thread again: re-entrant
+            pass
+        other = threading.Thread(target=short)  # another thread contends like a process
+        other.start()
+        other.join(10)
+        assert len(failed) == 1 and f"another deploy command (pid {os.getpid()})" in str(failed[0])
         assert len(told) == 1 and "waiting for another deploy command" in told[0]
-        done = threading.Event()
-
-        def later():
-            with state_lock(tmp_path / "s", wait=30):
-                done.set()
-
         t = threading.Thread(target=later)
         t.start()
         assert not done.wait(0.3)  # still held here
     t.join(10)
     assert done.is_set()  # taken as soon as it was let go
+    with pytest.raises(ConfigError, match="no deployment recorded in"):
+        with state_lock(tmp_path / "typo" / "deep"):
+            pass
+    assert not (tmp_path / "typo").exists()  # a mistyped --state creates nothing
+
+
+def test_a_lock_file_that_cannot_be_written_is_locked_for_reading(tmp_path, monkeypatch):
+    """A read-only state folder: `down` must still stop the processes."""
+    import errno
+    import os
+
+    from enslsr.deploy.deployment import state_lock
+
+    (tmp_path / "deploy.lock").write_text("")
+    real = os.open
+
+    def read_only(path, flags, *a):
+        if flags & (os.O_RDWR | os.O_CREAT):
+            raise OSError(errno.EROFS, "Read-only file system", str(path))
+        return real(path, flags, *a)
+
+    monkeypatch.setattr(os, "open", read_only)
+    told: list[str] = []
+    with state_lock(tmp_path, say=told.append):
+        pass
+    assert told == []
+    (tmp_path / "deploy.lock").unlink()
+    with state_lock(tmp_path, say=told.append):  # none there and none can be made
+        pass
+    assert len(told) == 1 and "going on without the lock" in told[0]
+
+
+def test_commands_on_a_mistyped_state_folder_create_nothing(capsys, tmp_path):
+    typo = tmp_path / "typo" / "deep"
+    for argv in (["add", "--slsr", tmp_path / "x.slsr"], ["remove", "--member", "m"], ["restart"]):
+        rc, out = run(capsys, "deploy", *argv, "--state", typo)
+        assert rc == 2 and "no deployment recorded" in out["stderr"]
+    assert not (tmp_path / "typo").exists()
