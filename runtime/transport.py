@@ -210,6 +210,8 @@ def _file_listens(cfg, config_file: str) -> bool:
         text = open(config_file, encoding="utf-8").read()
     except OSError:
         return False
+    text = re.sub(r"/\*.*?\*/", " ", text, flags=re.S)  # JSON5 comments say nothing
+    text = re.sub(r"(^|\s)//[^\n]*", " ", text)
     named = re.search(r"""(^|[{,\s])["']?listen["']?\s*:""", text) is not None
     return named and bool(config_endpoints(cfg, "listen", "router"))
 

@@ -105,6 +105,12 @@ def test_endpoints_stay_explicit_with_a_config_file(tmp_path):
     bare.write_text('{ mode: "router" }')
     router = zenoh_config("router", config_file=str(bare))
     assert config_endpoints(router, "listen", "router") == [DEFAULT_ENDPOINT]
+    commented = tmp_path / "commented.json5"
+    commented.write_text(
+        '{\n  // listen: { endpoints: ["tcp/0.0.0.0:1"] }\n  /* listen: */ mode: "router"\n}'
+    )
+    cfg = zenoh_config("router", config_file=str(commented))
+    assert config_endpoints(cfg, "listen", "router") == [DEFAULT_ENDPOINT]
     own = tmp_path / "own.json5"
     own.write_text('{ listen: { endpoints: ["tcp/127.0.0.1:17447"] } }')
     router = zenoh_config("router", config_file=str(own))
