@@ -200,6 +200,30 @@ def config_endpoints(cfg, key: str, mode: str) -> list[str]:
     return out
 
 
+def _without_comments(text: str) -> str:
+    """JSON5 ``text`` with its ``//`` and ``/* */`` comments cut out; strings kept whole
+    (a key expression such as ``"enslsr/*/plan"`` holds what looks like a comment)."""
+    out, i, n = [], 0, len(text)
+    while i < n:
+        c = text[i]
+        if c in "\"'":
+            j = i + 1
+            while j < n and text[j] != c:
+                j += 2 if text[j] == "\\" else 1
+            out.append(text[i : j + 1])
+            i = j + 1
+        elif text.startswith("//", i):
+            j = text.find("\n", i)
+            i = n if j < 0 else j
+        elif text.startswith("/*", i):
+            j = text.find("*/", i + 2)
+            i = n if j < 0 else j + 2
+        else:
+            out.append(c)
+            i += 1
+    return "".join(out)
+
+
 def _file_listens(cfg, config_file: str) -> bool:
     """Whether a router's config file names where to listen: a ``listen`` key in the file
     (Zenoh fills in its every-interface default when there is none) with at least one
@@ -210,8 +234,7 @@ def _file_listens(cfg, config_file: str) -> bool:
         text = open(config_file, encoding="utf-8").read()
     except OSError:
         return False
-    text = re.sub(r"/\*.*?\*/", " ", text, flags=re.S)  # JSON5 comments say nothing
-    text = re.sub(r"(^|\s)//[^\n]*", " ", text)
+    text = _without_comments(text)
     named = re.search(r"""(^|[{,\s])["']?listen["']?\s*:""", text) is not None
     return named and bool(config_endpoints(cfg, "listen", "router"))
 

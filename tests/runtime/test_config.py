@@ -151,6 +151,25 @@ def test_a_client_with_no_endpoint_and_no_file_is_refused():
     assert e.value.field == "connect"
 
 
+def test_the_shipped_router_configs_keep_their_listen_endpoints():
+    """The multi-host templates name their endpoints, between comments and key
+    expressions that look like comments (``"enslsr/*/plan"``); none is replaced."""
+    from pathlib import Path
+
+    import enslsr.deploy
+    from enslsr.runtime.transport import _without_comments, config_endpoints, zenoh_config
+
+    hosts = Path(enslsr.deploy.__file__).parent / "hosts"
+    for name, want in (
+        ("router-a", ["tcp/127.0.0.1:7447", "tls/0.0.0.0:7448"]),
+        ("router-b", ["tcp/127.0.0.1:7447"]),
+    ):
+        cfg = zenoh_config("router", config_file=str(hosts / f"{name}.json5"))
+        assert config_endpoints(cfg, "listen", "router") == want, name
+    text = '// a comment with enslsr/** in it\n{ a: "x/*/y", /* gone */ b: "*/", c: 1 } // end'
+    assert _without_comments(text) == '\n{ a: "x/*/y",  b: "*/", c: 1 } '
+
+
 def json_multicast(cfg) -> bool:
     import json
 
