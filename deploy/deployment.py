@@ -370,11 +370,20 @@ class Deployment:
     def _changing(self, *, must_exist: bool = True) -> Iterator[bool]:
         """Hold the state lock (:func:`state_lock`) and take up first what other commands
         recorded meanwhile; yields whether a record was there (``must_exist``: refuse its
-        absence, a deployment brought down meanwhile)."""
+        absence, a deployment brought down meanwhile; without it, as for ``down``, a missing
+        folder or an unreadable record leaves this object's own processes to act on)."""
+        if not must_exist and not self.state.is_dir():  # the folder is gone: memory only
+            yield False
+            return
         with state_lock(self.state):
             found = self.state_file.is_file()
             if found:
-                self._take_up(Deployment.load(self.state))
+                try:
+                    self._take_up(Deployment.load(self.state))
+                except ConfigError:
+                    if must_exist:
+                        raise
+                    found = False  # a record that cannot be read: this object's own
             elif must_exist:
                 raise ConfigError(
                     f"no deployment recorded in {self.state_file} (brought down meanwhile?)",

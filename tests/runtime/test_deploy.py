@@ -454,6 +454,27 @@ def test_a_lock_file_that_cannot_be_written_is_locked_for_reading(tmp_path, monk
     assert len(told) == 1 and "going on without the lock" in told[0]
 
 
+def test_down_stops_its_own_processes_when_the_record_is_gone_or_unreadable(tmp_path):
+    import shutil
+
+    from enslsr.deploy.process import spawn
+
+    for spoil in ("folder", "record"):
+        state = tmp_path / spoil
+        dep = Deployment(state, port=0)
+        dep.router = spawn("router", ["router", "--listen", dep.endpoint], state / "r.log")
+        dep.save()
+        if spoil == "folder":
+            shutil.rmtree(state)
+        else:
+            dep.state_file.write_text("{ not json")
+        try:
+            assert dep.down()["stopped"] == ["router"]
+            assert not dep.router.alive()
+        finally:
+            dep.router.stop()
+
+
 def test_commands_on_a_mistyped_state_folder_create_nothing(capsys, tmp_path):
     typo = tmp_path / "typo" / "deep"
     for argv in (["add", "--slsr", tmp_path / "x.slsr"], ["remove", "--member", "m"], ["restart"]):
