@@ -367,29 +367,27 @@ class Deployment:
             self.workers.pop(name), self.members.pop(name), self.slsrs.pop(name)
 
     @contextmanager
-    def _changing(self, *, must_exist: bool = True) -> Iterator[bool]:
+    def _changing(self, *, must_exist: bool = True) -> Iterator[None]:
         """Hold the state lock (:func:`state_lock`) and take up first what other commands
-        recorded meanwhile; yields whether a record was there (``must_exist``: refuse its
-        absence, a deployment brought down meanwhile; without it, as for ``down``, a missing
-        folder or an unreadable record leaves this object's own processes to act on)."""
+        recorded meanwhile (``must_exist``: refuse its absence, a deployment brought down
+        meanwhile; without it, as for ``down``, a missing folder or an unreadable record
+        leaves this object's own processes to act on)."""
         if not must_exist and not self.state.is_dir():  # the folder is gone: memory only
-            yield False
+            yield
             return
         with state_lock(self.state):
-            found = self.state_file.is_file()
-            if found:
+            if self.state_file.is_file():
                 try:
                     self._take_up(Deployment.load(self.state))
                 except ConfigError:
                     if must_exist:
-                        raise
-                    found = False  # a record that cannot be read: this object's own
+                        raise  # else a record that cannot be read: this object's own
             elif must_exist:
                 raise ConfigError(
                     f"no deployment recorded in {self.state_file} (brought down meanwhile?)",
                     "state",
                 )
-            yield found
+            yield
 
     def _take_up(self, other: Deployment) -> None:
         """The record ``other`` (loaded now) in place of this one's; a process this object
@@ -433,8 +431,7 @@ class Deployment:
             )
         dead_members = [m for n in order if n in self.members for m in self.members[n]]
         if "router" not in order:
-            self._await_lease_end(dead_members)
-            self._refuse_foreign(dead_members, "name")
+            self._await_free(dead_members, "name")
         for n in order:
             if n == "router":
                 if port_open(self.port):
@@ -460,27 +457,24 @@ class Deployment:
                 raise EnslsrError(f"started {', '.join(order)}, but {e}") from e
         return order
 
-    def _await_lease_end(self, members: Sequence[str]) -> None:
-        """Before members of a dead worker are started again: wait (up to 15 s) until the
-        aggregator no longer lists them, so that seeing them listed afterwards means the
-        new worker joined, not that the dead one's liveliness lease has not ended yet."""
-        stale = [m for m in members if (w := self.worker_of(m)) and not self.workers[w].alive()]
-        if not stale or self.roster() is None:
-            return
-        try:
-            self.wait_members((), gone=stale, timeout=15.0)
-        except EnslsrError:
-            pass  # the start that follows reports what is wrong
-
-    def _refuse_foreign(self, members: Sequence[str], field: str, hint: str = "") -> None:
-        """Refuse to start ``members`` that the aggregator lists while no live worker of
-        this deployment hosts them: a process it did not start (one started by hand, or a
-        dead worker's lease that did not end) serves them, and the new worker would exit
-        on start while the old listing passed for it joining."""
+    def _await_free(self, members: Sequence[str], field: str, hint: str = "") -> None:
+        """Before ``members`` are started (again), from one look at the aggregator's roster:
+        wait (up to 15 s) until it no longer lists those a dead worker of this deployment
+        hosted, so that seeing them listed afterwards means the new worker joined, not that
+        the dead one's liveliness lease has not ended yet; then refuse any still listed
+        while no live worker of this deployment hosts it: a process it did not start (one
+        started by hand) serves it, and the new worker would exit on start while the old
+        listing passed for it joining."""
         st = self.roster()
         if st is None:
             return
         listed = {i.member for i in st.members}
+        stale = [m for m in members if (w := self.worker_of(m)) and not self.workers[w].alive()]
+        if listed & set(stale):
+            try:
+                listed = {i.member for i in self.wait_members((), gone=stale, timeout=15.0).members}
+            except EnslsrError:
+                pass  # still listed after a lease's time: served by another process
         for m in members:
             w = self.worker_of(m)
             if m in listed and not (w and self.workers[w].alive()):
@@ -525,11 +519,10 @@ class Deployment:
             )
         before = (dict(self.workers), _copy(self.members), _copy(self.slsrs))
         ids = [member] if member else [p.stem for p in paths]
-        self._await_lease_end(ids)
         if member:
-            self._refuse_foreign(ids, "member", ", or give another --member")
+            self._await_free(ids, "member", ", or give another --member")
         else:
-            self._refuse_foreign(ids, "slsr", ", or give this one another id (--member)")
+            self._await_free(ids, "slsr", ", or give this one another id (--member)")
         proc = self.start_worker(paths, member)
         name = next(n for n, p in self.workers.items() if p is proc)
         try:
