@@ -149,6 +149,7 @@ def cmd_train(args) -> int:
         model=model_for_size(ds.manifest["size"], args.arch, width=args.width),
         epochs=args.epochs,
         **({"steps": steps} if steps is not None else {}),
+        **({"batch_size": args.batch_size} if args.batch_size is not None else {}),
     )
     rows = []
     for m in range(args.first_member, args.first_member + args.members):
@@ -361,6 +362,12 @@ def register(sub) -> None:
         choices=sorted(PRESETS),
         default=None,
         help="training budget of this preset (default: the preset the data was rendered with)",
+    )
+    t.add_argument(
+        "--batch-size",
+        type=int,
+        default=None,
+        help="tuples per optimizer step, 2 or more (default 64)",
     )
     t.add_argument("--subset", type=float, default=0.85)
     t.add_argument("--width", type=int, default=32, help="channels of the first convolution")

@@ -8,7 +8,7 @@ from enslsr.cli.common import add_output, add_render, emit, progress, render_kwa
 
 
 def cmd_demo(args) -> int:
-    from enslsr.experiments.demo import DEMO_RENDER, DEMO_STEPS, report, run
+    from enslsr.experiments.demo import DEMO_BATCH, DEMO_RENDER, DEMO_STEPS, report, run
 
     summary = run(
         Path(args.out),
@@ -17,6 +17,7 @@ def cmd_demo(args) -> int:
         members=args.members,
         seed=args.seed,
         steps=DEMO_STEPS if args.steps is None else args.steps,  # 0 is refused, not the default
+        batch_size=DEMO_BATCH if args.batch_size is None else args.batch_size,
         render=render_kwargs(args, args.task, own=DEMO_RENDER[args.task]),
         distributed=not args.in_process,
         progress=progress(args) and not args.json,  # --json: the one JSON line only
@@ -32,6 +33,9 @@ def register(sub) -> None:
     d.add_argument("--tuples", type=int, default=2500)
     d.add_argument("--members", type=int, default=3)
     d.add_argument("--steps", type=int, default=None, help="training steps per member")
+    d.add_argument(
+        "--batch-size", type=int, default=None, help="tuples per training step, 2 or more"
+    )
     d.add_argument("--seed", type=int, default=0)
     add_render(d, own="the demo's own: stacking lighting x1.4, harvesting as paper")
     d.add_argument("--in-process", action="store_true", help="skip the Zenoh deployment")

@@ -4,7 +4,7 @@ query over Zenoh -> the plan PNG -> ``deploy down``, plus the in-process evaluat
 Every step is cached in the output folder (dataset, members with per-epoch checkpoints,
 S-LSR artifacts, the evaluation), so a second run takes seconds. Sized to finish in under
 10 minutes on 2 cores the first time: 3 members trained for ``DEMO_STEPS`` optimizer
-steps each, on the demo's own render settings (``DEMO_RENDER``).
+steps of ``DEMO_BATCH`` tuples each, on the demo's own render settings (``DEMO_RENDER``).
 """
 
 from __future__ import annotations
@@ -30,15 +30,18 @@ from enslsr.worker.workspace import (
     write_train_info,
 )
 
-# The demo's own settings, sized for its first run to fit 10 minutes on 2 cores: 900
-# optimizer steps per member (the paper preset trains 3000 on stacking) and, on stacking,
-# a random lighting range of x1.4 instead of the paper preset's x1.6, where members this
-# short still tell the boxes apart often enough to show a member that is right beside ones
-# that are wrong (measured: 98.3, 1.3 and 0.0 % all; at x1.5: 21.7, 0.7 and 0.3).
-# Harvesting keeps the paper preset's grape contrast; 900 steps are too few there (measured:
-# 0.3, 0.3 and 1.3 % all, the naive ensemble and ENS-LSR both 0.0), so `--task harvesting`
-# wants `--steps 2400`, the experiments' budget, and more than the 10 minutes.
-DEMO_STEPS = 900
+# The demo's own settings, sized for its first run to fit 10 minutes on 2 cores: 1800
+# optimizer steps of 32 tuples per member (the experiments train 3000 stacking steps of 64)
+# and, on stacking, a random lighting range of x1.4 instead of the paper preset's x1.6.
+# The same passes over the data as the 900 steps of 64 tuples the demo took before, in
+# about the same time, but twice the updates: on seeds 0, 1 and 2 ENS-LSR went from 45.3,
+# 8.0 and 16.7 % all to 100.0, 93.7 and 56.0 (results/run_demo_seeds.sh; a scratch trial
+# of a doubled learning rate instead gave 62.0, 32.3 and 34.3, and x1.6 with 1800 steps of
+# 32 gave 16.7 on seed 0). Harvesting keeps the paper preset's grape contrast; at 900 steps
+# of 64 its members were right on 0.3, 0.3 and 1.3 % of the pairs, so `--task harvesting`
+# wants the experiments' budget (`--steps 2400 --batch-size 64`), and more than 10 minutes.
+DEMO_STEPS = 1800
+DEMO_BATCH = 32
 DEMO_RENDER = {
     "stacking": {"lighting": 1.4},
     "harvesting": {k: v for k, v in preset("paper", "harvesting").items() if k != "steps"},
@@ -47,10 +50,10 @@ DEMO_RENDER = {
 
 def _train_one(job: tuple) -> int:
     """One member in its own process, on one thread (see :func:`train_side_by_side`)."""
-    data_dir, models, member, seed, steps = job
+    data_dir, models, member, seed, steps, batch_size = job
     torch.set_num_threads(1)
     ds = D.load(data_dir)
-    cfg = TrainConfig(steps=steps)
+    cfg = TrainConfig(steps=steps, batch_size=batch_size)
     train_members(ds, Path(models), [member], seed=seed, cfg=cfg, progress=False, redo_stale=True)
     return member
 
@@ -60,7 +63,15 @@ def _silent(*_args, **_kw) -> None:
 
 
 def train_side_by_side(
-    data_dir: Path, ds, models: Path, members: int, *, seed: int, steps: int, say=print
+    data_dir: Path,
+    ds,
+    models: Path,
+    members: int,
+    *,
+    seed: int,
+    steps: int,
+    batch_size: int = DEMO_BATCH,
+    say=print,
 ):
     """Train (or reuse) the members in parallel processes of one thread each: on two cores
     three single-thread trainers get through about 1.7 times the steps of one trainer on
@@ -70,7 +81,7 @@ def train_side_by_side(
     from concurrent.futures import ProcessPoolExecutor, as_completed
     from multiprocessing import get_context
 
-    cfg = TrainConfig(steps=steps)
+    cfg = TrainConfig(steps=steps, batch_size=batch_size)
     write_train_info(models, ds, seed)
     todo = [
         m
@@ -83,7 +94,7 @@ def train_side_by_side(
         train_members(ds, models, todo, seed=seed, cfg=cfg, progress=False, redo_stale=True)
         say(f"[demo] member {todo[0]} trained", flush=True)
         return
-    jobs = [(str(data_dir), str(models), m, seed, steps) for m in todo]
+    jobs = [(str(data_dir), str(models), m, seed, steps, batch_size) for m in todo]
     # a process pool that fails loudly when a trainer dies (a multiprocessing.Pool waits
     # for ever); on an interrupt (SIGINT, SIGTERM) or an error its trainers are terminated
     # instead of training on unowned, and checkpoints let the next run resume them
@@ -161,6 +172,7 @@ def run(
     cmax: int = DEFAULT_CMAX,
     pairs: int = 300,
     steps: int = DEMO_STEPS,
+    batch_size: int = DEMO_BATCH,
     render: dict | None = None,
     distributed: bool = True,
     holdout: int = D.DEFAULT_HOLDOUT,
@@ -172,6 +184,7 @@ def run(
     stderr); off, the demo prints nothing itself."""
     for name, value in (("tuples", tuples), ("members", members), ("steps", steps)):
         check_int(name, value, 1)
+    check_int("batch_size", batch_size, 2)
     if render:  # the range checks of the settings come before any comparison with a cache
         from enslsr.tasks import get_task
 
@@ -210,7 +223,9 @@ def run(
     t = lap("data", t0)
     models = out / "models"
     say(f"[demo] {members} mapping modules (cached after the first run)", flush=True)
-    train_side_by_side(data_dir, ds, models, members, seed=seed, steps=steps, say=say)
+    train_side_by_side(
+        data_dir, ds, models, members, seed=seed, steps=steps, batch_size=batch_size, say=say
+    )
     t = lap("train", t)
     slsrs = []
     for m in range(members):
@@ -226,6 +241,7 @@ def run(
         "task": task,
         "render": ds.task.render_params,
         "steps": steps,
+        "batch_size": batch_size,
         "pairs": pairs,
         "cmax": cmax,
         **evaluation(out, ds, slsrs, pairs=pairs, seed=seed),

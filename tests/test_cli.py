@@ -371,14 +371,24 @@ def test_train_with_a_missing_data_dir(capsys, tmp_path):
     [
         (["--width", "0"], "width must be >= 1, got 0"),
         (["--subset", "0"], "--subset must be in (0, 1], got 0.0"),
+        (["--batch-size", "1"], "--batch-size must be an integer >= 2, got 1"),
     ],
-    ids=["width=0", "subset=0"],
+    ids=["width=0", "subset=0", "batch-size=1"],
 )
 def test_train_with_bad_values(capsys, tmp_path, data, argv, shown):
     err = fails(
         capsys, "train", "--data", data, "--out", tmp_path / "M", "--quiet", "--threads", 1, *argv
     )
     assert shown in err
+
+
+def test_train_takes_a_batch_size(capsys, tmp_path, data):
+    from enslsr.worker import artifact
+
+    argv = ["train", "--data", data, "--out", tmp_path / "M", "--epochs", 1, "--width", 4]
+    assert main([str(a) for a in [*argv, "--threads", 1, "--batch-size", 4, "--quiet"]]) == 0
+    manifest = artifact.read(tmp_path / "M" / "member-00" / "mapping.pt", "mapping")["manifest"]
+    assert manifest["config"]["batch_size"] == 4
 
 
 def test_train_with_zero_epochs_is_refused(capsys, tmp_path, data):

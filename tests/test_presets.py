@@ -95,13 +95,15 @@ def test_the_demo_renders_its_own_setting_unless_a_preset_or_a_value_is_given(
     with pytest.raises(SystemExit):
         main(["demo", "--out", "x", *argv])
     assert {k: v for k, v in seen["render"].items() if v is not None} == render
-    assert seen["steps"] == demo.DEMO_STEPS == 900
+    assert seen["steps"] == demo.DEMO_STEPS == 1800
+    assert seen["batch_size"] == demo.DEMO_BATCH == 32
 
 
 @pytest.mark.parametrize(
     "argv, shown",
     [
         (["--steps", "0"], "--steps must be an integer >= 1, got 0"),
+        (["--batch-size", "1"], "--batch-size must be an integer >= 2, got 1"),
         (["--members", "0"], "--members must be an integer >= 1, got 0"),
         (["--tuples", "0"], "--tuples must be an integer >= 1, got 0"),
         (["--lighting", "-1"], "--lighting must be"),

@@ -47,6 +47,7 @@ def test_the_demo_renders_with_its_settings_and_refuses_a_cache_of_others(tmp_pa
 
     summary = demo.run(tmp_path, steps=2, render={"lighting": 1.6, "contrast": None}, **KW)
     assert summary["render"]["lighting"] == 1.6 and summary["steps"] == 2
+    assert summary["batch_size"] == demo.DEMO_BATCH
     with pytest.raises(ConfigError, match="lighting 1.6, not 1.0"):
         demo.run(tmp_path, steps=2, render={"lighting": 1.0}, **KW)
 
@@ -60,11 +61,15 @@ def test_side_by_side_trains_each_missing_member_in_its_own_process_once(tmp_pat
     D.save(ds, tmp_path / "data")
     models = tmp_path / "models"
     demo.train_side_by_side(tmp_path / "data", ds, models, 2, seed=0, steps=2)
-    cfg = TrainConfig(steps=2)
+    cfg = TrainConfig(steps=2, batch_size=demo.DEMO_BATCH)  # the demo's batch by default
     assert all(is_trained(ds, member_dir(models, m), member=m, seed=0, cfg=cfg) for m in (0, 1))
     stamps = [(member_dir(models, m) / "mapping.pt").stat().st_mtime_ns for m in (0, 1)]
     demo.train_side_by_side(tmp_path / "data", ds, models, 2, seed=0, steps=2)  # all reused
     assert stamps == [(member_dir(models, m) / "mapping.pt").stat().st_mtime_ns for m in (0, 1)]
+    # another batch size is another training run: both members trained again, with it
+    demo.train_side_by_side(tmp_path / "data", ds, models, 2, seed=0, steps=2, batch_size=4)
+    four = TrainConfig(steps=2, batch_size=4)
+    assert all(is_trained(ds, member_dir(models, m), member=m, seed=0, cfg=four) for m in (0, 1))
 
 
 def test_the_demo_without_progress_prints_nothing_itself(tmp_path, capfd):
