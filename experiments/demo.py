@@ -285,7 +285,8 @@ def report(summary: dict) -> str:
     if d:
         lines.append(
             f"over Zenoh: {len(d['answered'])} members answered ({', '.join(d['answered'])}), "
-            f"{d['plans']} plans in {d['query_ms']} ms; picture {d['plan_png']}"
+            f"{d['plans']} plan{'' if d['plans'] == 1 else 's'} in {d['query_ms']} ms; "
+            f"picture {d['plan_png']}"
         )
     elif "plan_png" in summary:
         lines.append(f"picture {summary['plan_png']}")

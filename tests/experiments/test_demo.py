@@ -79,3 +79,17 @@ def test_the_demo_without_progress_prints_nothing_itself(tmp_path, capfd):
     assert (out, err) == ("", "") and summary["ensemble"] is not None
     demo.run(tmp_path / "loud", steps=2, **KW)
     assert "[demo] rendering" in capfd.readouterr().out
+
+
+def test_the_demo_report_counts_the_plans_over_zenoh_in_words():
+    row = {"member": "m00-c10", "all": 100.0, "exists": 100.0}
+    summary = {"pairs": 3, "cmax": 10, "single": [row], "naive": row, "ensemble": row}
+    summary |= {"wall_s": 1.0, "phases_s": {}}
+    for plans, said in ((1, "1 plan in 2.0 ms"), (2, "2 plans in 2.0 ms")):
+        summary["distributed"] = {
+            "answered": ["m00-c10"],
+            "plans": plans,
+            "query_ms": 2.0,
+            "plan_png": "p.png",
+        }
+        assert said in demo.report(summary)
