@@ -32,9 +32,14 @@ def register(sub) -> None:
     d.add_argument("--task", default="stacking", choices=["stacking", "harvesting"])
     d.add_argument("--tuples", type=int, default=2500)
     d.add_argument("--members", type=int, default=3)
-    d.add_argument("--steps", type=int, default=None, help="training steps per member")
     d.add_argument(
-        "--batch-size", type=int, default=None, help="tuples per training step, 2 or more"
+        "--steps", type=int, default=None, help="training steps per member (default 1800)"
+    )
+    d.add_argument(
+        "--batch-size",
+        type=int,
+        default=None,
+        help="tuples per training step, 2 or more (default 32)",
     )
     d.add_argument("--seed", type=int, default=0)
     add_render(d, own="the demo's own: stacking lighting x1.4, harvesting as paper")

@@ -126,3 +126,12 @@ def test_the_demo_refuses_a_cache_of_another_size(capsys, tmp_path):
     assert main(["demo", "--out", str(out), "--in-process", "--tuples", "50"]) == 2
     err = capsys.readouterr().err
     assert "holds 40 tuples, not 50" in err and err.count("\n") == 1, err
+
+
+def test_the_demo_help_names_its_budget(capsys):
+    from enslsr.experiments import demo
+
+    with pytest.raises(SystemExit):
+        main(["demo", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert f"(default {demo.DEMO_STEPS})" in text and f"(default {demo.DEMO_BATCH})" in text
