@@ -37,9 +37,11 @@ from enslsr.worker.workspace import (
 # about the same time, but twice the updates: on seeds 0, 1 and 2 ENS-LSR went from 45.3,
 # 8.0 and 16.7 % all to 100.0, 93.7 and 56.0 (results/run_demo_seeds.sh; a scratch trial
 # of a doubled learning rate instead gave 62.0, 32.3 and 34.3, and x1.6 with 1800 steps of
-# 32 gave 16.7 on seed 0). Harvesting keeps the paper preset's grape contrast; at 900 steps
-# of 64 its members were right on 0.3, 0.3 and 1.3 % of the pairs, so `--task harvesting`
-# wants the experiments' budget (`--steps 2400 --batch-size 64`), and more than 10 minutes.
+# 32 gave 16.7 on seed 0). Harvesting keeps the paper preset's grape contrast; there the
+# default budget gives members right on 37.7, 6.0 and 3.7 % of the pairs (ENS-LSR 14.7,
+# naive 3.3; at 900 steps of 64: 0.3, 0.3 and 1.3, both ensembles 0.0), so `--task
+# harvesting` wants the experiments' budget (`--steps 2400 --batch-size 64`), and more
+# than 10 minutes.
 DEMO_STEPS = 1800
 DEMO_BATCH = 32
 DEMO_RENDER = {
