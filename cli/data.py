@@ -308,7 +308,7 @@ def _register_import(dsub) -> None:
     im.add_argument(
         "--preview", type=png_path, default=None, help="write a contact sheet PNG of sample tuples"
     )
-    add_output(im, progress=False)
+    add_output(im)  # --quiet too: accepted like every data command's, nothing to hide
 
     ex = dsub.add_parser("export", help="export a dataset to the folder or LSR pickle format")
     ex.add_argument("--format", choices=FORMATS, required=True)
@@ -316,7 +316,7 @@ def _register_import(dsub) -> None:
     ex.add_argument(
         "--out", required=True, help="the folder, or the pickle (holdout: NAME.holdout.pkl)"
     )
-    add_output(ex, progress=False)
+    add_output(ex)
 
 
 def register(sub) -> None:

@@ -43,7 +43,10 @@ def cmd_up(args) -> int:
     paths = slsr_files(args.slsr)
     if args.members is not None:
         if not 1 <= args.members <= len(paths):
-            raise ConfigError(f"members {args.members}: there are {len(paths)} S-LSRs", "members")
+            raise ConfigError(
+                f"members must be in [1, {len(paths)}] (the S-LSRs given), got {args.members}",
+                "members",
+            )
         paths = paths[: args.members]
     dep = Deployment.up(
         paths,
@@ -84,7 +87,7 @@ def cmd_remove(args) -> int:
     dep = Deployment.load(args.state)
     gone = dep.remove(args.member, timeout=args.timeout)
     st = dep.status()
-    note = ""
+    note = f"removed {args.member}\n"
     if gone != [args.member]:
         note = f"removed {', '.join(gone)}: they shared {args.member}'s worker process\n"
     emit(args, {"removed": gone, **st}, note + _human(st))

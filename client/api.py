@@ -27,6 +27,7 @@ from enslsr.errors import Code, ConfigError, RemoteError, TransportError, WireEr
 from enslsr.plan import avoided_actions, image_kind
 from enslsr.runtime.transport import (
     CONNECT_TIMEOUT_MS,
+    MAX_QUERY_PAYLOAD,
     config_endpoints,
     open_session,
     router_connected,
@@ -150,6 +151,8 @@ class Client:
         listed missing). ``avoid_first``: actions (K, A) no selected plan may begin with; the
         aggregator selects among the other candidates (a closed loop passes the
         pick-and-place it has just executed)."""
+        for what, image in (("start", start), ("goal", goal)):  # refused here, not sent
+            wire.check_image(np.asarray(image), what)
         avoid = avoided_actions(avoid_first)
         if not _number(deadline) or not 1e-3 <= deadline <= wire.MAX_DEADLINE_MS / 1e3:
             raise ConfigError(
@@ -184,9 +187,17 @@ class Client:
     def request(self, payload: bytes, deadline: float) -> bytes:
         """Send raw request bytes to the ensemble's plan key; the raw reply, or an error.
 
-        Public so tests and tools can send malformed requests on purpose.
+        Public so tests and tools can send malformed requests on purpose; one over the
+        routers' size limit (:data:`~enslsr.runtime.transport.MAX_QUERY_PAYLOAD`), which
+        they would drop unanswered, is refused here with TOO_LARGE.
         """
         self._open()
+        if len(payload) > MAX_QUERY_PAYLOAD:
+            raise WireError(
+                Code.TOO_LARGE,
+                f"request of {len(payload)} bytes is over the routers' {MAX_QUERY_PAYLOAD}-byte "
+                "limit: they drop it without a reply",
+            )
         key = wire.plan_key(self.ensemble)
         errors: list[RemoteError | TransportError] = []
         replies = self.session.get(

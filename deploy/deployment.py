@@ -490,7 +490,10 @@ class Deployment:
         argv = ["worker", "--slsr", *self.slsrs[name], "--ensemble", self.ensemble]
         argv += ["--connect", self.endpoint, *self._transport("worker")]
         argv += [*(["--member", member] if member else []), *extra]
-        self.workers[name] = spawn(name, argv, self.logs / f"worker-{name}.log")
+        # a single member's worker logs to worker-MEMBER.log, a packed one (worker-NN) to
+        # worker-NN.log
+        log = f"{name}.log" if name.startswith("worker-") else f"worker-{name}.log"
+        self.workers[name] = spawn(name, argv, self.logs / log)
         self.save()
         return self.workers[name]
 

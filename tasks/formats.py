@@ -427,7 +427,8 @@ def _assemble(
     src_h, src_w = check.shape[:2]
     if opts.size is None and src_h != src_w:
         raise ConfigError(
-            f"the images are {src_w}x{src_h} px, not square: pass size to resize them", "size"
+            f"the images are {src_w}x{src_h} px, not square: give a size (--size) to resize them",
+            "size",
         )
     if opts.size is None and src_h < MIN_SIZE:
         raise ConfigError(f"the images are {src_w} px; pass size >= {MIN_SIZE}", "size")

@@ -94,6 +94,10 @@ def test_deploy_lifecycle_and_remote_plan(ensemble, tmp_path, capsys, monkeypatc
         assert rc == 2 and "--member: no member nobody" in unknown["stderr"]
         rc, planned = run(capsys, *argv, "--connect", up["endpoint"])
         assert rc == 0 and planned["answered"] == [p.stem for p in paths[1:3]]
+        # the summary for a person says what went, not only the status after it
+        rc = cli_main([str(a) for a in ["deploy", "remove", "--member", paths[2].stem, *common]])
+        said = capsys.readouterr().out
+        assert rc == 0 and said.startswith(f"removed {paths[2].stem}\n"), said
 
         dep = Deployment.load(state)
         procs = list(dep.processes().values())
@@ -201,6 +205,7 @@ def test_an_operator_repairs_a_deployment_with_restart_and_add(ensemble, tmp_pat
         assert rc == 0 and up["live_members"] == names, up
         dep = Deployment.load(state)
         assert dep.worker_of(names[0]) == dep.worker_of(names[1]) == "worker-00"
+        assert Path(dep.workers["worker-00"].log).name == "worker-00.log"  # not worker-worker-00
         killed = [dep.aggregator, dep.workers["worker-00"]]
         dep.signal("aggregator", signal.SIGKILL), dep.signal("worker-00", signal.SIGKILL)
         assert wait_until(lambda: not any(p.alive() for p in killed), 10)

@@ -99,13 +99,29 @@ def test_a_request_far_over_the_limit_never_reaches_the_aggregator(small):
 
 
 def test_the_client_refuses_to_send_an_oversized_request(small):
+    from enslsr.runtime.transport import MAX_QUERY_PAYLOAD
+    from enslsr.wire import PlanRequest
+
     ds, members, c, client = small
     before = client.status().counters["queries"]
     big = np.zeros((2048, 2048, 3), np.uint8)
-    with pytest.raises(WireError) as e:
-        client.plan(big, big)
+    with pytest.raises(WireError) as e:  # the message itself is over the request limit
+        PlanRequest(big, big).encode()
     assert e.value.code == Code.TOO_LARGE and "(2048, 2048, 3)" in e.value.message
     assert "4194304-byte limit" in e.value.message
+    small_one = np.zeros((32, 32, 3), np.uint8)
+    for side in (2048, 300):  # an image side over 256: refused before it is sent
+        with pytest.raises(WireError) as e:
+            client.plan(np.zeros((side, side, 3), np.uint8), small_one)
+        assert e.value.code == Code.TOO_LARGE, e.value
+        assert f"start is {side}x{side}; the limit is 256 per side" in e.value.message
+    with pytest.raises(WireError) as e:  # not a float image outside [0, 1] either
+        client.plan(small_one, np.full((32, 32, 3), 2.0, np.float32))
+    assert e.value.code == Code.BAD_IMAGE and "goal" in e.value.message
+    # raw bytes the routers would drop unanswered: refused here, not a missing aggregator
+    with pytest.raises(WireError) as e:
+        client.request(b"\x00" * (MAX_QUERY_PAYLOAD + 1), 2.0)
+    assert e.value.code == Code.TOO_LARGE and f"{MAX_QUERY_PAYLOAD}-byte" in e.value.message
     assert client.status().counters["queries"] == before
 
 

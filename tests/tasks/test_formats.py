@@ -54,7 +54,7 @@ def test_round_trip_is_bit_for_bit(request, tmp_path, fmt, task):
     stacking = request.getfixturevalue(task)
     out = tmp_path / ("export" if fmt == "folder" else "export.pkl")
     argv = ["data", "export", "--format", fmt, "--data", str(stacking.path), "--out", str(out)]
-    assert cli_main([*argv, "--json"]) == 0
+    assert cli_main([*argv, "--json", "--quiet"]) == 0  # --quiet as on every data command
     source = out
     if fmt == "lsr-pickle":  # the holdout travels as a second pickle
         extra = ["--holdout-from", str(tmp_path / "export.holdout.pkl"), "--task", task]
@@ -62,7 +62,7 @@ def test_round_trip_is_bit_for_bit(request, tmp_path, fmt, task):
         extra = []
     back_dir = tmp_path / "back"
     argv = ["data", "import", str(source), "--format", fmt, "--out", str(back_dir), *extra]
-    assert cli_main([*argv, "--json"]) == 0
+    assert cli_main([*argv, "--json", "--quiet"]) == 0
     back = D.load(back_dir)
     _same(back, stacking)
     assert back.imported and back.labelled and back.task.name == task
