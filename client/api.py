@@ -151,8 +151,11 @@ class Client:
         listed missing). ``avoid_first``: actions (K, A) no selected plan may begin with; the
         aggregator selects among the other candidates (a closed loop passes the
         pick-and-place it has just executed)."""
-        for what, image in (("start", start), ("goal", goal)):  # refused here, not sent
-            wire.check_image(np.asarray(image), what)
+        # checked here, not sent when bad; a float image travels as the uint8 image the
+        # aggregator and the in-process planner make of it (the same conversion)
+        start, goal = (
+            wire.check_image(np.asarray(x), w) for x, w in ((start, "start"), (goal, "goal"))
+        )
         avoid = avoided_actions(avoid_first)
         if not _number(deadline) or not 1e-3 <= deadline <= wire.MAX_DEADLINE_MS / 1e3:
             raise ConfigError(
@@ -170,8 +173,8 @@ class Client:
                 f"grace must be in [0, deadline {deadline}] seconds, got {grace!r}", "grace"
             )
         req = PlanRequest(
-            np.asarray(start),
-            np.asarray(goal),
+            start,
+            goal,
             int(deadline * 1e3),
             max_plans,
             image_kind(images),

@@ -490,10 +490,10 @@ class Deployment:
         argv = ["worker", "--slsr", *self.slsrs[name], "--ensemble", self.ensemble]
         argv += ["--connect", self.endpoint, *self._transport("worker")]
         argv += [*(["--member", member] if member else []), *extra]
-        # a single member's worker logs to worker-MEMBER.log, a packed one (worker-NN) to
-        # worker-NN.log
-        log = f"{name}.log" if name.startswith("worker-") else f"worker-{name}.log"
-        self.workers[name] = spawn(name, argv, self.logs / log)
+        # worker-NAME.log: NAME is the member of a single worker, worker-NN for a packed one;
+        # the names are the record's keys, so no two workers share a log (a packed worker's
+        # own worker-NN.log would be a member "NN"'s)
+        self.workers[name] = spawn(name, argv, self.logs / f"worker-{name}.log")
         self.save()
         return self.workers[name]
 

@@ -26,6 +26,7 @@ from enslsr.worker.workspace import (
     load_or_build,
     member_dir,
     name_of,
+    slsr_path,
     train_members,
     write_train_info,
 )
@@ -252,7 +253,8 @@ def run(
     if distributed:
         from enslsr.experiments.demo_distributed import run as run_distributed
 
-        summary["distributed"] = run_distributed(out, models / SLSR_DIR, say=say)
+        used = [slsr_path(models, m, cmax) for m in range(members)]  # the evaluated ones
+        summary["distributed"] = run_distributed(out, models / SLSR_DIR, paths=used, say=say)
     else:
         from enslsr.aggregator.ensemble import plan_ensemble
         from enslsr.client.strip import plan_rows, render_plans

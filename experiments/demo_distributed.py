@@ -30,12 +30,20 @@ def far_pair(ds, seed: int) -> tuple[int, int]:
 
 
 def run(
-    out_dir: str | Path, slsr_dir: str | Path, *, members: int | None = None, say=print
+    out_dir: str | Path,
+    slsr_dir: str | Path,
+    *,
+    members: int | None = None,
+    paths: list[Path] | None = None,
+    say=print,
 ) -> dict:
-    """Deploy the ensemble on this machine, plan once over Zenoh, write ``plan.png``."""
+    """Deploy the ensemble on this machine, plan once over Zenoh, write ``plan.png``.
+    ``paths``: exactly these S-LSR files of ``slsr_dir`` (the demo passes the ones it
+    evaluated, so a file left in the folder by an earlier run with more members is not
+    deployed); else the folder's first ``members`` files."""
     out, folder = Path(out_dir), Path(slsr_dir)
     ds = dataset_for(folder)
-    paths = slsr_files([folder])[:members]
+    paths = [Path(p) for p in paths] if paths is not None else slsr_files([folder])[:members]
     t0 = time.perf_counter()
     say("[demo] deploy up: router, aggregator, one worker per S-LSR", flush=True)
     dep = Deployment.up(paths, out / "deploy", port=0)

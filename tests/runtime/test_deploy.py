@@ -181,8 +181,10 @@ def test_distributed_demo_runs_and_tears_down(ensemble, tmp_path):
     from enslsr.experiments.demo_distributed import run as demo
 
     _, folder = ensemble
-    summary = demo(tmp_path, folder, members=2)
-    assert summary["answered"] == [p.stem for p in sorted(folder.glob("*.slsr"))[:2]]
+    files = sorted(folder.glob("*.slsr"))
+    # exactly the files given (as the demo gives the ones it evaluated), not the folder's
+    summary = demo(tmp_path, folder, paths=[files[0], files[2]])
+    assert summary["answered"] == [files[0].stem, files[2].stem]
     with Image.open(summary["plan_png"]) as im:
         assert im.format == "PNG"
     assert not (tmp_path / "deploy" / "deploy.json").exists()  # the deployment came down
@@ -205,7 +207,8 @@ def test_an_operator_repairs_a_deployment_with_restart_and_add(ensemble, tmp_pat
         assert rc == 0 and up["live_members"] == names, up
         dep = Deployment.load(state)
         assert dep.worker_of(names[0]) == dep.worker_of(names[1]) == "worker-00"
-        assert Path(dep.workers["worker-00"].log).name == "worker-00.log"  # not worker-worker-00
+        # worker-NAME.log, NAME the record's key: a member "00" added later gets its own log
+        assert Path(dep.workers["worker-00"].log).name == "worker-worker-00.log"
         killed = [dep.aggregator, dep.workers["worker-00"]]
         dep.signal("aggregator", signal.SIGKILL), dep.signal("worker-00", signal.SIGKILL)
         assert wait_until(lambda: not any(p.alive() for p in killed), 10)

@@ -52,6 +52,23 @@ def test_distributed_equals_in_process_over_200_queries(up):
     assert nonempty >= 20  # the comparison is not only over empty selections
 
 
+def test_float_images_travel_as_the_uint8_images_they_stand_for(up):
+    """The client sends the uint8 image a float image in [0, 1] stands for (float16 too,
+    a dtype the wire itself does not carry), so the plans are those of the uint8 query."""
+    ds, paths, _, client = up
+    for s, g in pairs(ds, 4, seed=4):
+        want = client.plan(s, g, deadline=10.0, images=False)
+        for dtype in (np.float16, np.float32, np.float64):
+            got = client.plan(
+                (s / 255).astype(dtype), (g / 255).astype(dtype), deadline=10.0, images=False
+            )
+            assert signature(
+                [(p.member, p.index, p.plan.nodes, p.plan.actions) for p in got.plans]
+            ) == signature(
+                [(p.member, p.index, p.plan.nodes, p.plan.actions) for p in want.plans]
+            ), dtype
+
+
 def test_images_come_decoded_by_their_member(up):
     ds, paths, _, client = up
     slsrs = {name_of(s): s for s in map(SLSR.load, paths)}
