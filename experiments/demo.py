@@ -22,7 +22,6 @@ from enslsr.experiments.evaluate import evaluate_ensemble, evaluate_single, samp
 from enslsr.tasks import dataset as D
 from enslsr.worker.train import TrainConfig, is_trained
 from enslsr.worker.workspace import (
-    SLSR_DIR,
     load_or_build,
     member_dir,
     name_of,
@@ -53,10 +52,9 @@ DEMO_RENDER = {
 
 def _train_one(job: tuple) -> int:
     """One member in its own process, on one thread (see :func:`train_side_by_side`)."""
-    data_dir, models, member, seed, steps, batch_size = job
+    data_dir, models, member, seed, cfg = job
     torch.set_num_threads(1)
     ds = D.load(data_dir)
-    cfg = TrainConfig(steps=steps, batch_size=batch_size)
     train_members(ds, Path(models), [member], seed=seed, cfg=cfg, progress=False, redo_stale=True)
     return member
 
@@ -97,7 +95,7 @@ def train_side_by_side(
         train_members(ds, models, todo, seed=seed, cfg=cfg, progress=False, redo_stale=True)
         say(f"[demo] member {todo[0]} trained", flush=True)
         return
-    jobs = [(str(data_dir), str(models), m, seed, steps, batch_size) for m in todo]
+    jobs = [(str(data_dir), str(models), m, seed, cfg) for m in todo]
     # a process pool that fails loudly when a trainer dies (a multiprocessing.Pool waits
     # for ever); on an interrupt (SIGINT, SIGTERM) or an error its trainers are terminated
     # instead of training on unowned, and checkpoints let the next run resume them
@@ -254,7 +252,7 @@ def run(
         from enslsr.experiments.demo_distributed import run as run_distributed
 
         used = [slsr_path(models, m, cmax) for m in range(members)]  # the evaluated ones
-        summary["distributed"] = run_distributed(out, models / SLSR_DIR, paths=used, say=say)
+        summary["distributed"] = run_distributed(out, used, say=say)
     else:
         from enslsr.aggregator.ensemble import plan_ensemble
         from enslsr.client.strip import plan_rows, render_plans

@@ -1,9 +1,9 @@
 """The distributed demo: deploy the ensemble -> one client query over Zenoh -> PNG -> down.
 
-``run(out_dir, slsr_dir)`` expects a folder of S-LSRs (``*.slsr``) inside a models folder
-whose ``train.json`` names the dataset; the query is a holdout pair with different true
-states, so the picture shows some actions. Every process it starts is stopped again, also
-when something fails.
+``run(out_dir, paths)`` deploys those S-LSR files, which lie in the ``slsr/`` folder of a
+models folder whose ``train.json`` names the dataset; the query is a holdout pair with
+different true states, so the picture shows some actions. Every process it starts is
+stopped again, also when something fails.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import numpy as np
 
 from enslsr.client.strip import plan_rows, render_plans
 from enslsr.deploy.deployment import Deployment
-from enslsr.worker.workspace import dataset_for, slsr_files
+from enslsr.worker.workspace import dataset_for
 
 
 def far_pair(ds, seed: int) -> tuple[int, int]:
@@ -29,21 +29,12 @@ def far_pair(ds, seed: int) -> tuple[int, int]:
     return 0, 1
 
 
-def run(
-    out_dir: str | Path,
-    slsr_dir: str | Path,
-    *,
-    members: int | None = None,
-    paths: list[Path] | None = None,
-    say=print,
-) -> dict:
-    """Deploy the ensemble on this machine, plan once over Zenoh, write ``plan.png``.
-    ``paths``: exactly these S-LSR files of ``slsr_dir`` (the demo passes the ones it
-    evaluated, so a file left in the folder by an earlier run with more members is not
-    deployed); else the folder's first ``members`` files."""
-    out, folder = Path(out_dir), Path(slsr_dir)
-    ds = dataset_for(folder)
-    paths = [Path(p) for p in paths] if paths is not None else slsr_files([folder])[:members]
+def run(out_dir: str | Path, paths: list[Path], *, say=print) -> dict:
+    """Deploy exactly the S-LSR files ``paths`` on this machine (the demo passes the ones it
+    evaluated, so a file left in their folder by an earlier run with more members is not
+    deployed), plan once over Zenoh, write ``plan.png``."""
+    out, paths = Path(out_dir), [Path(p) for p in paths]
+    ds = dataset_for(paths[0].parent)
     t0 = time.perf_counter()
     say("[demo] deploy up: router, aggregator, one worker per S-LSR", flush=True)
     dep = Deployment.up(paths, out / "deploy", port=0)

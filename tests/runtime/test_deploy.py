@@ -183,7 +183,7 @@ def test_distributed_demo_runs_and_tears_down(ensemble, tmp_path):
     _, folder = ensemble
     files = sorted(folder.glob("*.slsr"))
     # exactly the files given (as the demo gives the ones it evaluated), not the folder's
-    summary = demo(tmp_path, folder, paths=[files[0], files[2]])
+    summary = demo(tmp_path, [files[0], files[2]])
     assert summary["answered"] == [files[0].stem, files[2].stem]
     with Image.open(summary["plan_png"]) as im:
         assert im.format == "PNG"
