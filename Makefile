@@ -43,6 +43,7 @@ lint: $(DEV_STAMP)
 bench: $(STAMP)
 	$(BIN)/enslsr bench roadmap --json
 	$(BIN)/enslsr bench select --json
+	$(BIN)/enslsr bench wake --json
 	$(BIN)/enslsr bench serve --members 2 --json
 	$(BIN)/enslsr bench serve --members 10 --json
 	$(BIN)/enslsr bench serve --members 10 --members-per-worker 5 --json

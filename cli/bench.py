@@ -1,5 +1,5 @@
-"""``enslsr bench roadmap|select|serve|soak``: benchmarks against baselines of the same run,
-and a soak run of the deployed ensemble."""
+"""``enslsr bench roadmap|select|serve|soak|wake``: benchmarks against baselines of the same
+run, a soak run of the deployed ensemble, and what an idle core costs the next work."""
 
 from __future__ import annotations
 
@@ -47,6 +47,21 @@ def cmd_serve(args) -> int:
         progress=progress(args) and not args.json,
     )
     emit(args, res)
+    return 0
+
+
+def cmd_wake(args) -> int:
+    from enslsr.experiments.bench_wake import run_bench
+
+    res = run_bench(runs=args.runs, idle_ms=args.idle_ms)
+    human = (
+        f"{res['python_loop_cpu_hot_ms']} ms of CPU back to back; after {res['idle_ms']} ms "
+        f"asleep {res['python_loop_cpu_after_idle_ms']} ({res['after_idle_over_hot']}x), "
+        f"spinning {res['python_loop_cpu_after_spin_ms']} ({res['after_spin_over_hot']}x), "
+        f"asleep with every core busy {res['python_loop_cpu_after_idle_cores_busy_ms']} "
+        f"({res['after_idle_cores_busy_over_hot']}x)"
+    )
+    emit(args, res, human)
     return 0
 
 
@@ -177,6 +192,20 @@ def register(sub) -> None:
     )
     add_output(sv)
     sv.set_defaults(fn=cmd_serve)
+
+    wk = bsub.add_parser(
+        "wake",
+        help="the CPU a millisecond of work takes after its core was idle (bench serve's gap)",
+        description="The CPU time of about 1 ms of plain Python work: back to back, after a "
+        "sleep of --idle-ms before each run, after the same gap spun, and after the sleep "
+        "while spinner processes keep every core busy. Where only the idle sleep costs more, "
+        "the machine's idle cores are slow to wake (bench serve's workers sleep between "
+        "queries; the in-process ensemble it is compared with never does).",
+    )
+    wk.add_argument("--runs", type=int, default=200, help="timed runs of each kind, 1 to 100000")
+    wk.add_argument("--idle-ms", type=int, default=10, help="the gap before each run, 1 to 1000")
+    add_output(wk, progress=False)
+    wk.set_defaults(fn=cmd_wake)
 
     fp = bsub.add_parser(
         "floor-peer", help="bench serve's helper: an echo or relay peer for the transport floor"

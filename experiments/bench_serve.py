@@ -358,38 +358,16 @@ def _measure(client, slsrs, qs, warmup, concurrency, plan_ensemble, progress, pi
 
 
 def _wake_cost(slsr, qs, idle_s: float = 0.01) -> dict:
-    """CPU of one member's plan back to back, and after ``idle_s`` of sleep before each
-    plan, as a worker plans once per query and sleeps between queries. Measured here, in
-    one process without Zenoh, so the difference is the machine's, not the transport's;
-    likewise for a plain Python loop, to show that it is not torch's either."""
-
-    def cpu_ms(work, sleep_s: float) -> float:
-        total = 0.0
-        for q in qs:
-            if sleep_s:
-                time.sleep(sleep_s)
-            t = time.thread_time()
-            work(q)
-            total += time.thread_time() - t
-        return round(total * 1e3 / len(qs), 3)
+    """CPU of one member's plan back to back, after ``idle_s`` of sleep before each plan (as
+    a worker plans once per query and sleeps between queries), after the same gap spun and
+    after the sleep with every core kept busy (``bench_wake``). Measured here, in one
+    process without Zenoh, so the difference is the machine's, not the transport's; likewise
+    for a plain Python loop, to show that it is not torch's either."""
+    from enslsr.experiments.bench_wake import python_work, wake_cost
 
     def plan(q):
         slsr.plan(*q, images=False, max_plans=100)
 
-    def loop(q):
-        _python_work()
-
-    return {
-        "member_plan_cpu_hot_ms": cpu_ms(plan, 0.0),
-        "member_plan_cpu_after_idle_ms": cpu_ms(plan, idle_s),
-        "python_loop_cpu_hot_ms": cpu_ms(loop, 0.0),
-        "python_loop_cpu_after_idle_ms": cpu_ms(loop, idle_s),
-    }
-
-
-def _python_work(n: int = 20000) -> int:
-    """About a millisecond of interpreter work with no library calls."""
-    t = 0
-    for i in range(n):
-        t += i * i
-    return t
+    return wake_cost(plan, qs, "member_plan", idle_s=idle_s) | wake_cost(
+        lambda _: python_work(), qs, "python_loop", idle_s=idle_s
+    )

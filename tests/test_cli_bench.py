@@ -35,6 +35,31 @@ def test_bench_select_prints_json(capsys):
     assert res["identical"] is True and res["members"] == 3
 
 
+def test_bench_wake_prints_its_four_timings(capsys):
+    assert main(["bench", "wake", "--json", "--runs", "5", "--idle-ms", "1"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    kinds = ("hot", "after_idle", "after_spin", "after_idle_cores_busy")
+    assert all(res[f"python_loop_cpu_{k}_ms"] > 0 for k in kinds), res
+    assert res["after_idle_over_hot"] == pytest.approx(
+        res["python_loop_cpu_after_idle_ms"] / res["python_loop_cpu_hot_ms"], abs=1e-3
+    )
+    assert res["runs"] == 5 and res["idle_ms"] == 1 and res["cpus"] >= 1
+
+
+def test_the_wake_bench_stops_its_spinners_by_pid():
+    import os
+
+    from enslsr.experiments.bench_wake import busy_cores
+
+    with busy_cores(2, max_s=60.0) as pids:
+        assert len(set(pids)) == 2
+        for pid in pids:
+            os.kill(pid, 0)  # running
+    for pid in pids:  # killed and reaped: the PID is no longer ours
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)
+
+
 def _never(what: str):
     def refuse(*args, **kwargs):
         raise AssertionError(f"{what} ran before the bad value was refused")
@@ -53,6 +78,7 @@ def nothing_expensive(monkeypatch):
         "enslsr.experiments.bench_roadmap.synthetic_latent_map",
         "enslsr.experiments.bench_select.synthetic_candidates",
         "enslsr.experiments.bench_train.time_size",
+        "enslsr.experiments.bench_wake.cpu_ms",
     ):
         monkeypatch.setattr(target, _never(target))
 
@@ -88,6 +114,10 @@ BAD = [
     ("soak --max-seconds nan", "--max-seconds must be > 0", "got nan"),
     ("soak --bad-every -1", "--bad-every must be an integer >= 0", "got -1"),
     ("soak --far-every -3", "--far-every must be an integer >= 0", "got -3"),
+    ("wake --runs 0", "--runs must be an integer in [1, 100000]", "got 0"),
+    ("wake --runs 100001", "--runs must be an integer in [1, 100000]", "got 100001"),
+    ("wake --idle-ms 0", "--idle-ms must be an integer in [1, 1000]", "got 0"),
+    ("wake --idle-ms 1001", "--idle-ms must be an integer in [1, 1000]", "got 1001"),
     ("train --sizes 65536", "--sizes 65536:", "[16, 512]"),
     ("train --sizes 8", "--sizes 8:", "[16, 512]"),
     ("train --sizes 64 100", "--sizes 100:", "multiple of input_size 32"),
