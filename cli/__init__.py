@@ -69,7 +69,7 @@ def _check_seeds(args) -> None:
 
 
 class Interrupted(KeyboardInterrupt):
-    """SIGINT or SIGTERM, raised in the main thread so every ``with`` and ``finally`` on the
+    """SIGINT, SIGTERM or SIGHUP, raised in the main thread so every ``with`` and ``finally`` on the
     way out runs: a benchmark's deployment is brought down, the demo's trainers stopped."""
 
     def __init__(self, signum: int) -> None:
@@ -90,12 +90,18 @@ def _interrupt(signum: int, frame) -> None:
 
 
 def _install_interrupts() -> dict:
-    """SIGINT and SIGTERM raise :class:`Interrupted` until a service installs its own stop
-    handler (SIGTERM's default action would end the process at once and leave what it
-    started running); the handlers before, to put back."""
+    """SIGINT, SIGTERM and SIGHUP (a closed terminal; not under ``nohup``) raise
+    :class:`Interrupted` until a service installs its own stop handler (their default
+    action would end the process at once and leave what it started running); the handlers
+    before, to put back. A process started for its parent's lifetime (a demo's service or
+    trainer, a benchmark's) also stops when that parent exits."""
     if threading.current_thread() is not threading.main_thread():  # only there, in Python
         return {}
-    return {sig: signal.signal(sig, _interrupt) for sig in (signal.SIGINT, signal.SIGTERM)}
+    from enslsr.runtime.signals import inherit_parent_death, stop_signals
+
+    before = {sig: signal.signal(sig, _interrupt) for sig in stop_signals()}
+    inherit_parent_death()
+    return before
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from enslsr.cli.common import (
     add_output,
     add_render,
@@ -308,6 +310,7 @@ def cmd_experiment(args) -> int:
     from enslsr.experiments.questions import run, table
 
     check_experiment(args)
+    Path(args.out).mkdir(parents=True, exist_ok=True)  # a path it cannot write fails now
     torch.set_num_threads(args.threads)
     if args.experiment == "q4":
         return cmd_q4(args)

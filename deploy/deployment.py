@@ -151,6 +151,9 @@ class Deployment:
     """Router, aggregator and workers of one ensemble, recorded under ``state``."""
 
     keep_state = False  # a :func:`scratch` deployment whose folder (and logs) should stay
+    # processes started by this object stop when this process exits, even by SIGKILL (the
+    # demo's and the benchmarks' deployments; `deploy up`'s outlive the command)
+    owned = False
 
     def __init__(
         self,
@@ -257,12 +260,15 @@ class Deployment:
         members_per_worker: int = 1,
         timeout: float = READY_TIMEOUT_S,
         secure: bool = False,
+        owned: bool = False,
     ) -> Deployment:
         """Start a router on 127.0.0.1:``port`` (0: a free port), the aggregator pinned to
         the S-LSRs' dataset fingerprint, and workers hosting ``members_per_worker`` S-LSRs
         each; return once every member is live, else stop everything and raise.
         ``secure``: every process logs in with its role's fresh credentials (see the
-        module's docstring)."""
+        module's docstring). ``owned``: the processes this object starts stop (SIGTERM)
+        when the calling process exits, however it exits (Linux; the kernel ties them to
+        the thread that starts them, so start and add them from one that lives as long)."""
         paths = [Path(p).resolve() for p in slsrs]
         if not paths:
             raise ConfigError("no S-LSR files to deploy", "slsr")
@@ -275,18 +281,23 @@ class Deployment:
             raise ConfigError(f"port must be in [0, 65535] (0: a free one), got {port!r}", "port")
         fp = dataset_fingerprint(paths)
         with state_lock(state, create=True):
-            return cls._up(paths, state, fp, ensemble, port, members_per_worker, timeout, secure)
+            return cls._up(
+                paths, state, fp, ensemble, port, members_per_worker, timeout, secure, owned
+            )
 
     @classmethod
-    def _up(cls, paths, state, fp, ensemble, port, members_per_worker, timeout, secure):
+    def _up(cls, paths, state, fp, ensemble, port, members_per_worker, timeout, secure, owned):
         state_file = Path(state) / STATE_FILE
         if state_file.is_file():
             old = cls.load(state)
             if any(p.alive() for p in old.processes().values()):
                 raise ConfigError(
-                    f"a deployment is running ({state_file}); bring it down first", "state"
+                    f"a deployment is running ({state_file}); bring it down first "
+                    f"(enslsr deploy down --state {Path(state)})",
+                    "state",
                 )
         dep = cls(state, ensemble=ensemble, port=port, fingerprint=fp, secure=secure)
+        dep.owned = bool(owned)
         if port_open(dep.port):
             raise ConfigError(f"port {dep.port} is taken; choose another (0: any free one)", "port")
         try:
@@ -307,7 +318,7 @@ class Deployment:
     def start_router(self, *extra: str) -> Process:
         """Start the router and wait until it listens."""
         argv = ["router", "--listen", self.endpoint, *self._transport("router"), *extra]
-        self.router = spawn("router", argv, self.logs / "router.log")
+        self.router = spawn("router", argv, self.logs / "router.log", owned=self.owned)
         self.save()
         if not wait_port(self.port, 20) or not self.router.alive():
             raise EnslsrError(
@@ -320,7 +331,9 @@ class Deployment:
         argv += self._transport("aggregator")
         if self.fingerprint:
             argv += ["--fingerprint", self.fingerprint]
-        self.aggregator = spawn("aggregator", [*argv, *extra], self.logs / "aggregator.log")
+        self.aggregator = spawn(
+            "aggregator", [*argv, *extra], self.logs / "aggregator.log", owned=self.owned
+        )
         self.save()
         return self.aggregator
 
@@ -493,7 +506,7 @@ class Deployment:
         # worker-NAME.log: NAME is the member of a single worker, worker-NN for a packed one;
         # the names are the record's keys, so no two workers share a log (a packed worker's
         # own worker-NN.log would be a member "NN"'s)
-        self.workers[name] = spawn(name, argv, self.logs / f"worker-{name}.log")
+        self.workers[name] = spawn(name, argv, self.logs / f"worker-{name}.log", owned=self.owned)
         self.save()
         return self.workers[name]
 
@@ -698,7 +711,7 @@ def scratch(slsrs: Sequence[str | Path], prefix: str, **kw) -> Iterator[Deployme
     state = Path(tempfile.mkdtemp(prefix=prefix))
     dep, failed = None, True
     try:
-        dep = Deployment.up(slsrs, state, **kw)
+        dep = Deployment.up(slsrs, state, **{"owned": True, **kw})
         yield dep
         failed = False
     finally:

@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TypeVar
 
+from enslsr.runtime.signals import PARENT_ENV
 from enslsr.runtime.transport import MMAP_THRESHOLD
 
 T = TypeVar("T")
@@ -100,9 +101,14 @@ class Process:
         return cls(str(d["name"]), int(d["pid"]), d.get("start"), str(d.get("log", "")), [])
 
 
-def spawn(name: str, argv: list[str], log_path: Path, *, env: dict | None = None) -> Process:
+def spawn(
+    name: str, argv: list[str], log_path: Path, *, env: dict | None = None, owned: bool = False
+) -> Process:
     """Start ``python -m enslsr.cli ARGV`` in its own session, output appended to
-    ``log_path``."""
+    ``log_path``; ``owned``: it stops (SIGTERM) when this process exits, however it exits
+    (the command line honours :data:`~enslsr.runtime.signals.PARENT_ENV`)."""
+    if owned:
+        env = {**(env or {}), PARENT_ENV: str(os.getpid())}
     log_path.parent.mkdir(parents=True, exist_ok=True)
     with open(log_path, "ab") as log:
         p = subprocess.Popen(

@@ -232,7 +232,8 @@ def _floor(logs: Path, queries: int, *, router: str | None = None, direct=None):
     session = None
     try:
         for role in floor.ROLES:  # the echo first: the relay connects to it
-            peers.append(spawn(f"floor-{role}{tag}", argv[role], logs / f"floor-{role}{tag}.log"))
+            log = logs / f"floor-{role}{tag}.log"
+            peers.append(spawn(f"floor-{role}{tag}", argv[role], log, owned=True))
             if direct is not None and not wait_port(direct[floor.ROLES.index(role)], 30):
                 raise ConfigError(f"the floor's {role}{tag} peer did not start ({logs})")
         session = open_session(config, f"bench floor{tag}")

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import time
 from pathlib import Path
 
@@ -19,6 +20,7 @@ import torch
 from enslsr.defaults import DEFAULT_CMAX, preset
 from enslsr.errors import ConfigError, check_int
 from enslsr.experiments.evaluate import evaluate_ensemble, evaluate_single, sample_pairs
+from enslsr.files import write_text
 from enslsr.tasks import dataset as D
 from enslsr.worker.train import TrainConfig, is_trained
 from enslsr.worker.workspace import (
@@ -57,6 +59,21 @@ def _train_one(job: tuple) -> int:
     ds = D.load(data_dir)
     train_members(ds, Path(models), [member], seed=seed, cfg=cfg, progress=False, redo_stale=True)
     return member
+
+
+def _same_task(models: Path, task: str) -> None:
+    """Refuse a models folder of another task's demo (training would replace its members)."""
+    from enslsr.worker.workspace import TRAIN_INFO
+
+    try:
+        had = json.loads((models / TRAIN_INFO).read_text()).get("task")
+    except (OSError, ValueError, AttributeError):  # none yet, or unreadable: trained anew
+        return
+    if had is not None and had != task:
+        raise ConfigError(
+            f"{models} holds the members of a {had} demo, not {task}; use another --out folder",
+            "out",
+        )
 
 
 def _silent(*_args, **_kw) -> None:
@@ -99,7 +116,9 @@ def train_side_by_side(
     # a process pool that fails loudly when a trainer dies (a multiprocessing.Pool waits
     # for ever); on an interrupt (SIGINT, SIGTERM) or an error its trainers are terminated
     # instead of training on unowned, and checkpoints let the next run resume them
-    pool = ProcessPoolExecutor(len(jobs), get_context("spawn"), initializer=_trainer_init)
+    pool = ProcessPoolExecutor(
+        len(jobs), get_context("spawn"), initializer=_trainer_init, initargs=(os.getpid(),)
+    )
     try:
         for done in as_completed([pool.submit(_train_one, j) for j in jobs]):
             say(f"[demo] member {done.result()} trained", flush=True)
@@ -123,11 +142,16 @@ def _terminate(pool) -> None:
         p.join(10)
 
 
-def _trainer_init() -> None:
-    """In each trainer process: leave Ctrl-C to the demo, which stops the pool."""
+def _trainer_init(demo_pid: int) -> None:
+    """In each trainer process: leave Ctrl-C to the demo, which stops the pool, and stop
+    when the demo's process exits however it exits (SIGKILL, a closed terminal), as the
+    pool can stop its trainers only while the demo runs; a checkpoint keeps the steps."""
     import signal
 
+    from enslsr.runtime.signals import die_with_parent
+
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    die_with_parent(demo_pid)
 
 
 def evaluation(out: Path, ds, slsrs: list, *, pairs: int, seed: int) -> dict:
@@ -159,7 +183,7 @@ def evaluation(out: Path, ds, slsrs: list, *, pairs: int, seed: int) -> dict:
         "naive": evaluate_ensemble(slsrs, ds, query, method="naive"),
         "ensemble": evaluate_ensemble(slsrs, ds, query),
     }
-    cache.write_text(json.dumps({"key": key, "results": results}) + "\n")
+    write_text(cache, json.dumps({"key": key, "results": results}) + "\n")
     return results
 
 
@@ -216,6 +240,12 @@ def run(
                 f"{data_dir} holds {ds.n_tuples} tuples, not {tuples}; use another --out folder",
                 "out",
             )
+        if ds.manifest.get("seed") != seed:
+            raise ConfigError(
+                f"{data_dir} was rendered with seed {ds.manifest.get('seed')}, not {seed}; "
+                "use another --out folder",
+                "out",
+            )
     else:
         say(f"[demo] rendering {tuples} {task} tuples -> {data_dir}", flush=True)
         ds = D.generate(task, tuples, holdout, seed=seed, progress=progress, **render)
@@ -223,6 +253,7 @@ def run(
         D.preview(ds, out / "preview.png", seed=seed)
     t = lap("data", t0)
     models = out / "models"
+    _same_task(models, task)
     say(f"[demo] {members} mapping modules (cached after the first run)", flush=True)
     train_side_by_side(
         data_dir, ds, models, members, seed=seed, steps=steps, batch_size=batch_size, say=say

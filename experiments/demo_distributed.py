@@ -37,7 +37,7 @@ def run(out_dir: str | Path, paths: list[Path], *, say=print) -> dict:
     ds = dataset_for(paths[0].parent)
     t0 = time.perf_counter()
     say("[demo] deploy up: router, aggregator, one worker per S-LSR", flush=True)
-    dep = Deployment.up(paths, out / "deploy", port=0)
+    dep = Deployment.up(paths, out / "deploy", port=0, owned=True)  # ends with the demo
     try:
         a, b = far_pair(ds, seed=0)
         start, goal = ds.holdout[a], ds.holdout[b]

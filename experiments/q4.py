@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -26,6 +25,7 @@ import numpy as np
 
 from enslsr.errors import ConfigError, check_int
 from enslsr.experiments import execute as X
+from enslsr.files import write_text
 
 CMAXES = (1, 5, 10)
 MIN_NODE_SIZE = 4
@@ -98,10 +98,7 @@ def _cached(path: Path, key: dict, run) -> list[dict] | None:
     records = run()
     if records is None:
         return None
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")  # shards write side by side
-    tmp.write_text(json.dumps({"key": key, "records": records}) + "\n")
-    tmp.replace(path)
+    write_text(path, json.dumps({"key": key, "records": records}) + "\n")  # shards side by side
     return records
 
 

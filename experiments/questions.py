@@ -18,6 +18,7 @@ per-epoch checkpoints, S-LSR artifacts), so an interrupted run continues where i
 from __future__ import annotations
 
 import json
+import logging
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -27,6 +28,8 @@ import numpy as np
 from enslsr.defaults import DEFAULT_CMAX, DEFAULT_VOTE
 from enslsr.errors import ConfigError, check_int
 from enslsr.worker.workspace import name_of
+
+log = logging.getLogger("enslsr.experiments")
 
 CMAX = DEFAULT_CMAX  # q1, q3 and quality (q2 sweeps its own; the cmax experiment CMAX_SWEEP)
 Q2_CMAX = (1, 10, 20, 30, 40, 50, 60, 70, 80, 90)
@@ -134,10 +137,20 @@ def prepare(task: str, runs: Path, members: int, seed: int, progress: bool = Tru
 
 def fresh_holdout(ds, path: Path, sc: dict):
     """``ds`` with its holdout states rendered again from ``sc['holdout_seed']`` (cached)."""
-    from enslsr.tasks.holdout import load_holdout, render_holdout, save_holdout, with_holdout
+    from enslsr.tasks.holdout import (
+        UnreadableHoldout,
+        load_holdout,
+        render_holdout,
+        save_holdout,
+        with_holdout,
+    )
 
-    if not path.is_file():
-        save_holdout(render_holdout(ds, int(sc["holdout_seed"])), path)
+    if path.is_file():
+        try:
+            return with_holdout(ds, load_holdout(path, ds))
+        except UnreadableHoldout as e:  # not whole (an older run's interrupted write)
+            log.warning("%s; rendering it again", e)
+    save_holdout(render_holdout(ds, int(sc["holdout_seed"])), path)
     return with_holdout(ds, load_holdout(path, ds))
 
 

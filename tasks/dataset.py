@@ -27,12 +27,14 @@ from __future__ import annotations
 
 import hashlib
 import json
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from enslsr.errors import ConfigError, DatasetError, check_int
+from enslsr.files import replacing, write_text
 from enslsr.seeding import make_rng
 from enslsr.tasks import Task, get_task
 from enslsr.tasks.actions import ActionSpec, spec_of_task
@@ -239,19 +241,28 @@ def generate(
 
 
 def save(ds: Dataset, out: str | Path) -> Path:
+    """Write ``ds`` to the folder ``out``. The manifest goes first and comes back last, and
+    each file is written whole or not at all, so a folder whose writing was interrupted
+    has no manifest and is never taken for a dataset (``enslsr data`` makes it again)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    np.save(out / "observations.npy", ds.observations)
-    np.save(out / "holdout.npy", ds.holdout)
-    np.savez(out / "tuples.npz", i=ds.i, j=ds.j, a=ds.a, u=ds.u)
+    (out / "manifest.json").unlink(missing_ok=True)  # the old one, if this is a rewrite
+
+    def put(name: str, fn, **arrays) -> None:
+        with replacing(out / name) as tmp, open(tmp, "wb") as f:
+            fn(f, **arrays)
+
+    put("observations.npy", lambda f, a: np.save(f, a), a=ds.observations)
+    put("holdout.npy", lambda f, a: np.save(f, a), a=ds.holdout)
+    put("tuples.npz", np.savez, i=ds.i, j=ds.j, a=ds.a, u=ds.u)
     if ds.labelled:
         obs_states, hold_states = ds.states()
         names = ds.label_names
         extra = {} if names is None else {"labels": names}
-        np.savez(out / "states.npz", observations=obs_states, holdout=hold_states, **extra)
+        put("states.npz", np.savez, observations=obs_states, holdout=hold_states, **extra)
     else:
         (out / "states.npz").unlink(missing_ok=True)
-    (out / "manifest.json").write_text(json.dumps(ds.manifest, indent=2) + "\n")
+    write_text(out / "manifest.json", json.dumps(ds.manifest, indent=2) + "\n")
     ds.path = out
     return out
 
@@ -295,8 +306,16 @@ def load(path: str | Path, *, verify: bool = True) -> Dataset:
             i, j, a, u = (f[k] for k in ("i", "j", "a", "u"))
     except DatasetError:
         raise
-    except (OSError, ValueError, KeyError, json.JSONDecodeError, ConfigError) as e:
-        raise DatasetError(f"{path}: unreadable dataset ({e})") from e
+    except (
+        OSError,
+        ValueError,
+        KeyError,
+        EOFError,
+        zipfile.BadZipFile,
+        json.JSONDecodeError,
+        ConfigError,
+    ) as e:
+        raise DatasetError(f"{path}: unreadable dataset ({type(e).__name__}: {e})") from e
     if verify:
         got = fingerprint(content_key(manifest), obs, i, j, a, u, holdout)
         if got != expected:

@@ -11,12 +11,14 @@ it is never paired with another dataset.
 from __future__ import annotations
 
 import json
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from enslsr.errors import DatasetError
+from enslsr.files import replacing
 from enslsr.seeding import make_rng
 from enslsr.tasks.dataset import Dataset
 
@@ -42,11 +44,15 @@ def render_holdout(ds: Dataset, seed: int) -> Holdout:
     return Holdout(images, np.asarray(states, dtype=np.int64), ds.fingerprint, int(seed))
 
 
+class UnreadableHoldout(DatasetError):
+    """The file is not a whole holdout file (truncated, foreign, or of an unknown format)."""
+
+
 def save_holdout(h: Holdout, path: str | Path) -> Path:
+    """Write ``h`` whole or not at all (an interrupted write leaves no file behind)."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     meta = {"format": FORMAT, "fingerprint": h.fingerprint, "seed": h.seed}
-    with open(path, "wb") as f:
+    with replacing(path) as tmp, open(tmp, "wb") as f:
         np.savez(f, images=h.images, states=h.states, meta=np.array(json.dumps(meta)))
     return path
 
@@ -57,10 +63,11 @@ def load_holdout(path: str | Path, ds: Dataset) -> Holdout:
     try:
         with np.load(path, allow_pickle=False) as f:
             images, states, meta = f["images"], f["states"], json.loads(str(f["meta"]))
-    except (OSError, ValueError, KeyError) as e:
-        raise DatasetError(f"{path}: not a holdout file ({e})") from e
-    if meta.get("format") != FORMAT:
-        raise DatasetError(f"{path}: not a holdout file (format {meta.get('format')!r})")
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as e:
+        raise UnreadableHoldout(f"{path}: not a holdout file ({e})") from e
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+        got = meta.get("format") if isinstance(meta, dict) else meta
+        raise UnreadableHoldout(f"{path}: not a holdout file (format {got!r})")
     if meta.get("fingerprint") != ds.fingerprint:
         raise DatasetError(
             f"{path} holds the holdout of dataset {meta.get('fingerprint')}, not of "

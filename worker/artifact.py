@@ -9,13 +9,12 @@ from __future__ import annotations
 
 import hashlib
 import io
-import os
-import threading
 from pathlib import Path
 
 import torch
 
 from enslsr.errors import ArtifactError
+from enslsr.files import write_bytes
 
 MAGIC = b"ENSLSR-ARTIFACT/1\n"
 KINDS = ("mapping", "slsr", "checkpoint")
@@ -28,17 +27,9 @@ def write(path: str | Path, kind: str, payload: dict) -> Path:
     buf = io.BytesIO()
     torch.save({"kind": kind, **payload}, buf)
     body = buf.getvalue()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     # a temporary name of this writer's own: two processes building the same artifact (q4
-    # shards) each rename a whole file into place
-    tmp = path.with_name(f"{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
-    with open(tmp, "wb") as f:
-        f.write(MAGIC + hashlib.sha256(body).hexdigest().encode() + b"\n" + body)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-    return path
+    # shards) each rename a whole file into place; an interrupted write leaves nothing
+    return write_bytes(path, MAGIC + hashlib.sha256(body).hexdigest().encode() + b"\n" + body)
 
 
 def read(path: str | Path, kind: str) -> dict:

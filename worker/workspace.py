@@ -20,6 +20,7 @@ from pathlib import Path
 
 from enslsr.defaults import DEFAULT_VOTE
 from enslsr.errors import ArtifactError, ConfigError
+from enslsr.files import write_text
 from enslsr.seeding import check_seed
 from enslsr.tasks import dataset as D
 from enslsr.worker import artifact
@@ -102,9 +103,13 @@ def write_train_info(models: Path, ds: D.Dataset, seed: int) -> Path:
         "seed": int(seed),
     }
     path = Path(models) / TRAIN_INFO
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(info, indent=2) + "\n")
-    return path
+    text = json.dumps(info, indent=2) + "\n"
+    try:
+        if path.read_text() == text:  # a resumed or finished folder: nothing to write
+            return path
+    except OSError:
+        pass
+    return write_text(path, text)
 
 
 def read_train_info(folder: Path) -> dict:
