@@ -19,6 +19,7 @@ from enslsr.cli.common import (
     transport_given,
 )
 from enslsr.defaults import DEFAULT_METHOD, METHODS
+from enslsr.files import writable_folder
 from enslsr.plan import IMAGE_KINDS
 
 
@@ -310,7 +311,7 @@ def cmd_experiment(args) -> int:
     from enslsr.experiments.questions import run, table
 
     check_experiment(args)
-    Path(args.out).mkdir(parents=True, exist_ok=True)  # a path it cannot write fails now
+    writable_folder(Path(args.out))  # a path it cannot write fails now, not after the work
     torch.set_num_threads(args.threads)
     if args.experiment == "q4":
         return cmd_q4(args)

@@ -3,7 +3,9 @@
 A file is written under a temporary name of its writer's own (``NAME.PID.TID.tmp``: two
 processes building the same file each rename a whole one into place), flushed to disk and
 renamed over ``NAME``. An exception (Ctrl-C included) removes the temporary file; one left
-by a killed writer is removed by the next write into the same folder, once its PID is gone.
+by a killed writer is removed by a later write into the same folder, once no process of
+that PID runs here and the file has not changed for :data:`STALE_S` (a writer in another
+PID namespace or on another host sharing the folder may carry a PID that is free here).
 """
 
 from __future__ import annotations
@@ -11,11 +13,13 @@ from __future__ import annotations
 import os
 import re
 import threading
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-TEMP = re.compile(r"^.+?\.(\d+)(?:\.\d+)?\.tmp$")  # NAME.PID.TID.tmp (or NAME.PID.tmp)
+TEMP = re.compile(r"^.+?\.(\d+)\.\d+\.tmp$")  # NAME.PID.TID.tmp
+STALE_S = 15 * 60.0  # a temporary file unchanged this long, of a PID not running, is left over
 
 
 def temp_name(path: Path) -> Path:
@@ -41,15 +45,47 @@ def sweep_temps(folder: str | Path) -> list[Path]:
         entries = list(Path(folder).iterdir())
     except OSError:
         return gone
+    now = time.time()
     for p in entries:
         m = TEMP.match(p.name)
-        if m and not _alive(int(m.group(1))):
-            try:
-                p.unlink()
-                gone.append(p)
-            except OSError:
-                pass  # a read-only folder keeps it; nothing reads temporary files
+        if not m or _alive(int(m.group(1))):
+            continue
+        try:
+            if now - p.stat().st_mtime < STALE_S:
+                continue
+            p.unlink()
+            gone.append(p)
+        except OSError:
+            pass  # gone meanwhile, or a read-only folder: nothing reads temporary files
     return gone
+
+
+def writable_folder(folder: Path) -> Path:
+    """Create ``folder`` if need be and check that files can be written into it (an OSError
+    naming it otherwise), before the work whose results go there."""
+    folder.mkdir(parents=True, exist_ok=True)
+    probe = temp_name(folder / ".write-check")
+    try:
+        probe.write_bytes(b"")
+    finally:
+        probe.unlink(missing_ok=True)
+    return folder
+
+
+@contextmanager
+def folder_lock(folder: Path) -> Iterator[None]:
+    """Hold an exclusive lock on ``folder`` itself (another holder: wait), so two processes
+    rewriting one folder's files do it one after the other, not interleaved. The lock is
+    the kernel's on the open folder: no lock file, and none left behind."""
+    import fcntl
+
+    folder.mkdir(parents=True, exist_ok=True)
+    fd = os.open(folder, os.O_RDONLY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)  # releases the lock
 
 
 @contextmanager

@@ -29,7 +29,11 @@ from contextlib import contextmanager
 
 from enslsr.errors import check_int
 
-SPIN = "import time\nend = time.monotonic() + {s}\nwhile time.monotonic() < end:\n    pass\n"
+SPIN = (  # ends by itself after {s} seconds, or when the bench's process goes
+    "import time\nfrom enslsr.runtime.signals import die_with_parent\n"
+    "die_with_parent({parent})\nend = time.monotonic() + {s}\n"
+    "while time.monotonic() < end:\n    pass\n"
+)
 
 
 def python_work(n: int = 20000) -> int:
@@ -49,11 +53,13 @@ def spin(seconds: float) -> None:
 
 @contextmanager
 def busy_cores(n: int, max_s: float):
-    """``n`` spinner processes, each ending by itself after ``max_s`` at the latest, and
-    stopped by their own PIDs when the block ends."""
-    procs = [subprocess.Popen([sys.executable, "-c", SPIN.format(s=max_s)]) for _ in range(n)]
+    """``n`` spinner processes, each ending by itself after ``max_s`` at the latest or when
+    this process exits (SIGKILL included), and stopped by their own PIDs when the block
+    ends."""
+    code = SPIN.format(s=max_s, parent=os.getpid())
+    procs = [subprocess.Popen([sys.executable, "-c", code]) for _ in range(n)]
     try:
-        time.sleep(0.2)  # they are running before the first measurement
+        time.sleep(1.0)  # they are spinning (past their imports) before the first measurement
         yield [p.pid for p in procs]
     finally:
         for p in procs:

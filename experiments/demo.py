@@ -225,6 +225,8 @@ def run(
         return now
 
     render = {k: v for k, v in (render or {}).items() if v is not None}
+    models = out / "models"
+    _same_task(models, task)  # before anything of this run is rendered or written
     data_dir = out / f"data-{task}"
     if (data_dir / "manifest.json").is_file():
         ds = D.load(data_dir)
@@ -252,8 +254,6 @@ def run(
         D.save(ds, data_dir)
         D.preview(ds, out / "preview.png", seed=seed)
     t = lap("data", t0)
-    models = out / "models"
-    _same_task(models, task)
     say(f"[demo] {members} mapping modules (cached after the first run)", flush=True)
     train_side_by_side(
         data_dir, ds, models, members, seed=seed, steps=steps, batch_size=batch_size, say=say

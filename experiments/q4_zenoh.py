@@ -83,7 +83,8 @@ def fault_run(
     res: dict = {"members": len(paths), "members_per_worker": members_per_worker}
     res["deadline_s"] = deadline
     t0 = time.perf_counter()
-    dep = Deployment.up(paths, state, port=0, members_per_worker=members_per_worker)
+    # owned: a killed run takes its deployment with it, so the same command resumes
+    dep = Deployment.up(paths, state, port=0, members_per_worker=members_per_worker, owned=True)
     try:
         res["workers"] = len(dep.workers)
         with dep.client() as client:

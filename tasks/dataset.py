@@ -8,7 +8,8 @@ On disk a dataset is a folder:
 - ``states.npz``        true state ids of both, read by evaluation only (``labels``: the
                         names of the ids, for imported string labels); absent for an
                         unlabelled imported dataset;
-- ``manifest.json``     task, sizes, seed, mix, and a content fingerprint.
+- ``manifest.json``     task, sizes, seed, mix, and a content fingerprint, written last (a
+                        folder without it is a dataset whose writing did not finish).
 
 A dataset is *simulated* (rendered here: ``task`` names a simulated task, whose rules judge
 plans) or *imported* (``origin: imported``, from the LSR pickle or the folder format of
@@ -34,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from enslsr.errors import ConfigError, DatasetError, check_int
-from enslsr.files import replacing, write_text
+from enslsr.files import folder_lock, replacing, write_text
 from enslsr.seeding import make_rng
 from enslsr.tasks import Task, get_task
 from enslsr.tasks.actions import ActionSpec, spec_of_task
@@ -122,8 +123,10 @@ class Dataset:
                     self._states = {"observations": f["observations"], "holdout": f["holdout"]}
                     if "labels" in f:
                         self._states["labels"] = f["labels"]
-            except (OSError, ValueError, KeyError) as e:
-                raise DatasetError(f"{self.path}: cannot read the true states ({e})") from e
+            except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as e:
+                raise DatasetError(
+                    f"{self.path}: cannot read the true states ({type(e).__name__}: {e})"
+                ) from e
         return self._states["observations"], self._states["holdout"]
 
     @property
@@ -243,9 +246,17 @@ def generate(
 def save(ds: Dataset, out: str | Path) -> Path:
     """Write ``ds`` to the folder ``out``. The manifest goes first and comes back last, and
     each file is written whole or not at all, so a folder whose writing was interrupted
-    has no manifest and is never taken for a dataset (``enslsr data`` makes it again)."""
+    has no manifest and is never taken for a dataset (``enslsr data`` makes it again); two
+    processes saving into one folder take turns (a lock on the folder), so the last one's
+    dataset is what the folder holds."""
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    with folder_lock(out):
+        _save(ds, out)
+    ds.path = out
+    return out
+
+
+def _save(ds: Dataset, out: Path) -> None:
     (out / "manifest.json").unlink(missing_ok=True)  # the old one, if this is a rewrite
 
     def put(name: str, fn, **arrays) -> None:
@@ -263,8 +274,6 @@ def save(ds: Dataset, out: str | Path) -> Path:
     else:
         (out / "states.npz").unlink(missing_ok=True)
     write_text(out / "manifest.json", json.dumps(ds.manifest, indent=2) + "\n")
-    ds.path = out
-    return out
 
 
 def load(path: str | Path, *, verify: bool = True) -> Dataset:

@@ -41,19 +41,52 @@ def test_an_interrupted_write_leaves_neither_the_file_nor_its_temporary(tmp_path
     assert target.read_text() == "new" and len(list(tmp_path.iterdir())) == 1
 
 
-def test_a_killed_writers_temporary_goes_with_the_next_write(tmp_path):
+def test_a_killed_writers_temporary_goes_with_a_later_write(tmp_path):
+    from enslsr.files import STALE_S
+
     dead = subprocess.Popen([sys.executable, "-c", "pass"])
     dead.wait()
     stale = tmp_path / f"mapping.pt.{dead.pid}.1234.tmp"
-    stale_q4 = tmp_path / f"shard.json.{dead.pid}.tmp"
-    live = tmp_path / f"mapping.pt.{os.getpid()}.99.tmp"  # a writer still running (ours)
-    for p in (stale, stale_q4, live):
+    fresh = tmp_path / f"x.2025.npz.{dead.pid}.77.tmp"  # PID free here, but just written:
+    live = tmp_path / f"mapping.pt.{os.getpid()}.99.tmp"  # (another host's?) / ours, running
+    notes = [tmp_path / "notes.tmp", tmp_path / f"my-notes.{dead.pid}.tmp"]  # not a writer's
+    for p in (stale, fresh, live, *notes):
         p.write_bytes(b"x")
-    (tmp_path / "notes.tmp").write_bytes(b"not a writer's")
+    old = time.time() - STALE_S - 60
+    for p in (stale, live, *notes):
+        os.utime(p, (old, old))
     write_text(tmp_path / "train.json", "{}")
     left = sorted(p.name for p in tmp_path.iterdir())
-    assert left == sorted([live.name, "notes.tmp", "train.json"])
+    assert left == sorted([fresh.name, live.name, *(p.name for p in notes), "train.json"])
     assert sweep_temps(tmp_path / "missing") == []
+
+
+def test_a_truncated_states_file_is_one_error(tmp_path, small):
+    D.save(small, tmp_path / "d")
+    path = tmp_path / "d" / "states.npz"
+    whole = path.read_bytes()
+    for size in (len(whole) // 2, 0):
+        path.write_bytes(whole[:size])
+        with pytest.raises(DatasetError, match="cannot read the true states"):
+            D.load(tmp_path / "d").states()
+
+
+def test_two_saves_into_one_folder_take_turns(tmp_path):
+    import threading
+
+    sets = [D.generate("stacking", 30 + 10 * k, 6, seed=k, size=32) for k in range(2)]
+    done = []
+    threads = [
+        threading.Thread(target=lambda ds=ds: done.append(D.save(ds, tmp_path / "d")))
+        for ds in sets
+    ]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(60)
+    assert len(done) == 2
+    got = D.load(tmp_path / "d")  # whole: one of the two, its fingerprint verified
+    assert got.fingerprint in {ds.fingerprint for ds in sets}
 
 
 def test_an_interrupted_artifact_write_leaves_no_temporary(tmp_path, monkeypatch):
@@ -146,15 +179,27 @@ def test_the_demo_refuses_data_of_another_seed_and_members_of_another_task(tmp_p
 
 
 def test_experiment_refuses_an_out_it_cannot_write_before_any_work(tmp_path, capsys, monkeypatch):
+    from pathlib import Path
+
     from enslsr.cli import main
     from enslsr.experiments import questions
 
     monkeypatch.setattr(questions, "run", _cut)
     afile = tmp_path / "afile"
     afile.write_text("")
-    argv = ["experiment", "q1", "--task", "stacking", "--runs", str(tmp_path), "--out", str(afile)]
-    assert main(argv) == 2
+    argv = ["experiment", "q1", "--task", "stacking", "--runs", str(tmp_path), "--out"]
+    assert main([*argv, str(afile)]) == 2
     assert f"cannot create the folder {afile}" in capsys.readouterr().err
+    # a folder that exists but takes no files (read-only), as the probe file finds out
+    (tmp_path / "ro").mkdir()
+
+    def refuse(self, data):
+        raise OSError(30, "Read-only file system", str(self))
+
+    monkeypatch.setattr(Path, "write_bytes", refuse)
+    assert main([*argv, str(tmp_path / "ro")]) == 2
+    err = capsys.readouterr().err
+    assert "Read-only file system" in err and str(tmp_path / "ro") in err
 
 
 def _gone(pid: int, timeout: float = 20.0) -> bool:
@@ -250,7 +295,13 @@ def test_sighup_stops_a_command_unless_it_runs_under_nohup():
 def test_a_command_hung_up_on_says_interrupted(tmp_path):
     """A terminal closed under a running command: one line, exit 128 + SIGHUP."""
     cmd = [sys.executable, "-m", "enslsr.cli", "bench", "wake", "--runs", "100000", "--json"]
-    p = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    p = subprocess.Popen(  # SIGHUP at its default, whatever this process has (xdist: ignored)
+        cmd,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+        preexec_fn=lambda: signal.signal(signal.SIGHUP, signal.SIG_DFL),
+    )
     try:
         time.sleep(3.0)  # past the imports
         p.send_signal(signal.SIGHUP)
@@ -260,3 +311,26 @@ def test_a_command_hung_up_on_says_interrupted(tmp_path):
         p.wait(10)
     assert p.returncode == 128 + signal.SIGHUP, err
     assert "enslsr bench: interrupted" in err and "Traceback" not in err
+
+
+def test_the_wake_benchs_spinners_stop_when_the_bench_is_killed():
+    parent, first = _parent(
+        """
+        from enslsr.experiments.bench_wake import busy_cores
+        cm = busy_cores(2, max_s=120.0)
+        pids = cm.__enter__()
+        print(pids[0], flush=True)
+        print(pids[1], flush=True)
+        """
+    )
+    second = int(parent.stdout.readline().strip())
+    try:
+        parent.kill()
+        parent.wait(10)
+        assert _gone(first) and _gone(second), "a spinner outlived the killed bench"
+    finally:
+        for pid in (first, second):
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
