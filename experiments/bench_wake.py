@@ -80,20 +80,18 @@ def cpu_ms(work, inputs, before=None) -> float:
     return round(total * 1e3 / len(inputs), 3)
 
 
-def wake_cost(work, inputs, prefix: str, *, idle_s: float = 0.01, busy: bool = True) -> dict:
+def wake_cost(work, inputs, prefix: str, *, idle_s: float = 0.01) -> dict:
     """``PREFIX_cpu_hot_ms``, ``PREFIX_cpu_after_idle_ms``, ``PREFIX_cpu_after_spin_ms`` and
-    (``busy``) ``PREFIX_cpu_after_idle_cores_busy_ms`` of ``work`` over ``inputs``."""
+    ``PREFIX_cpu_after_idle_cores_busy_ms`` of ``work`` over ``inputs``."""
     out = {
         f"{prefix}_cpu_hot_ms": cpu_ms(work, inputs),
         f"{prefix}_cpu_after_idle_ms": cpu_ms(work, inputs, lambda: time.sleep(idle_s)),
         f"{prefix}_cpu_after_spin_ms": cpu_ms(work, inputs, lambda: spin(idle_s)),
     }
-    if busy:
-        max_s = 30.0 + len(inputs) * (idle_s + 0.02)  # the spinners' own end, a safety net
-        with busy_cores(os.cpu_count() or 1, max_s):
-            after = cpu_ms(work, inputs, lambda: time.sleep(idle_s))
-        out[f"{prefix}_cpu_after_idle_cores_busy_ms"] = after
-    return out
+    max_s = 30.0 + len(inputs) * (idle_s + 0.02)  # the spinners' own end, a safety net
+    with busy_cores(os.cpu_count() or 1, max_s):
+        after = cpu_ms(work, inputs, lambda: time.sleep(idle_s))
+    return out | {f"{prefix}_cpu_after_idle_cores_busy_ms": after}
 
 
 def run_bench(*, runs: int = 200, idle_ms: int = 10) -> dict:

@@ -263,8 +263,8 @@ def _save(ds: Dataset, out: Path) -> None:
         with replacing(out / name) as tmp, open(tmp, "wb") as f:
             fn(f, **arrays)
 
-    put("observations.npy", lambda f, a: np.save(f, a), a=ds.observations)
-    put("holdout.npy", lambda f, a: np.save(f, a), a=ds.holdout)
+    put("observations.npy", np.save, arr=ds.observations)
+    put("holdout.npy", np.save, arr=ds.holdout)
     put("tuples.npz", np.savez, i=ds.i, j=ds.j, a=ds.a, u=ds.u)
     if ds.labelled:
         obs_states, hold_states = ds.states()
